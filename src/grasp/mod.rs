@@ -1,0 +1,5 @@
+//! Grasps: gripper geometry, candidate sampling, contacts, force closure and crops.
+
+pub mod gripper;
+
+pub use gripper::GripperGeometry;

@@ -1,0 +1,44 @@
+//! The robot adapter trait: everything above it (collection, planning, trials) talks only to
+//! [`Robot`], so the same loops drive the simulator or a real arm.
+
+use crate::camera::{DepthFrame, Intrinsics};
+use crate::error::Result;
+use crate::math::Iso3;
+
+/// Arm joint positions at one instant.
+#[derive(Clone, Debug, PartialEq)]
+pub struct JointState {
+    /// Joint names in chain order.
+    pub names: Vec<String>,
+    /// Positions in radians.
+    pub positions: Vec<f32>,
+    /// Time of the reading in seconds.
+    pub timestamp: f64,
+}
+
+/// What the loops need from a robot cell (arm, parallel gripper, wrist depth camera).
+pub trait Robot {
+    /// Current arm joint positions.
+    fn joint_state(&mut self) -> Result<JointState>;
+    /// Moves the arm to joint positions; errors if not reached within `timeout` seconds.
+    fn move_joints(&mut self, target: &[f32], timeout: f64) -> Result<()>;
+    /// Moves the tool centre point (the grasp frame) to `t_world_tcp` by joint-space
+    /// interpolation; `Error::Unreachable` if no joint solution within limits exists.
+    fn move_pose(&mut self, t_world_tcp: &Iso3, timeout: f64) -> Result<()>;
+    /// Moves the tool centre point along a straight Cartesian line to `t_world_tcp`.
+    fn move_linear(&mut self, t_world_tcp: &Iso3, speed: f32, timeout: f64) -> Result<()>;
+    /// Opens the gripper to `width` metres between the fingers.
+    fn open_gripper(&mut self, width: f32) -> Result<()>;
+    /// Closes the gripper with `force` newtons; returns the width at which it stopped.
+    fn close_gripper(&mut self, force: f32) -> Result<f32>;
+    /// Current distance between the fingers in metres.
+    fn gripper_width(&mut self) -> Result<f32>;
+    /// Waits `seconds` while holding the current targets.
+    fn wait(&mut self, seconds: f64) -> Result<()>;
+    /// Takes one depth frame with its timestamp and camera pose (FK × hand-eye).
+    fn capture(&mut self) -> Result<DepthFrame>;
+    /// The depth camera's intrinsics.
+    fn intrinsics(&self) -> Intrinsics;
+    /// Forward kinematics of the tool centre point for the current joints.
+    fn tcp_pose(&mut self) -> Result<Iso3>;
+}

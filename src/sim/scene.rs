@@ -1,0 +1,1 @@
+//! Scene files, the object library and arrangement from a seed.

@@ -1,0 +1,1 @@
+//! Object shapes: parry shapes, mass properties and triangle-mesh export.
