@@ -2,12 +2,15 @@
 //! world standing in for the robot cell.
 
 pub mod camera;
+// pub mod cli; (enabled once the sim robot lands)
 pub mod error;
 pub mod grasp;
 pub mod hardware;
 pub mod math;
+pub mod recon;
 pub mod rng;
 pub mod robot;
 pub mod sim;
+pub mod viz;
 
 pub use error::{Error, Result};

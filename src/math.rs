@@ -64,6 +64,26 @@ pub fn rotation_angle(a: &UnitQuaternion<f32>, b: &UnitQuaternion<f32>) -> f32 {
     a.angle_to(b)
 }
 
+/// Converts to rapier's pose type (glam) at the physics boundary.
+pub fn to_pose(t: &Iso3) -> rapier3d::math::Pose {
+    (*t).into()
+}
+
+/// Converts from rapier's pose type (glam) at the physics boundary.
+pub fn from_pose(p: &rapier3d::math::Pose) -> Iso3 {
+    (*p).into()
+}
+
+/// Converts a vector to rapier's glam vector.
+pub fn to_gvec(v: &Vec3) -> rapier3d::math::Vector {
+    rapier3d::math::Vector::new(v.x, v.y, v.z)
+}
+
+/// Converts a rapier glam vector to ours.
+pub fn from_gvec(v: rapier3d::math::Vector) -> Vec3 {
+    Vec3::new(v.x, v.y, v.z)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,5 +1,16 @@
 //! The depth camera: intrinsics, depth frames, ray-cast rendering, noise and deprojection (eq. 2).
 
+pub mod capture_io;
+pub mod deproject;
+pub mod noise;
+mod ray_shapes;
+pub mod raycast;
+
+pub use capture_io::{CaptureWriter, Captures};
+pub use deproject::{deproject, deproject_world, world_to_pixel, OrganizedCloud, Pixel};
+pub use noise::NoiseModel;
+pub use raycast::{DepthImage, RenderScene, NO_HIT};
+
 use crate::math::Iso3;
 use serde::{Deserialize, Serialize};
 

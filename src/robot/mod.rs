@@ -1,1 +1,28 @@
-//! Robot model: URDF loading, forward kinematics and inverse kinematics of the 7-DOF arm.
+//! Robot model: URDF loading, forward kinematics and inverse kinematics of the 7-DOF arm with
+//! its parallel gripper and wrist camera.
+//!
+//! - [`model`]: the public data the simulator builds the arm from (links, joints, inertials,
+//!   collision primitives) and the fixed hand frames `T_link7_hand`, `T_hand_tcp`, `T_hand_cam`.
+//! - [`load`]: URDF → [`RobotModel`] with validation; [`RobotModel::default_arm`] is embedded.
+//! - [`kinematics`]: link poses, tcp and camera poses (eq. 1), the tcp Jacobian.
+//! - [`ik`]: limit-respecting IK with restarts; [`home`]: the ready pose.
+//! - [`gripper_check`]: the URDF's gripper against a [`crate::grasp::gripper::GripperGeometry`].
+
+mod chain;
+pub mod gripper_check;
+pub mod home;
+pub mod ik;
+pub mod kinematics;
+pub mod load;
+pub mod model;
+#[cfg(test)]
+mod tests;
+
+pub use home::{home_tcp_pose, HOME_TCP_POSITION};
+pub use ik::{IkOptions, IkSolution};
+pub use kinematics::Jacobian;
+pub use load::DEFAULT_URDF;
+pub use model::{
+    ArmQ, Inertial, Joint, JointKind, JointLimits, Link, Mimic, Primitive, RobotModel, Shape, CAMERA_LINK, DOF,
+    FINGER_JOINTS, HAND_LINK, TCP_LINK,
+};

@@ -1,0 +1,222 @@
+//! Ray–shape intersection kernels in a shape's local frame: analytic fast paths for cuboids,
+//! balls and cylinders, parry's `cast_local_ray_and_get_normal` for everything else.
+//!
+//! The ray direction is not normalised (it is the camera ray `(x, y, 1)` rotated into the
+//! shape frame), so a time of impact is a depth along the optical axis. The analytic kernels
+//! assume the ray origin lies outside the shape; [`Kernel::for_shape`] falls back to parry
+//! where it does not.
+
+use crate::math::Vec3;
+use rapier3d::parry::math::Vector;
+use rapier3d::parry::query::Ray;
+use rapier3d::parry::shape::{Shape, TypedShape};
+
+/// One hit: depth along the optical axis and |cos| between the surface normal and the ray.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Hit {
+    pub t: f32,
+    pub cos: f32,
+}
+
+/// How one shape is intersected.
+#[derive(Clone, Copy)]
+pub(crate) enum Kernel<'a> {
+    /// Axis-aligned box centred at the origin with these half extents.
+    Cuboid { half: Vec3 },
+    /// Ball centred at the origin, radius squared.
+    Ball { r2: f32, r: f32 },
+    /// Cylinder along the local y axis.
+    Cylinder { half_height: f32, r: f32 },
+    /// Anything else: parry's own ray cast (solid = false).
+    Generic(&'a dyn Shape),
+}
+
+impl<'a> Kernel<'a> {
+    /// Picks the kernel for `shape` seen from the local point `origin`.
+    pub fn for_shape(shape: &'a dyn Shape, origin: &Vec3, fast: bool) -> Kernel<'a> {
+        let kernel = match shape.as_typed_shape() {
+            _ if !fast => return Kernel::Generic(shape),
+            TypedShape::Cuboid(c) => Kernel::Cuboid { half: Vec3::new(c.half_extents.x, c.half_extents.y, c.half_extents.z) },
+            TypedShape::Ball(b) => Kernel::Ball { r2: b.radius * b.radius, r: b.radius },
+            TypedShape::Cylinder(c) => Kernel::Cylinder { half_height: c.half_height, r: c.radius },
+            _ => return Kernel::Generic(shape),
+        };
+        if shape.contains_local_point(Vector::new(origin.x, origin.y, origin.z)) {
+            Kernel::Generic(shape)
+        } else {
+            kernel
+        }
+    }
+
+    /// First hit of the ray `o + t d` with `0 < t < t_max`, if any.
+    #[inline]
+    pub fn cast(&self, o: &Vec3, d: &Vec3, t_max: f32) -> Option<Hit> {
+        match *self {
+            Kernel::Cuboid { ref half } => cuboid(half, o, d, t_max),
+            Kernel::Ball { r2, r } => ball(r2, r, o, d, t_max),
+            Kernel::Cylinder { half_height, r } => cylinder(half_height, r, o, d, t_max),
+            Kernel::Generic(shape) => generic(shape, o, d, t_max),
+        }
+    }
+}
+
+/// Slab test; the normal is the axis of the last slab entered.
+#[inline]
+fn cuboid(h: &Vec3, o: &Vec3, d: &Vec3, t_max: f32) -> Option<Hit> {
+    let mut t_near = f32::NEG_INFINITY;
+    let mut t_far = f32::INFINITY;
+    let mut axis = 0;
+    for i in 0..3 {
+        let inv = 1.0 / d[i];
+        let t1 = (-h[i] - o[i]) * inv;
+        let t2 = (h[i] - o[i]) * inv;
+        let (lo, hi) = if t1 < t2 { (t1, t2) } else { (t2, t1) };
+        if lo > t_near {
+            t_near = lo;
+            axis = i;
+        }
+        t_far = t_far.min(hi);
+    }
+    if t_near <= t_far && t_near > 0.0 && t_near < t_max {
+        Some(Hit { t: t_near, cos: d[axis].abs() / d.norm() })
+    } else {
+        None
+    }
+}
+
+/// Ball at the origin, using the cancellation-free form of the near root.
+#[inline]
+fn ball(r2: f32, r: f32, o: &Vec3, d: &Vec3, t_max: f32) -> Option<Hit> {
+    let b = o.dot(d);
+    if b >= 0.0 {
+        return None; // moving away from the centre while outside
+    }
+    let a = d.norm_squared();
+    let c = o.norm_squared() - r2;
+    let disc = b * b - a * c;
+    if disc < 0.0 {
+        return None;
+    }
+    let t = c / (-b + disc.sqrt());
+    if !(t > 0.0 && t < t_max) {
+        return None;
+    }
+    let p = o + d * t;
+    Some(Hit { t, cos: (p.dot(d) / (r * d.norm())).abs().min(1.0) })
+}
+
+/// Cylinder along y: the side (if the origin is outside the infinite cylinder) and the cap
+/// facing the origin.
+#[inline]
+fn cylinder(hh: f32, r: f32, o: &Vec3, d: &Vec3, t_max: f32) -> Option<Hit> {
+    let mut best: Option<Hit> = None;
+    let mut t_best = t_max;
+    let a = d.x * d.x + d.z * d.z;
+    let b = o.x * d.x + o.z * d.z;
+    let c = o.x * o.x + o.z * o.z - r * r;
+    if c > 0.0 && b < 0.0 && a > 0.0 {
+        let disc = b * b - a * c;
+        if disc >= 0.0 {
+            let t = c / (-b + disc.sqrt());
+            let y = o.y + t * d.y;
+            if t > 0.0 && t < t_best && y.abs() <= hh {
+                let (px, pz) = (o.x + t * d.x, o.z + t * d.z);
+                let cos = ((px * d.x + pz * d.z) / (r * d.norm())).abs().min(1.0);
+                t_best = t;
+                best = Some(Hit { t, cos });
+            }
+        }
+    }
+    let cap = if o.y > hh && d.y < 0.0 {
+        Some(hh)
+    } else if o.y < -hh && d.y > 0.0 {
+        Some(-hh)
+    } else {
+        None
+    };
+    if let Some(yc) = cap {
+        let t = (yc - o.y) / d.y;
+        let (px, pz) = (o.x + t * d.x, o.z + t * d.z);
+        if t > 0.0 && t < t_best && px * px + pz * pz <= r * r {
+            best = Some(Hit { t, cos: d.y.abs() / d.norm() });
+        }
+    }
+    best
+}
+
+/// parry's ray cast; the normal comes back in the local frame.
+#[inline]
+fn generic(shape: &dyn Shape, o: &Vec3, d: &Vec3, t_max: f32) -> Option<Hit> {
+    let ray = Ray::new(Vector::new(o.x, o.y, o.z), Vector::new(d.x, d.y, d.z));
+    let hit = shape.cast_local_ray_and_get_normal(&ray, t_max, false)?;
+    let t = hit.time_of_impact;
+    if !(t > 0.0 && t < t_max) {
+        return None;
+    }
+    let n = Vec3::new(hit.normal.x, hit.normal.y, hit.normal.z);
+    let nn = n.norm();
+    let cos = if nn > 0.0 { (n.dot(d) / (nn * d.norm())).abs().min(1.0) } else { 0.0 };
+    Some(Hit { t, cos })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Rng;
+    use rapier3d::parry::shape::SharedShape;
+
+    /// The analytic kernels agree with parry on random rays from outside the shape.
+    #[test]
+    fn fast_paths_match_parry() {
+        let shapes = [SharedShape::cuboid(0.03, 0.05, 0.02), SharedShape::ball(0.04), SharedShape::cylinder(0.04, 0.02)];
+        let mut rng = Rng::new(3);
+        for shape in &shapes {
+            let mut hits = 0;
+            for _ in 0..4000 {
+                let o = Vec3::new(rng.range(-0.3, 0.3), rng.range(-0.3, 0.3), rng.range(-0.3, 0.3));
+                let target = Vec3::new(rng.range(-0.06, 0.06), rng.range(-0.06, 0.06), rng.range(-0.06, 0.06));
+                let d = (target - o) * rng.range(0.5, 3.0);
+                let fast = Kernel::for_shape(&**shape, &o, true);
+                if matches!(fast, Kernel::Generic(_)) {
+                    continue;
+                }
+                let a = fast.cast(&o, &d, 10.0);
+                let b = Kernel::Generic(&**shape).cast(&o, &d, 10.0);
+                match (a, b) {
+                    (Some(a), Some(b)) => {
+                        hits += 1;
+                        assert!((a.t - b.t).abs() * d.norm() < 2e-5, "{:?}: t {} vs parry {}", shape.shape_type(), a.t, b.t);
+                        assert!((a.cos - b.cos).abs() < 2e-3, "{:?}: cos {} vs parry {}", shape.shape_type(), a.cos, b.cos);
+                    }
+                    (None, None) => {}
+                    // A ray that grazes an edge may be decided differently; make sure it is a graze.
+                    (a, b) => {
+                        let t = a.or(b).unwrap();
+                        assert!(t.cos < 0.05 || near_edge(shape, &(o + d * t.t)), "{:?}: fast {a:?} vs parry {b:?}", shape.shape_type());
+                    }
+                }
+            }
+            assert!(hits > 500, "only {hits} hits");
+        }
+    }
+
+    fn near_edge(shape: &SharedShape, p: &Vec3) -> bool {
+        let aabb = shape.compute_local_aabb();
+        let mut close = 0;
+        for i in 0..3 {
+            if (p[i] - aabb.mins[i]).abs() < 1e-4 || (p[i] - aabb.maxs[i]).abs() < 1e-4 {
+                close += 1;
+            }
+        }
+        close >= 2 || (shape.as_cylinder().is_some() && close >= 1)
+    }
+
+    #[test]
+    fn inside_origin_falls_back_to_parry() {
+        let s = SharedShape::cuboid(1.0, 1.0, 1.0);
+        let k = Kernel::for_shape(&*s, &Vec3::zeros(), true);
+        assert!(matches!(k, Kernel::Generic(_)));
+        let hit = k.cast(&Vec3::zeros(), &Vec3::new(0.0, 0.0, 1.0), 10.0).unwrap();
+        assert!((hit.t - 1.0).abs() < 1e-6);
+    }
+}

@@ -1,0 +1,209 @@
+//! `ssgrasp scene`: build and settle a scene, move the arm through K views around the workspace
+//! and write the depth captures, the camera file and the scene truth.
+
+use crate::camera::capture_io::{write_depth_png, CameraFile, FrameRecord};
+use crate::camera::DepthFrame;
+use crate::error::Error;
+use crate::hardware::Robot;
+use crate::math::{iso_to_rows, Iso3};
+use crate::recon::views::{roll, ViewSphere};
+use crate::sim::cell::{load_scene, Cell};
+use crate::sim::sim_robot::{SimRobot, SimRobotConfig, SimTruth};
+use crate::sim::world::PhysicsParams;
+use crate::viz::Recorder;
+use anyhow::Context;
+use clap::Args;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+/// Arguments of `ssgrasp scene`.
+#[derive(Debug, Args)]
+pub struct SceneArgs {
+    /// Scene file, or the name of a built-in scene (pile, packed, single).
+    #[arg(long, default_value = "pile")]
+    pub scene: String,
+    /// Arrangement seed (default: the scene file's seed).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Number of views to plan on the view sphere (unreachable ones are skipped and counted).
+    #[arg(long, default_value_t = 12)]
+    pub views: usize,
+    /// Output directory (created; must not already hold a capture unless --overwrite).
+    #[arg(long, default_value = "out/scene")]
+    pub out: PathBuf,
+    /// Write a rerun recording to this .rrd file.
+    #[arg(long)]
+    pub rerun: Option<PathBuf>,
+    /// Depth noise on (D435-like axial noise and dropouts).
+    #[arg(long)]
+    pub noise: bool,
+    /// Replace an existing capture in --out.
+    #[arg(long)]
+    pub overwrite: bool,
+}
+
+/// One object of `truth.json`.
+#[derive(Serialize)]
+struct TruthObject {
+    id: u32,
+    name: String,
+    category: String,
+    split: String,
+    #[serde(rename = "T_world_object")]
+    t_world_object: [[f32; 4]; 4],
+    mesh: String,
+}
+
+/// `truth.json`: what a tool needs to rebuild the scene (simulation only).
+#[derive(Serialize)]
+struct Truth {
+    scene: String,
+    seed: u64,
+    table: serde_json::Value,
+    objects: Vec<TruthObject>,
+    fell_off: Vec<serde_json::Value>,
+    views_planned: usize,
+    views_unreachable: usize,
+}
+
+/// Runs `ssgrasp scene`.
+pub fn run(a: &SceneArgs) -> anyhow::Result<()> {
+    if a.views == 0 {
+        anyhow::bail!("--views must be at least 1");
+    }
+    let (spec, lib) = load_scene(&a.scene)?;
+    let seed = a.seed.unwrap_or(spec.seed);
+    let final_dir = a.out.clone();
+    if final_dir.join("camera.json").exists() && !a.overwrite {
+        anyhow::bail!("{}: already holds a capture (camera.json); pass --overwrite to replace it", final_dir.display());
+    }
+    let mut config = SimRobotConfig { seed, ..Default::default() };
+    if a.noise {
+        config.noise = crate::camera::noise::NoiseModel::d435();
+    }
+    let t0 = std::time::Instant::now();
+    let mut cell = Cell::build(spec, &lib, seed, PhysicsParams::default(), config)?;
+    for (id, name) in &cell.report.fell_off {
+        eprintln!("warning: object {id} ({name}) fell off the table while settling and was removed");
+    }
+    eprintln!(
+        "scene {} seed {seed}: {} objects settled in {:.2} s simulated ({:.1} s wall)",
+        cell.spec.name,
+        cell.robot.world.objects.len(),
+        cell.report.settle_seconds,
+        t0.elapsed().as_secs_f64()
+    );
+
+    // Write into a temporary sibling directory, then rename: a failed run leaves nothing half-written.
+    let tmp = tmp_dir(&final_dir)?;
+    let mut rec = match &a.rerun {
+        Some(p) => Recorder::to_file(p)?,
+        None => Recorder::disabled(),
+    };
+    let result = capture_views(a, &mut cell, &tmp, &mut rec, seed);
+    let (frames, unreachable) = match result {
+        Ok(v) => v,
+        Err(e) => {
+            let _ = std::fs::remove_dir_all(&tmp);
+            return Err(e);
+        }
+    };
+    rec.finish()?;
+    if final_dir.exists() {
+        std::fs::remove_dir_all(&final_dir).with_context(|| format!("removing old {}", final_dir.display()))?;
+    }
+    std::fs::rename(&tmp, &final_dir).with_context(|| format!("moving {} to {}", tmp.display(), final_dir.display()))?;
+    eprintln!(
+        "wrote {} frames to {} ({} of {} planned views unreachable, skipped){}",
+        frames,
+        final_dir.display(),
+        unreachable,
+        a.views,
+        a.rerun.as_ref().map(|p| format!("; recording {}", p.display())).unwrap_or_default()
+    );
+    Ok(())
+}
+
+fn tmp_dir(final_dir: &Path) -> anyhow::Result<PathBuf> {
+    let parent = final_dir.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
+    let name = final_dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "out".into());
+    let tmp = parent.join(format!(".{name}.partial-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(tmp.join("meshes")).with_context(|| format!("creating {}", tmp.display()))?;
+    Ok(tmp)
+}
+
+/// Moves to a camera pose: tries rolls about the optical axis until one is reachable.
+pub fn move_to_view(robot: &mut SimRobot, t_world_cam: &Iso3) -> crate::Result<()> {
+    let mut last = None;
+    for r in [0.0f32, std::f32::consts::FRAC_PI_2, -std::f32::consts::FRAC_PI_2, std::f32::consts::PI] {
+        let cam = roll(t_world_cam, r);
+        let seed = robot.joint_state()?.positions;
+        match robot.model.ik_camera(&cam, &seed, &robot.ik) {
+            Ok(q) => return robot.move_joints(&q, 10.0),
+            Err(e) => last = Some(e),
+        }
+    }
+    Err(last.unwrap_or_else(|| Error::Unreachable("view".into())))
+}
+
+fn capture_views(a: &SceneArgs, cell: &mut Cell, dir: &Path, rec: &mut Recorder, seed: u64) -> anyhow::Result<(usize, usize)> {
+    let robot = &mut cell.robot;
+    crate::viz::log_cell(rec, robot, &cell.placed);
+    // Truth and meshes first (object poses after settling; the arm does not touch them).
+    let mut objects = vec![];
+    for (id, pose) in robot.object_poses() {
+        let p = cell.placed.iter().find(|p| p.id == id).expect("placed object");
+        let mesh = format!("meshes/{id:02}_{}.obj", p.name());
+        p.object.shape.mesh().write_obj(&dir.join(&mesh))?;
+        objects.push(TruthObject {
+            id,
+            name: p.name().to_string(),
+            category: format!("{:?}", p.object.category()).to_lowercase(),
+            split: format!("{:?}", p.object.split()).to_lowercase(),
+            t_world_object: iso_to_rows(&pose),
+            mesh,
+        });
+    }
+    let views = ViewSphere::default().views(a.views);
+    let mut frames: Vec<DepthFrame> = vec![];
+    let mut records = vec![];
+    let mut unreachable = 0;
+    for (i, v) in views.iter().enumerate() {
+        match move_to_view(robot, v) {
+            Ok(()) => {}
+            Err(Error::Unreachable(m)) => {
+                eprintln!("view {i}: unreachable, skipped ({m})");
+                unreachable += 1;
+                continue;
+            }
+            Err(e) => return Err(e.into()),
+        }
+        robot.wait(0.1)?;
+        let frame = robot.capture()?;
+        let file = format!("depth_{:03}.png", frames.len());
+        write_depth_png(&dir.join(&file), &frame)?;
+        records.push(FrameRecord::new(&file, &frame));
+        rec.set_time(frame.timestamp);
+        crate::viz::log_robot(rec, robot);
+        crate::viz::log_frame(rec, "world/camera", &frame);
+        frames.push(frame);
+    }
+    if frames.is_empty() {
+        anyhow::bail!("none of the {} planned views was reachable", views.len());
+    }
+    CameraFile::new(&frames[0].intrinsics, records).write(&dir.join("camera.json"))?;
+    let t = &cell.spec.table;
+    let truth = Truth {
+        scene: cell.spec.name.clone(),
+        seed,
+        table: serde_json::json!({ "top_z": t.top_z, "center": t.center, "size": t.size, "thickness": t.thickness }),
+        objects,
+        fell_off: cell.report.fell_off.iter().map(|(id, n)| serde_json::json!({"id": id, "name": n})).collect(),
+        views_planned: views.len(),
+        views_unreachable: unreachable,
+    };
+    crate::error::write_atomic(&dir.join("truth.json"), serde_json::to_string_pretty(&truth)?.as_bytes())?;
+    Ok((frames.len(), unreachable))
+}

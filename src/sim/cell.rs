@@ -1,0 +1,90 @@
+//! Building a whole simulated cell from a scene file: table, arranged objects settled by physics,
+//! and the arm, ready to be driven through the [`crate::hardware::Robot`] trait.
+
+use crate::error::{Error, Result};
+use crate::math::Iso3;
+use crate::robot::RobotModel;
+use crate::sim::scene::{arrange, ObjectLibrary, PlacedObject, SceneSpec};
+use crate::sim::sim_robot::{SimRobot, SimRobotConfig};
+use crate::sim::world::{PhysicsParams, World};
+use std::path::{Path, PathBuf};
+
+/// The object library shipped with the binary (`scenes/objects.toml`).
+pub const BUILTIN_LIBRARY: &str = include_str!("../../scenes/objects.toml");
+/// The scene files shipped with the binary, by name.
+pub const BUILTIN_SCENES: [(&str, &str); 3] = [
+    ("pile", include_str!("../../scenes/pile.toml")),
+    ("packed", include_str!("../../scenes/packed.toml")),
+    ("single", include_str!("../../scenes/single.toml")),
+];
+
+/// Loads a scene and its library: a file path, or `builtin:NAME` / a bare built-in name
+/// (`pile`, `packed`, `single`) for the copies embedded in the binary.
+pub fn load_scene(arg: &str) -> Result<(SceneSpec, ObjectLibrary)> {
+    let name = arg.strip_prefix("builtin:").unwrap_or(arg);
+    let path = Path::new(arg);
+    if !path.exists() {
+        if let Some((n, text)) = BUILTIN_SCENES.iter().find(|(n, _)| *n == name) {
+            let file = PathBuf::from(format!("scenes/{n}.toml"));
+            let spec = SceneSpec::from_toml_str(text, &file)?;
+            let lib = ObjectLibrary::from_toml_str(BUILTIN_LIBRARY, "scenes/objects.toml")?;
+            spec.check_names(&lib)?;
+            return Ok((spec, lib));
+        }
+    }
+    SceneSpec::load_with_library(path)
+}
+
+/// What happened while the cell was built.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct CellReport {
+    /// Seed used for the arrangement.
+    pub seed: u64,
+    /// Simulated seconds until the objects came to rest.
+    pub settle_seconds: f64,
+    /// Ids and names of objects that fell off the table while settling (removed from the world).
+    pub fell_off: Vec<(u32, String)>,
+}
+
+/// A built cell: the simulated robot plus what was placed.
+pub struct Cell {
+    /// The robot and its world.
+    pub robot: SimRobot,
+    /// Objects placed by the arrangement (initial poses; fallen ones included).
+    pub placed: Vec<PlacedObject>,
+    /// The scene it came from.
+    pub spec: SceneSpec,
+    /// Build report.
+    pub report: CellReport,
+}
+
+impl Cell {
+    /// Arranges the scene from `seed`, drops and settles the objects (the arm is added after,
+    /// so it never disturbs them) and puts the arm at its home pose.
+    pub fn build(spec: SceneSpec, lib: &ObjectLibrary, seed: u64, params: PhysicsParams, config: SimRobotConfig) -> Result<Cell> {
+        let placed = arrange(&spec, lib, seed)?;
+        let mut world = World::new(params);
+        let t = &spec.table;
+        world.add_table(t.top_z, t.center, t.size, t.thickness, t.friction);
+        for p in &placed {
+            world.add_object(p.id, p.name(), p.object.shape.shared_shape(), &p.pose, p.object.mass, p.object.friction())?;
+        }
+        let settle_seconds = world.settle(5.0);
+        let mut fell_off = vec![];
+        for p in &placed {
+            let pose = world.object_pose(p.id).ok_or_else(|| Error::Hardware(format!("object {} vanished", p.id)))?;
+            if !spec.table.on_table(&pose) {
+                fell_off.push((p.id, p.name().to_string()));
+                world.remove_object(p.id);
+            }
+        }
+        let robot = SimRobot::new(world, RobotModel::default_arm(), config)?;
+        Ok(Cell { robot, placed, report: CellReport { seed, settle_seconds, fell_off }, spec })
+    }
+
+    /// Current true pose of each remaining object.
+    pub fn object_poses(&self) -> Vec<(u32, Iso3)> {
+        use crate::sim::sim_robot::SimTruth;
+        self.robot.object_poses()
+    }
+}

@@ -1,0 +1,371 @@
+//! `SimRobot`: the [`Robot`] adapter trait implemented by stepping the rapier world, and the
+//! sim-only [`SimTruth`] interface used for judging and for measuring data quality.
+
+use crate::camera::noise::NoiseModel;
+use crate::camera::raycast::RenderScene;
+use crate::camera::{DepthFrame, Intrinsics};
+use crate::error::{Error, Result};
+use crate::grasp::GripperGeometry;
+use crate::hardware::{JointState, Robot};
+use crate::math::{Iso3, Vec3};
+use crate::rng::Rng;
+use crate::robot::{IkOptions, RobotModel};
+use crate::sim::arm_build::{arm_build, ArmBuild};
+use crate::sim::world::World;
+use serde::{Deserialize, Serialize};
+
+/// Settings of the simulated robot beyond the physics: motion, gripper and camera.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimRobotConfig {
+    /// Joint speed used to interpolate joint-space moves (rad/s).
+    pub joint_speed: f32,
+    /// A move has arrived when every joint is within this many radians of its target.
+    pub joint_tolerance: f32,
+    /// Force used to open the fingers (N).
+    pub open_force: f32,
+    /// Depth camera intrinsics.
+    pub intrinsics: Intrinsics,
+    /// Maximum depth range of the camera (m); farther returns read 0.
+    pub max_range: f32,
+    /// Depth noise model.
+    pub noise: NoiseModel,
+    /// Hand-eye calibration error applied to the *reported* camera pose: translation (m) and
+    /// rotation (rad, axis-angle vector), to study calibration sensitivity.
+    pub hand_eye_error: [f32; 6],
+    /// Whether the fingers are visible to the depth camera.
+    pub fingers_in_view: bool,
+    /// Seed of the camera noise.
+    pub seed: u64,
+}
+
+impl Default for SimRobotConfig {
+    fn default() -> Self {
+        SimRobotConfig {
+            joint_speed: 1.5,
+            joint_tolerance: 0.01,
+            open_force: 40.0,
+            intrinsics: Intrinsics::default(),
+            max_range: 2.0,
+            noise: NoiseModel::default(),
+            hand_eye_error: [0.0; 6],
+            fingers_in_view: true,
+            seed: 0,
+        }
+    }
+}
+
+/// Privileged simulator truth: object poses and contacts. Used only to judge trials and to
+/// measure data quality, never to make labels.
+pub trait SimTruth {
+    /// World pose of every object in the scene, by id.
+    fn object_poses(&self) -> Vec<(u32, Iso3)>;
+    /// Ids of objects the robot (any arm link or finger) touches now.
+    fn objects_touching_robot(&self) -> Vec<u32>;
+    /// Ids of objects touching the fingers now.
+    fn objects_touching_fingers(&self) -> Vec<u32>;
+    /// Whether object `id` touches the table now.
+    fn touches_table(&self, id: u32) -> bool;
+    /// Removes an object from the scene (after a successful grasp).
+    fn remove_object(&mut self, id: u32) -> bool;
+}
+
+/// The simulated arm, gripper and wrist camera in a rapier world.
+pub struct SimRobot {
+    /// The physical world (table, objects, arm).
+    pub world: World,
+    /// The arm's kinematic model (FK, IK, limits, hand-eye).
+    pub model: RobotModel,
+    /// Gripper geometry (the same the grasp code uses).
+    pub gripper: GripperGeometry,
+    /// Robot settings.
+    pub config: SimRobotConfig,
+    /// How URDF links map to simulated bodies.
+    pub build: ArmBuild,
+    /// IK settings for pose moves.
+    pub ik: IkOptions,
+    rng: Rng,
+    arm_dofs: usize,
+    hand_body: usize,
+    finger_force: f32,
+}
+
+impl SimRobot {
+    /// Builds the arm into `world` at the model's zero pose, then moves it to home instantly.
+    pub fn new(mut world: World, model: RobotModel, config: SimRobotConfig) -> Result<Self> {
+        let build = arm_build(&model)?;
+        world.add_articulation(&Iso3::identity(), &build.links, &build.joints)?;
+        let gripper = GripperGeometry::default();
+        model.check_gripper(&gripper)?;
+        let arm_dofs = model.arm_joints().len();
+        let hand_index = model.links().iter().position(|l| l.name == crate::robot::HAND_LINK).ok_or_else(|| Error::invalid("robot model", "no hand link"))?;
+        let hand_body = build.link_bodies[hand_index].0;
+        let rng = Rng::new(config.seed);
+        let mut robot = SimRobot { world, model, gripper, config, build, ik: IkOptions::default(), rng, arm_dofs, hand_body, finger_force: 40.0 };
+        let home = robot.model.home();
+        robot.teleport(&home, robot.gripper.max_opening)?;
+        Ok(robot)
+    }
+
+    /// Sets the arm joints and finger opening instantly (resets; no dynamics in between).
+    pub fn teleport(&mut self, q: &[f32], width: f32) -> Result<()> {
+        self.check_len(q)?;
+        let mut all = q.to_vec();
+        all.extend(self.model.finger_positions_for_width(width));
+        self.world.set_joint_positions(&all)
+    }
+
+    fn check_len(&self, q: &[f32]) -> Result<()> {
+        if q.len() != self.arm_dofs {
+            return Err(Error::invalid("joint target", format!("{} values for {} arm joints", q.len(), self.arm_dofs)));
+        }
+        if let Some(i) = q.iter().position(|v| !v.is_finite()) {
+            return Err(Error::invalid("joint target", format!("{} is {}", self.joint_name(i), q[i])));
+        }
+        Ok(())
+    }
+
+    fn joint_name(&self, i: usize) -> String {
+        self.model.arm_joints().nth(i).map(|j| j.name.clone()).unwrap_or_default()
+    }
+
+    fn arm_q(&self) -> Result<Vec<f32>> {
+        let mut q = self.world.joint_positions()?;
+        q.truncate(self.arm_dofs);
+        Ok(q)
+    }
+
+    fn set_arm_targets(&mut self, q: &[f32]) -> Result<()> {
+        for (i, &v) in q.iter().enumerate() {
+            self.world.set_joint_target(i, v, None)?;
+        }
+        Ok(())
+    }
+
+    /// Steps the world until the arm is within tolerance of `q` or `timeout` simulated seconds pass.
+    fn settle_arm(&mut self, q: &[f32], timeout: f64) -> Result<()> {
+        let start = self.world.time;
+        loop {
+            let now = self.arm_q()?;
+            let err = now.iter().zip(q).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
+            if err < self.config.joint_tolerance {
+                return Ok(());
+            }
+            if self.world.time - start > timeout {
+                let worst = now.iter().zip(q).enumerate().max_by(|a, b| (a.1 .0 - a.1 .1).abs().total_cmp(&(b.1 .0 - b.1 .1).abs())).map(|(i, _)| i).unwrap_or(0);
+                return Err(Error::Timeout(format!(
+                    "arm did not reach its target within {timeout:.1} s (joint {} off by {:.3} rad; blocked by a contact?)",
+                    self.joint_name(worst),
+                    err
+                )));
+            }
+            self.world.step();
+        }
+    }
+
+    /// The camera pose the robot *reports*: FK of measured joints × hand-eye (with the configured
+    /// calibration error).
+    fn reported_camera_pose(&self, q: &[f32]) -> Result<Iso3> {
+        let e = &self.config.hand_eye_error;
+        let err = Iso3::new(Vec3::new(e[0], e[1], e[2]), Vec3::new(e[3], e[4], e[5]));
+        Ok(self.model.camera_pose(q)? * err)
+    }
+
+    /// The simulated (true) pose of the hand link, for judging and tests.
+    pub fn true_hand_pose(&self) -> Result<Iso3> {
+        let hand_index = self.model.links().iter().position(|l| l.name == crate::robot::HAND_LINK).unwrap_or(0);
+        Ok(self.world.link_pose(self.hand_body)? * self.build.link_bodies[hand_index].1)
+    }
+
+    /// The true camera pose in the simulation: the simulated hand link × hand-eye.
+    fn true_camera_pose(&self) -> Result<Iso3> {
+        Ok(self.true_hand_pose()? * self.model.t_hand_cam())
+    }
+
+    /// Robot links visible to the camera (the fingers, when configured).
+    fn visible_links(&self) -> Vec<usize> {
+        if self.config.fingers_in_view {
+            let n = self.world.arm.as_ref().map(|a| a.links.len()).unwrap_or(0);
+            vec![n - 2, n - 1]
+        } else {
+            vec![]
+        }
+    }
+}
+
+impl Robot for SimRobot {
+    fn joint_state(&mut self) -> Result<JointState> {
+        Ok(JointState { names: self.model.arm_joint_names(), positions: self.arm_q()?, timestamp: self.world.time })
+    }
+
+    fn move_joints(&mut self, target: &[f32], timeout: f64) -> Result<()> {
+        self.check_len(target)?;
+        for (j, &v) in self.model.arm_joints().zip(target) {
+            if v < j.limits.lower - 1e-4 || v > j.limits.upper + 1e-4 {
+                return Err(Error::Limit { joint: j.name.clone(), msg: format!("target {v:.4} rad outside [{:.4}, {:.4}]", j.limits.lower, j.limits.upper) });
+            }
+        }
+        let start_q = self.arm_q()?;
+        let span = start_q.iter().zip(target).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
+        let duration = (span / self.config.joint_speed.max(1e-3)) as f64;
+        let t0 = self.world.time;
+        let mut q = start_q.clone();
+        while self.world.time - t0 < duration {
+            let s = (((self.world.time - t0) / duration.max(1e-9)) as f32).clamp(0.0, 1.0);
+            // Smooth (cubic) time scaling keeps accelerations bounded.
+            let s = s * s * (3.0 - 2.0 * s);
+            for i in 0..q.len() {
+                q[i] = start_q[i] + (target[i] - start_q[i]) * s;
+            }
+            self.set_arm_targets(&q)?;
+            self.world.step();
+            if self.world.time - t0 > timeout {
+                return Err(Error::Timeout(format!("joint move needs {duration:.1} s, more than the {timeout:.1} s allowed")));
+            }
+        }
+        self.set_arm_targets(target)?;
+        let left = (timeout - (self.world.time - t0)).max(0.2);
+        self.settle_arm(target, left)
+    }
+
+    fn move_pose(&mut self, t_world_tcp: &Iso3, timeout: f64) -> Result<()> {
+        let seed = self.arm_q()?;
+        let q = self.model.ik(t_world_tcp, &seed, &self.ik)?;
+        self.move_joints(&q, timeout)
+    }
+
+    fn move_linear(&mut self, t_world_tcp: &Iso3, speed: f32, timeout: f64) -> Result<()> {
+        let mut q = self.arm_q()?;
+        let start = self.model.tcp_pose(&q)?;
+        let local = IkOptions { restarts: 0, ..self.ik.clone() };
+        let dist = (t_world_tcp.translation.vector - start.translation.vector).norm();
+        let ang = start.rotation.angle_to(&t_world_tcp.rotation);
+        let steps = ((dist / 0.005).max(ang / 0.05).ceil() as usize).max(1);
+        // Solve the whole path first, so an unreachable point refuses the move before it starts.
+        let mut path = Vec::with_capacity(steps);
+        for k in 1..=steps {
+            let s = k as f32 / steps as f32;
+            let p = start.translation.vector.lerp(&t_world_tcp.translation.vector, s);
+            let r = start.rotation.slerp(&t_world_tcp.rotation, s);
+            let pose = Iso3::from_parts(p.into(), r);
+            q = self.model.ik(&pose, &q, &local).map_err(|e| Error::Unreachable(format!("straight line blocked at {:.0} % of the way: {e}", s * 100.0)))?.to_vec();
+            path.push(q.clone());
+        }
+        let dt_per = (dist.max(ang * 0.1) / speed.max(1e-3)) as f64 / steps as f64;
+        let t0 = self.world.time;
+        for qk in &path {
+            self.set_arm_targets(qk)?;
+            let until = self.world.time + dt_per;
+            while self.world.time < until {
+                self.world.step();
+            }
+            if self.world.time - t0 > timeout {
+                return Err(Error::Timeout(format!("linear move did not finish within {timeout:.1} s")));
+            }
+        }
+        let last = path.last().cloned().unwrap_or(q);
+        let left = (timeout - (self.world.time - t0)).max(0.2);
+        self.settle_arm(&last, left)
+    }
+
+    fn open_gripper(&mut self, width: f32) -> Result<()> {
+        if !(0.0..=self.gripper.max_opening + 1e-6).contains(&width) {
+            return Err(Error::Limit { joint: "gripper".into(), msg: format!("opening {width:.4} m outside [0, {}]", self.gripper.max_opening) });
+        }
+        let [cl, cr] = self.model.finger_positions_for_width(width);
+        let n = self.arm_dofs;
+        self.world.set_joint_target(n, cl, Some(self.config.open_force))?;
+        self.world.set_joint_target(n + 1, cr, Some(self.config.open_force))?;
+        let t0 = self.world.time;
+        while self.world.time - t0 < 1.0 {
+            self.world.step();
+            if (self.gripper_width()? - width).abs() < 5e-4 {
+                break;
+            }
+        }
+        Ok(())
+    }
+
+    fn close_gripper(&mut self, force: f32) -> Result<f32> {
+        let effort = self.model.finger_joints()[0].limits.effort;
+        if !(force.is_finite() && force > 0.0 && force <= effort) {
+            return Err(Error::Limit { joint: "gripper".into(), msg: format!("grip force {force} N outside (0, {effort}] N") });
+        }
+        self.finger_force = force;
+        // Drive past closed (the joint limit stops it); the force cap makes the squeeze `force`.
+        let n = self.arm_dofs;
+        self.world.set_joint_target(n, -0.02, Some(force))?;
+        self.world.set_joint_target(n + 1, -0.02, Some(force))?;
+        let t0 = self.world.time;
+        let mut last = self.gripper_width()?;
+        let mut still = 0.0;
+        while self.world.time - t0 < 1.5 {
+            self.world.step();
+            let w = self.gripper_width()?;
+            still = if (w - last).abs() < 2e-6 { still + self.world.params.dt as f64 } else { 0.0 };
+            last = w;
+            if still > 0.05 {
+                break;
+            }
+        }
+        Ok(last)
+    }
+
+    fn gripper_width(&mut self) -> Result<f32> {
+        let q = self.world.joint_positions()?;
+        let [ol, or] = self.model.open_finger_positions();
+        Ok(self.model.max_opening() - (ol - q[self.arm_dofs]) - (or - q[self.arm_dofs + 1]))
+    }
+
+    fn wait(&mut self, seconds: f64) -> Result<()> {
+        let t0 = self.world.time;
+        while self.world.time - t0 < seconds {
+            self.world.step();
+        }
+        Ok(())
+    }
+
+    fn capture(&mut self) -> Result<DepthFrame> {
+        let q = self.arm_q()?;
+        let t_true = self.true_camera_pose()?;
+        let shapes = self.world.render_shapes(&self.visible_links());
+        let scene = RenderScene::from_shapes(shapes)?;
+        let intr = self.config.intrinsics;
+        let mut img = scene.render(&intr, &t_true, self.config.max_range)?;
+        self.config.noise.apply(&mut img, &mut self.rng);
+        let t_world_cam = self.reported_camera_pose(&q)?;
+        Ok(img.into_frame(t_world_cam, self.world.time, q))
+    }
+
+    fn intrinsics(&self) -> Intrinsics {
+        self.config.intrinsics
+    }
+
+    fn tcp_pose(&mut self) -> Result<Iso3> {
+        self.model.tcp_pose(&self.arm_q()?)
+    }
+}
+
+impl SimTruth for SimRobot {
+    fn object_poses(&self) -> Vec<(u32, Iso3)> {
+        self.world.objects.iter().filter_map(|o| self.world.object_pose(o.id).map(|p| (o.id, p))).collect()
+    }
+
+    fn objects_touching_robot(&self) -> Vec<u32> {
+        let cols: Vec<_> = self.world.arm.iter().flat_map(|a| a.link_colliders.iter().skip(1).flatten().copied()).collect();
+        self.world.objects_touching(&cols)
+    }
+
+    fn objects_touching_fingers(&self) -> Vec<u32> {
+        let cols: Vec<_> = self.world.arm.iter().flat_map(|a| a.link_colliders.iter().rev().take(2).flatten().copied()).collect();
+        self.world.objects_touching(&cols)
+    }
+
+    fn touches_table(&self, id: u32) -> bool {
+        self.world.objects_on_table().contains(&id)
+    }
+
+    fn remove_object(&mut self, id: u32) -> bool {
+        self.world.remove_object(id)
+    }
+}
