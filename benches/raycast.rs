@@ -5,7 +5,7 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion};
 use rapier3d::parry::shape::SharedShape;
-use ssgrasp::camera::{Intrinsics, RenderScene, NO_HIT};
+use ssgrasp::camera::{Intrinsics, NoiseModel, RenderScene, NO_HIT};
 use ssgrasp::math::{Iso3, Vec3};
 use ssgrasp::rng::Rng;
 use std::f32::consts::{FRAC_PI_2, PI};
@@ -14,17 +14,33 @@ use std::hint::black_box;
 /// The table and 10 primitives, drawn like scene.py's `object_meshes` (own seeded generator).
 fn peer_scene() -> RenderScene {
     let mut rng = Rng::new(7);
-    let mut shapes = vec![(Iso3::translation(0.0, 0.0, -0.02), SharedShape::cuboid(0.4, 0.4, 0.02), 0)];
+    let mut shapes = vec![(
+        Iso3::translation(0.0, 0.0, -0.02),
+        SharedShape::cuboid(0.4, 0.4, 0.02),
+        0,
+    )];
     let mut centres: Vec<(f32, f32)> = Vec::new();
     for i in 0..10 {
         let size = rng.range(0.02, 0.08);
         // (shape, rotation before the yaw, height of the centre above the table)
         let (shape, base, z) = match i % 4 {
             0 => {
-                let d = [rng.range(0.02, 0.08), rng.range(0.02, 0.08), rng.range(0.02, 0.08).min(size)];
-                (SharedShape::cuboid(d[0] / 2.0, d[1] / 2.0, d[2] / 2.0), UnitQuaternion::identity(), d[2] / 2.0)
+                let d = [
+                    rng.range(0.02, 0.08),
+                    rng.range(0.02, 0.08),
+                    rng.range(0.02, 0.08).min(size),
+                ];
+                (
+                    SharedShape::cuboid(d[0] / 2.0, d[1] / 2.0, d[2] / 2.0),
+                    UnitQuaternion::identity(),
+                    d[2] / 2.0,
+                )
             }
-            1 => (SharedShape::ball(size / 2.0), UnitQuaternion::identity(), size / 2.0),
+            1 => (
+                SharedShape::ball(size / 2.0),
+                UnitQuaternion::identity(),
+                size / 2.0,
+            ),
             2 => {
                 let r = rng.range(0.01, 0.03);
                 let upright = UnitQuaternion::from_axis_angle(&Vec3::x_axis(), FRAC_PI_2);
@@ -32,14 +48,21 @@ fn peer_scene() -> RenderScene {
             }
             _ => {
                 let r = rng.range(0.01, 0.03);
-                (SharedShape::cylinder(size / 2.0, r), UnitQuaternion::identity(), r)
+                (
+                    SharedShape::cylinder(size / 2.0, r),
+                    UnitQuaternion::identity(),
+                    r,
+                )
             }
         };
         let yaw = UnitQuaternion::from_axis_angle(&Vec3::z_axis(), rng.range(0.0, PI));
         let mut xy = (0.0, 0.0);
         for _ in 0..200 {
             xy = (rng.range(-0.12, 0.12), rng.range(-0.12, 0.12));
-            if centres.iter().all(|c| ((xy.0 - c.0).powi(2) + (xy.1 - c.1).powi(2)).sqrt() > 0.06) {
+            if centres
+                .iter()
+                .all(|c| ((xy.0 - c.0).powi(2) + (xy.1 - c.1).powi(2)).sqrt() > 0.06)
+            {
                 break;
             }
         }
@@ -74,7 +97,10 @@ fn bench(c: &mut Criterion) {
     let img = scene.render(&k, &views[0], 3.0).unwrap();
     let hits = img.id.iter().filter(|&&s| s != NO_HIT).count();
     let objects = img.id.iter().filter(|&&s| s != NO_HIT && s != 0).count();
-    eprintln!("view 0: {hits} of {} pixels hit, {objects} on objects", k.pixels());
+    eprintln!(
+        "view 0: {hits} of {} pixels hit, {objects} on objects",
+        k.pixels()
+    );
     let mut group = c.benchmark_group("raycast 640x480 peer scene");
     for threads in [1, 2] {
         let scene = peer_scene().with_threads(threads);
@@ -86,6 +112,15 @@ fn bench(c: &mut Criterion) {
             })
         });
     }
+    let noise = NoiseModel::d435();
+    let mut rng = Rng::new(1);
+    group.bench_function("D435 noise on a rendered frame", |b| {
+        b.iter_batched_ref(
+            || img.clone(),
+            |frame| noise.apply(frame, &mut rng),
+            criterion::BatchSize::LargeInput,
+        )
+    });
     group.finish();
 }
 

@@ -2,7 +2,7 @@
 //! world standing in for the robot cell.
 
 pub mod camera;
-// pub mod cli; (enabled once the sim robot lands)
+pub mod cli;
 pub mod error;
 pub mod grasp;
 pub mod hardware;

@@ -28,13 +28,19 @@ pub fn iso_from_rows(rows: &[[f32; 4]; 4]) -> Result<Iso3, String> {
         return Err("matrix has a NaN or infinite entry".into());
     }
     let bottom = rows[3];
-    if bottom[0].abs() > 1e-5 || bottom[1].abs() > 1e-5 || bottom[2].abs() > 1e-5 || (bottom[3] - 1.0).abs() > 1e-5 {
+    if bottom[0].abs() > 1e-5
+        || bottom[1].abs() > 1e-5
+        || bottom[2].abs() > 1e-5
+        || (bottom[3] - 1.0).abs() > 1e-5
+    {
         return Err(format!("bottom row is {bottom:?}, expected [0, 0, 0, 1]"));
     }
     let r = Matrix3::from_fn(|i, j| rows[i][j]);
     let err = (r.transpose() * r - Matrix3::identity()).abs().max();
     if err > 1e-3 {
-        return Err(format!("rotation part is not orthonormal (|RᵀR − I| = {err:.2e})"));
+        return Err(format!(
+            "rotation part is not orthonormal (|RᵀR − I| = {err:.2e})"
+        ));
     }
     let det = r.determinant();
     if det < 0.0 {
@@ -50,12 +56,18 @@ pub fn frame_from_xy(x: &Vec3, y: &Vec3) -> UnitQuaternion<f32> {
     let x = x.normalize();
     let y = (y - x * x.dot(y)).normalize();
     let z = x.cross(&y);
-    UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z])))
+    UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(Matrix3::from_columns(
+        &[x, y, z],
+    )))
 }
 
 /// A unit vector orthogonal to `v`.
 pub fn any_orthogonal(v: &Vec3) -> Vec3 {
-    let a = if v.x.abs() < 0.9 { Vec3::x() } else { Vec3::y() };
+    let a = if v.x.abs() < 0.9 {
+        Vec3::x()
+    } else {
+        Vec3::y()
+    };
     v.cross(&a).normalize()
 }
 

@@ -11,13 +11,24 @@ use ssgrasp::rng::Rng;
 fn render_save_load_deproject() {
     // Table top at z = 0, a 4 cm cube on it, camera 0.5 m above looking straight down.
     let scene = RenderScene::from_shapes([
-        (Iso3::translation(0.0, 0.0, -0.02), SharedShape::cuboid(0.4, 0.4, 0.02), 0),
-        (Iso3::translation(0.02, 0.0, 0.02), SharedShape::cuboid(0.02, 0.02, 0.02), 1),
+        (
+            Iso3::translation(0.0, 0.0, -0.02),
+            SharedShape::cuboid(0.4, 0.4, 0.02),
+            0,
+        ),
+        (
+            Iso3::translation(0.02, 0.0, 0.02),
+            SharedShape::cuboid(0.02, 0.02, 0.02),
+            1,
+        ),
     ])
     .unwrap()
     .with_threads(2);
     let k = Intrinsics::default();
-    let t_world_cam = Iso3::new(Vec3::new(0.0, 0.0, 0.5), Vec3::new(std::f32::consts::PI, 0.0, 0.0));
+    let t_world_cam = Iso3::new(
+        Vec3::new(0.0, 0.0, 0.5),
+        Vec3::new(std::f32::consts::PI, 0.0, 0.0),
+    );
     let mut img = scene.render(&k, &t_world_cam, 1.0).unwrap();
     NoiseModel::d435().apply(&mut img, &mut Rng::new(1));
     let ids = img.id.clone();
@@ -43,11 +54,17 @@ fn render_save_load_deproject() {
                 table += 1;
             }
             1 => {
-                assert!((p.z - 0.04).abs() < 0.006 && (p.x - 0.02).abs() < 0.021, "cube point {p:?}");
+                assert!(
+                    (p.z - 0.04).abs() < 0.006 && (p.x - 0.02).abs() < 0.021,
+                    "cube point {p:?}"
+                );
                 cube += 1;
             }
             _ => panic!("unexpected id {id}"),
         }
     }
-    assert!(table > 100_000 && cube > 1_000, "table {table}, cube {cube}");
+    assert!(
+        table > 100_000 && cube > 1_000,
+        "table {table}, cube {cube}"
+    );
 }

@@ -65,12 +65,28 @@ pub struct FrameRecord {
 impl CameraFile {
     /// An index with these intrinsics (depth_scale 1000) and frames.
     pub fn new(k: &Intrinsics, frames: Vec<FrameRecord>) -> Self {
-        CameraFile { width: k.width, height: k.height, fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy, depth_scale: DEPTH_SCALE, frames }
+        CameraFile {
+            width: k.width,
+            height: k.height,
+            fx: k.fx,
+            fy: k.fy,
+            cx: k.cx,
+            cy: k.cy,
+            depth_scale: DEPTH_SCALE,
+            frames,
+        }
     }
 
     /// The intrinsics part.
     pub fn intrinsics(&self) -> Intrinsics {
-        Intrinsics { width: self.width, height: self.height, fx: self.fx, fy: self.fy, cx: self.cx, cy: self.cy }
+        Intrinsics {
+            width: self.width,
+            height: self.height,
+            fx: self.fx,
+            fy: self.fy,
+            cx: self.cx,
+            cy: self.cy,
+        }
     }
 
     /// Writes the index as pretty JSON to `path`, atomically.
@@ -95,7 +111,10 @@ impl FrameRecord {
 /// Encodes depth in metres as a 16-bit grayscale PNG of millimetres (rounded to nearest).
 pub fn encode_depth_png(width: u32, height: u32, depth: &[f32]) -> Result<Vec<u8>> {
     if depth.len() != width as usize * height as usize {
-        return Err(Error::invalid("depth image", format!("{} values for {width}×{height} pixels", depth.len())));
+        return Err(Error::invalid(
+            "depth image",
+            format!("{} values for {width}×{height} pixels", depth.len()),
+        ));
     }
     let mut raw = Vec::with_capacity(depth.len() * 2);
     for (i, &z) in depth.iter().enumerate() {
@@ -104,7 +123,9 @@ pub fn encode_depth_png(width: u32, height: u32, depth: &[f32]) -> Result<Vec<u8
             let (u, v) = (i % width as usize, i / width as usize);
             return Err(Error::invalid(
                 "depth image",
-                format!("pixel ({u}, {v}) = {z} m does not fit a PNG16 of millimetres (0 to 65.535 m)"),
+                format!(
+                    "pixel ({u}, {v}) = {z} m does not fit a PNG16 of millimetres (0 to 65.535 m)"
+                ),
             ));
         }
         raw.extend_from_slice(&(mm as u16).to_be_bytes());
@@ -113,7 +134,8 @@ pub fn encode_depth_png(width: u32, height: u32, depth: &[f32]) -> Result<Vec<u8
     let mut enc = png::Encoder::new(&mut out, width, height);
     enc.set_color(png::ColorType::Grayscale);
     enc.set_depth(png::BitDepth::Sixteen);
-    let png_err = |e: png::EncodingError| Error::invalid("depth image", format!("PNG encoding failed: {e}"));
+    let png_err =
+        |e: png::EncodingError| Error::invalid("depth image", format!("PNG encoding failed: {e}"));
     let mut writer = enc.write_header().map_err(png_err)?;
     writer.write_image_data(&raw).map_err(png_err)?;
     writer.finish().map_err(png_err)?;
@@ -123,7 +145,8 @@ pub fn encode_depth_png(width: u32, height: u32, depth: &[f32]) -> Result<Vec<u8
 /// Writes the frame's depth to `path` as a PNG16 of millimetres, atomically.
 pub fn write_depth_png(path: &Path, frame: &DepthFrame) -> Result<()> {
     let k = &frame.intrinsics;
-    let bytes = encode_depth_png(k.width, k.height, &frame.depth).map_err(|e| Error::parse(path, e.to_string()))?;
+    let bytes = encode_depth_png(k.width, k.height, &frame.depth)
+        .map_err(|e| Error::parse(path, e.to_string()))?;
     write_atomic(path, &bytes)
 }
 
@@ -132,16 +155,27 @@ pub fn write_depth_png(path: &Path, frame: &DepthFrame) -> Result<()> {
 pub fn read_depth_png(path: &Path, depth_scale: f32) -> Result<(u32, u32, Vec<f32>)> {
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let bad = |msg: String| Error::parse(path, msg);
-    let mut reader = png::Decoder::new(std::io::BufReader::new(file)).read_info().map_err(|e| bad(format!("not a readable PNG: {e}")))?;
+    let mut reader = png::Decoder::new(std::io::BufReader::new(file))
+        .read_info()
+        .map_err(|e| bad(format!("not a readable PNG: {e}")))?;
     let (color, bits) = (reader.info().color_type, reader.info().bit_depth);
     if color != png::ColorType::Grayscale || bits != png::BitDepth::Sixteen {
-        return Err(bad(format!("depth PNG must be 16-bit grayscale, found {bits:?}-bit {color:?}")));
+        return Err(bad(format!(
+            "depth PNG must be 16-bit grayscale, found {bits:?}-bit {color:?}"
+        )));
     }
-    let size = reader.output_buffer_size().ok_or_else(|| bad("image too large".into()))?;
+    let size = reader
+        .output_buffer_size()
+        .ok_or_else(|| bad("image too large".into()))?;
     let mut buf = vec![0u8; size];
-    let info = reader.next_frame(&mut buf).map_err(|e| bad(format!("PNG data is corrupt: {e}")))?;
+    let info = reader
+        .next_frame(&mut buf)
+        .map_err(|e| bad(format!("PNG data is corrupt: {e}")))?;
     let (w, h) = (info.width, info.height);
-    let depth = buf[..w as usize * h as usize * 2].chunks_exact(2).map(|b| u16::from_be_bytes([b[0], b[1]]) as f32 / depth_scale).collect();
+    let depth = buf[..w as usize * h as usize * 2]
+        .chunks_exact(2)
+        .map(|b| u16::from_be_bytes([b[0], b[1]]) as f32 / depth_scale)
+        .collect();
     Ok((w, h, depth))
 }
 
@@ -156,8 +190,13 @@ pub struct CaptureWriter {
 impl CaptureWriter {
     /// Starts a capture in `dir` (created if needed) with these intrinsics.
     pub fn new(dir: impl Into<PathBuf>, intrinsics: &Intrinsics) -> Result<Self> {
-        intrinsics.validate().map_err(|m| Error::invalid("intrinsics", m))?;
-        Ok(CaptureWriter { dir: dir.into(), index: CameraFile::new(intrinsics, vec![]) })
+        intrinsics
+            .validate()
+            .map_err(|m| Error::invalid("intrinsics", m))?;
+        Ok(CaptureWriter {
+            dir: dir.into(),
+            index: CameraFile::new(intrinsics, vec![]),
+        })
     }
 
     /// Number of frames written.
@@ -175,7 +214,13 @@ impl CaptureWriter {
     pub fn push(&mut self, frame: &DepthFrame) -> Result<PathBuf> {
         let k = self.index.intrinsics();
         if frame.intrinsics != k {
-            return Err(Error::invalid("capture frame", format!("intrinsics {:?} differ from the capture's {k:?}", frame.intrinsics)));
+            return Err(Error::invalid(
+                "capture frame",
+                format!(
+                    "intrinsics {:?} differ from the capture's {k:?}",
+                    frame.intrinsics
+                ),
+            ));
         }
         let name = format!("depth_{:06}.png", self.index.frames.len());
         let path = self.dir.join(&name);
@@ -223,33 +268,66 @@ impl Captures {
         let k = index.intrinsics();
         let mut frames = Vec::with_capacity(index.frames.len());
         for (i, rec) in index.frames.iter().enumerate() {
-            let field = |name: &str, msg: String| Error::parse(&json_path, format!("frames[{i}].{name}: {msg}"));
-            let t_world_cam = iso_from_rows(&rec.t_world_cam).map_err(|m| field("T_world_cam", m))?;
+            let field = |name: &str, msg: String| {
+                Error::parse(&json_path, format!("frames[{i}].{name}: {msg}"))
+            };
+            let t_world_cam =
+                iso_from_rows(&rec.t_world_cam).map_err(|m| field("T_world_cam", m))?;
             let t = t_world_cam.translation.vector;
             if t.norm() > 100.0 {
-                return Err(field("T_world_cam", format!("translation {:?} is {:.0} m from the origin; is it in millimetres?", t.as_slice(), t.norm())));
+                return Err(field(
+                    "T_world_cam",
+                    format!(
+                        "translation {:?} is {:.0} m from the origin; is it in millimetres?",
+                        t.as_slice(),
+                        t.norm()
+                    ),
+                ));
             }
             if !rec.timestamp.is_finite() {
-                return Err(field("timestamp", format!("{} is not finite", rec.timestamp)));
+                return Err(field(
+                    "timestamp",
+                    format!("{} is not finite", rec.timestamp),
+                ));
             }
             if let Some(j) = rec.joints.iter().position(|q| !q.is_finite()) {
-                return Err(field(&format!("joints[{j}]"), format!("{} is not finite", rec.joints[j])));
+                return Err(field(
+                    &format!("joints[{j}]"),
+                    format!("{} is not finite", rec.joints[j]),
+                ));
             }
             let png_path = dir.join(&rec.file);
-            let (w, h, depth) = read_depth_png(&png_path, index.depth_scale).map_err(|e| match e {
-                Error::Io { path, source } => field("file", format!("{}: {source}", path.display())),
-                other => other,
-            })?;
+            let (w, h, depth) =
+                read_depth_png(&png_path, index.depth_scale).map_err(|e| match e {
+                    Error::Io { path, source } => {
+                        field("file", format!("{}: {source}", path.display()))
+                    }
+                    other => other,
+                })?;
             if (w, h) != (k.width, k.height) {
                 return Err(Error::parse(
                     &png_path,
-                    format!("image is {w}×{h} but {CAMERA_JSON} (frames[{i}]) says {}×{}", k.width, k.height),
+                    format!(
+                        "image is {w}×{h} but {CAMERA_JSON} (frames[{i}]) says {}×{}",
+                        k.width, k.height
+                    ),
                 ));
             }
             check_depth_unit(&png_path, &depth, index.depth_scale)?;
-            frames.push(DepthFrame { intrinsics: k, depth, t_world_cam, timestamp: rec.timestamp, joints: rec.joints.clone() });
+            frames.push(DepthFrame {
+                intrinsics: k,
+                depth,
+                t_world_cam,
+                timestamp: rec.timestamp,
+                joints: rec.joints.clone(),
+            });
         }
-        Ok(Captures { dir: dir.to_path_buf(), intrinsics: k, depth_scale: index.depth_scale, frames })
+        Ok(Captures {
+            dir: dir.to_path_buf(),
+            intrinsics: k,
+            depth_scale: index.depth_scale,
+            frames,
+        })
     }
 }
 
@@ -264,14 +342,24 @@ fn parse_camera_json(path: &Path, text: &str) -> Result<CameraFile> {
         Error::parse(path, format!("{e}{hint}"))
     })?;
     let k = index.intrinsics();
-    k.validate().map_err(|m| Error::parse(path, format!("intrinsics: {m}")))?;
+    k.validate()
+        .map_err(|m| Error::parse(path, format!("intrinsics: {m}")))?;
     for (name, c, n) in [("cx", k.cx, k.width), ("cy", k.cy, k.height)] {
         if !(-0.5..=n as f32 - 0.5).contains(&c) {
-            return Err(Error::parse(path, format!("{name} = {c} lies outside the image (0 to {n} pixels)")));
+            return Err(Error::parse(
+                path,
+                format!("{name} = {c} lies outside the image (0 to {n} pixels)"),
+            ));
         }
     }
     if !(index.depth_scale.is_finite() && index.depth_scale > 0.0) {
-        return Err(Error::parse(path, format!("depth_scale = {} must be a positive number (1000 = millimetres)", index.depth_scale)));
+        return Err(Error::parse(
+            path,
+            format!(
+                "depth_scale = {} must be a positive number (1000 = millimetres)",
+                index.depth_scale
+            ),
+        ));
     }
     Ok(index)
 }
@@ -311,12 +399,30 @@ mod tests {
     }
 
     fn frames() -> Vec<DepthFrame> {
-        let k = Intrinsics { width: 64, height: 48, fx: 54.0, fy: 54.0, cx: 31.5, cy: 23.5 };
+        let k = Intrinsics {
+            width: 64,
+            height: 48,
+            fx: 54.0,
+            fy: 54.0,
+            cx: 31.5,
+            cy: 23.5,
+        };
         (0..3)
             .map(|f| DepthFrame {
                 intrinsics: k,
-                depth: (0..k.pixels()).map(|i| if i % 5 == 0 { 0.0 } else { 0.3 + 0.0001 * (i + 37 * f) as f32 }).collect(),
-                t_world_cam: Iso3::new(Vec3::new(0.1 * f as f32, 0.2, 0.5), Vec3::new(2.9, 0.1, f as f32 * 0.3)),
+                depth: (0..k.pixels())
+                    .map(|i| {
+                        if i % 5 == 0 {
+                            0.0
+                        } else {
+                            0.3 + 0.0001 * (i + 37 * f) as f32
+                        }
+                    })
+                    .collect(),
+                t_world_cam: Iso3::new(
+                    Vec3::new(0.1 * f as f32, 0.2, 0.5),
+                    Vec3::new(2.9, 0.1, f as f32 * 0.3),
+                ),
                 timestamp: f as f64 * 0.25,
                 joints: vec![0.1, -0.5, f as f32],
             })
@@ -328,8 +434,21 @@ mod tests {
         let d = tmp("png");
         let depth = vec![0.0, 0.0004, 0.0006, 0.5, 1.23449, 65.535];
         let p = d.join("x.png");
-        let k = Intrinsics { width: 3, height: 2, fx: 3.0, fy: 3.0, cx: 1.0, cy: 0.5 };
-        let frame = |depth: Vec<f32>| DepthFrame { intrinsics: k, depth, t_world_cam: Iso3::identity(), timestamp: 0.0, joints: vec![] };
+        let k = Intrinsics {
+            width: 3,
+            height: 2,
+            fx: 3.0,
+            fy: 3.0,
+            cx: 1.0,
+            cy: 0.5,
+        };
+        let frame = |depth: Vec<f32>| DepthFrame {
+            intrinsics: k,
+            depth,
+            t_world_cam: Iso3::identity(),
+            timestamp: 0.0,
+            joints: vec![],
+        };
         write_depth_png(&p, &frame(depth.clone())).unwrap();
         let (w, h, back) = read_depth_png(&p, 1000.0).unwrap();
         assert_eq!((w, h), (3, 2));
@@ -338,7 +457,9 @@ mod tests {
         for (a, b) in depth.iter().zip(&back) {
             assert!((a - b).abs() <= 0.0005 + 1e-6, "{a} vs {b}");
         }
-        let err = write_depth_png(&p, &frame(vec![0.0, 0.0, 0.0, 0.0, 0.0, 65.6])).unwrap_err().to_string();
+        let err = write_depth_png(&p, &frame(vec![0.0, 0.0, 0.0, 0.0, 0.0, 65.6]))
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("65.535") && err.contains("(2, 1)"), "{err}");
         assert!(encode_depth_png(3, 2, &[f32::NAN; 6]).is_err());
         assert!(encode_depth_png(3, 2, &[-1.0; 6]).is_err());
@@ -357,10 +478,20 @@ mod tests {
         for (a, b) in fs.iter().zip(&c.frames) {
             assert_eq!(a.timestamp, b.timestamp);
             assert_eq!(a.joints, b.joints);
-            assert!((a.t_world_cam.translation.vector - b.t_world_cam.translation.vector).norm() < 1e-6);
+            assert!(
+                (a.t_world_cam.translation.vector - b.t_world_cam.translation.vector).norm() < 1e-6
+            );
             assert!(a.t_world_cam.rotation.angle_to(&b.t_world_cam.rotation) < 1e-5);
-            assert!(a.depth.iter().zip(&b.depth).all(|(x, y)| (x - y).abs() <= 0.0005 + 1e-6));
-            assert!(a.depth.iter().zip(&b.depth).all(|(x, y)| (*x == 0.0) == (*y == 0.0)));
+            assert!(a
+                .depth
+                .iter()
+                .zip(&b.depth)
+                .all(|(x, y)| (x - y).abs() <= 0.0005 + 1e-6));
+            assert!(a
+                .depth
+                .iter()
+                .zip(&b.depth)
+                .all(|(x, y)| (*x == 0.0) == (*y == 0.0)));
         }
         std::fs::remove_dir_all(&d).unwrap();
     }
@@ -370,7 +501,8 @@ mod tests {
         let d = tmp(name);
         write_captures(&d, &frames()).unwrap();
         let jp = d.join(CAMERA_JSON);
-        let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&jp).unwrap()).unwrap();
+        let mut v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&jp).unwrap()).unwrap();
         edit(&d, &mut v);
         std::fs::write(&jp, serde_json::to_string(&v).unwrap()).unwrap();
         let err = Captures::load(&d).unwrap_err().to_string();
@@ -380,14 +512,31 @@ mod tests {
 
     #[test]
     fn bad_inputs_name_file_and_field() {
-        let e = spoiled("missing", |d, _| std::fs::remove_file(d.join("depth_000001.png")).unwrap());
-        assert!(e.contains("camera.json") && e.contains("frames[1].file") && e.contains("depth_000001.png"), "{e}");
+        let e = spoiled("missing", |d, _| {
+            std::fs::remove_file(d.join("depth_000001.png")).unwrap()
+        });
+        assert!(
+            e.contains("camera.json")
+                && e.contains("frames[1].file")
+                && e.contains("depth_000001.png"),
+            "{e}"
+        );
 
-        let e = spoiled("pose", |_, v| v["frames"][2]["T_world_cam"][0][0] = 2.0.into());
-        assert!(e.contains("frames[2].T_world_cam") && e.contains("orthonormal"), "{e}");
+        let e = spoiled("pose", |_, v| {
+            v["frames"][2]["T_world_cam"][0][0] = 2.0.into()
+        });
+        assert!(
+            e.contains("frames[2].T_world_cam") && e.contains("orthonormal"),
+            "{e}"
+        );
 
-        let e = spoiled("mm", |_, v| v["frames"][0]["T_world_cam"][2][3] = 500.0.into());
-        assert!(e.contains("frames[0].T_world_cam") && e.contains("millimetres"), "{e}");
+        let e = spoiled("mm", |_, v| {
+            v["frames"][0]["T_world_cam"][2][3] = 500.0.into()
+        });
+        assert!(
+            e.contains("frames[0].T_world_cam") && e.contains("millimetres"),
+            "{e}"
+        );
 
         let e = spoiled("fx", |_, v| v["fx"] = 0.0.into());
         assert!(e.contains("camera.json") && e.contains("fx"), "{e}");
@@ -399,19 +548,30 @@ mod tests {
         assert!(e.contains("depth_scale"), "{e}");
 
         let e = spoiled("unit", |_, v| v["depth_scale"] = 1.0.into());
-        assert!(e.contains("depth_000000.png") && e.contains("depth_scale 1000 would give"), "{e}");
+        assert!(
+            e.contains("depth_000000.png") && e.contains("depth_scale 1000 would give"),
+            "{e}"
+        );
 
         let e = spoiled("size", |_, v| {
             v["width"] = 32.into();
             v["cx"] = 15.5.into();
         });
-        assert!(e.contains("depth_000000.png") && e.contains("64×48") && e.contains("32×48"), "{e}");
+        assert!(
+            e.contains("depth_000000.png") && e.contains("64×48") && e.contains("32×48"),
+            "{e}"
+        );
 
-        let e = spoiled("unknown", |_, v| v["distortion"] = serde_json::json!([0.1, 0.0]));
+        let e = spoiled("unknown", |_, v| {
+            v["distortion"] = serde_json::json!([0.1, 0.0])
+        });
         assert!(e.contains("camera.json") && e.contains("distortion"), "{e}");
 
         let e = spoiled("missing_field", |_, v| {
-            v["frames"][0].as_object_mut().unwrap().remove("T_world_cam");
+            v["frames"][0]
+                .as_object_mut()
+                .unwrap()
+                .remove("T_world_cam");
         });
         assert!(e.contains("T_world_cam"), "{e}");
 
@@ -425,7 +585,10 @@ mod tests {
             w.finish().unwrap();
             std::fs::write(d.join("depth_000002.png"), out).unwrap();
         });
-        assert!(e.contains("depth_000002.png") && e.contains("16-bit"), "{e}");
+        assert!(
+            e.contains("depth_000002.png") && e.contains("16-bit"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -433,10 +596,15 @@ mod tests {
         let d = tmp("nan");
         write_captures(&d, &frames()).unwrap();
         let jp = d.join(CAMERA_JSON);
-        let text = std::fs::read_to_string(&jp).unwrap().replacen("0.25", "NaN", 1);
+        let text = std::fs::read_to_string(&jp)
+            .unwrap()
+            .replacen("0.25", "NaN", 1);
         std::fs::write(&jp, text).unwrap();
         let e = Captures::load(&d).unwrap_err().to_string();
-        assert!(e.contains("camera.json") && e.contains("NaN") && e.contains("line"), "{e}");
+        assert!(
+            e.contains("camera.json") && e.contains("NaN") && e.contains("line"),
+            "{e}"
+        );
         std::fs::remove_dir_all(&d).unwrap();
     }
 }

@@ -20,7 +20,8 @@ impl Pixel {
     /// The nearest integer pixel if it lies inside the image.
     pub fn nearest(&self, k: &Intrinsics) -> Option<(u32, u32)> {
         let (u, v) = (self.u.round(), self.v.round());
-        (u >= 0.0 && v >= 0.0 && u < k.width as f32 && v < k.height as f32).then_some((u as u32, v as u32))
+        (u >= 0.0 && v >= 0.0 && u < k.width as f32 && v < k.height as f32)
+            .then_some((u as u32, v as u32))
     }
 }
 
@@ -31,7 +32,11 @@ pub fn pixel_to_camera(k: &Intrinsics, u: f32, v: f32, z: f32) -> Pt3 {
 
 /// Projects a camera-frame point; `None` when it is not in front of the camera.
 pub fn camera_to_pixel(k: &Intrinsics, p: &Pt3) -> Option<Pixel> {
-    (p.z > 0.0).then(|| Pixel { u: k.fx * p.x / p.z + k.cx, v: k.fy * p.y / p.z + k.cy, z: p.z })
+    (p.z > 0.0).then(|| Pixel {
+        u: k.fx * p.x / p.z + k.cx,
+        v: k.fy * p.y / p.z + k.cy,
+        z: p.z,
+    })
 }
 
 /// Projects a world point into a camera at `t_world_cam`.
@@ -68,7 +73,11 @@ impl OrganizedCloud {
 
     /// The same cloud with every point mapped by `t` (e.g. `T_world_cam`).
     pub fn transformed(&self, t: &Iso3) -> OrganizedCloud {
-        OrganizedCloud { width: self.width, height: self.height, points: self.points.iter().map(|p| p.map(|p| t * p)).collect() }
+        OrganizedCloud {
+            width: self.width,
+            height: self.height,
+            points: self.points.iter().map(|p| p.map(|p| t * p)).collect(),
+        }
     }
 }
 
@@ -80,9 +89,16 @@ pub fn deproject(frame: &DepthFrame) -> OrganizedCloud {
         .depth
         .iter()
         .enumerate()
-        .map(|(i, &z)| (z > 0.0 && z.is_finite()).then(|| pixel_to_camera(k, (i % w) as f32, (i / w) as f32, z)))
+        .map(|(i, &z)| {
+            (z > 0.0 && z.is_finite())
+                .then(|| pixel_to_camera(k, (i % w) as f32, (i / w) as f32, z))
+        })
         .collect();
-    OrganizedCloud { width: k.width, height: k.height, points }
+    OrganizedCloud {
+        width: k.width,
+        height: k.height,
+        points,
+    }
 }
 
 /// The frame's organised cloud in the world frame (eq. 2, then `T_world_cam`).
@@ -104,9 +120,17 @@ mod tests {
     fn frame() -> DepthFrame {
         let k = Intrinsics::default();
         let mut rng = Rng::new(4);
-        let depth = (0..k.pixels()).map(|i| if i % 7 == 0 { 0.0 } else { rng.range(0.2, 1.5) }).collect();
+        let depth = (0..k.pixels())
+            .map(|i| if i % 7 == 0 { 0.0 } else { rng.range(0.2, 1.5) })
+            .collect();
         let t_world_cam = Iso3::new(Vec3::new(0.3, -0.1, 0.6), Vec3::new(2.5, 0.2, -0.4));
-        DepthFrame { intrinsics: k, depth, t_world_cam, timestamp: 0.0, joints: vec![] }
+        DepthFrame {
+            intrinsics: k,
+            depth,
+            t_world_cam,
+            timestamp: 0.0,
+            joints: vec![],
+        }
     }
 
     #[test]
@@ -120,7 +144,10 @@ mod tests {
                 let Some(p) = cloud.get(u, v) else { continue };
                 let px = world_to_pixel(&k, &f.t_world_cam, &p).unwrap();
                 assert_eq!(px.nearest(&k), Some((u, v)));
-                assert!((px.u - u as f32).abs() < 1e-2 && (px.v - v as f32).abs() < 1e-2, "{px:?} vs {u},{v}");
+                assert!(
+                    (px.u - u as f32).abs() < 1e-2 && (px.v - v as f32).abs() < 1e-2,
+                    "{px:?} vs {u},{v}"
+                );
                 let z = f.depth[(v * k.width + u) as usize];
                 assert!((px.z - z).abs() < 1e-4);
                 let back = f.t_world_cam * pixel_to_camera(&k, px.u, px.v, px.z);
@@ -135,7 +162,12 @@ mod tests {
         let t = Iso3::new(Vec3::new(0.1, 0.2, 0.5), Vec3::new(3.0, 0.0, 0.3));
         let mut rng = Rng::new(8);
         for _ in 0..1000 {
-            let pc = pixel_to_camera(&k, rng.range(0.0, 640.0), rng.range(0.0, 480.0), rng.range(0.1, 2.0));
+            let pc = pixel_to_camera(
+                &k,
+                rng.range(0.0, 640.0),
+                rng.range(0.0, 480.0),
+                rng.range(0.1, 2.0),
+            );
             let pw = t * pc;
             let px = world_to_pixel(&k, &t, &pw).unwrap();
             let back = t * pixel_to_camera(&k, px.u, px.v, px.z);

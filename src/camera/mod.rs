@@ -34,7 +34,14 @@ pub struct Intrinsics {
 impl Default for Intrinsics {
     /// A D435-like 640×480 depth stream (fx = fy = 540, as the peers' benchmark scene).
     fn default() -> Self {
-        Intrinsics { width: 640, height: 480, fx: 540.0, fy: 540.0, cx: 319.5, cy: 239.5 }
+        Intrinsics {
+            width: 640,
+            height: 480,
+            fx: 540.0,
+            fy: 540.0,
+            cx: 319.5,
+            cy: 239.5,
+        }
     }
 }
 
@@ -47,7 +54,10 @@ impl Intrinsics {
     /// Checks the values are usable (positive size and focal lengths, finite centre).
     pub fn validate(&self) -> Result<(), String> {
         if self.width == 0 || self.height == 0 {
-            return Err(format!("image size {}×{} is empty", self.width, self.height));
+            return Err(format!(
+                "image size {}×{} is empty",
+                self.width, self.height
+            ));
         }
         for (name, v) in [("fx", self.fx), ("fy", self.fy)] {
             if !(v.is_finite() && v > 0.0) {

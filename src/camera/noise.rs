@@ -44,7 +44,10 @@ impl Default for NoiseModel {
 impl NoiseModel {
     /// The D435-like settings, switched on.
     pub fn d435() -> Self {
-        NoiseModel { enabled: true, ..Self::default() }
+        NoiseModel {
+            enabled: true,
+            ..Self::default()
+        }
     }
 
     /// Axial standard deviation at depth `z`, metres.
@@ -54,12 +57,19 @@ impl NoiseModel {
 
     /// Checks the values are usable.
     pub fn validate(&self) -> Result<(), String> {
-        for (name, v) in [("sigma_a", self.sigma_a), ("sigma_b", self.sigma_b), ("edge_jump", self.edge_jump)] {
+        for (name, v) in [
+            ("sigma_a", self.sigma_a),
+            ("sigma_b", self.sigma_b),
+            ("edge_jump", self.edge_jump),
+        ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("{name} = {v} must be a non-negative number"));
             }
         }
-        for (name, v) in [("grazing_cos_min", self.grazing_cos_min), ("dropout_prob", self.dropout_prob)] {
+        for (name, v) in [
+            ("grazing_cos_min", self.grazing_cos_min),
+            ("dropout_prob", self.dropout_prob),
+        ] {
             if !(0.0..=1.0).contains(&v) {
                 return Err(format!("{name} = {v} must be in [0, 1]"));
             }
@@ -73,7 +83,10 @@ impl NoiseModel {
         if !self.enabled {
             return;
         }
-        let (w, h) = (img.intrinsics.width as usize, img.intrinsics.height as usize);
+        let (w, h) = (
+            img.intrinsics.width as usize,
+            img.intrinsics.height as usize,
+        );
         let clean = &img.depth;
         let mut drop = vec![false; clean.len()];
         if self.grazing_cos_min > 0.0 {
@@ -84,6 +97,7 @@ impl NoiseModel {
         if self.edge_jump > 0.0 {
             mark_edges(clean, w, h, self.edge_jump, &mut drop);
         }
+        let mut normals = Normals { rng, spare: None };
         let mut out = Vec::with_capacity(clean.len());
         for (&z, &dropped) in clean.iter().zip(&drop) {
             if z <= 0.0 {
@@ -91,19 +105,50 @@ impl NoiseModel {
                 continue;
             }
             // Always draw, so one pixel's fate does not shift the others' noise.
-            let n = rng.normal();
-            let coin = if self.dropout_prob > 0.0 { rng.f32() } else { 1.0 };
+            let n = normals.next();
+            let rng = &mut *normals.rng;
+            let coin = if self.dropout_prob > 0.0 {
+                rng.f32()
+            } else {
+                1.0
+            };
             if dropped || coin < self.dropout_prob {
                 out.push(0.0);
                 continue;
             }
             let mut zn = z + self.sigma(z) * n;
             if self.quantize_mm {
-                zn = (zn * 1000.0).round() / 1000.0;
+                // zn + 0.5 mm truncated: rounding without a libm call on baseline x86-64.
+                zn = ((zn * 1000.0 + 0.5).max(0.0) as u32) as f32 / 1000.0;
             }
             out.push(if zn > 0.0 { zn } else { 0.0 });
         }
         img.depth = out;
+    }
+}
+
+/// Standard normal samples by Marsaglia's polar method in f32, both outputs of each pair
+/// used (no trigonometry; tails reach about 5.5 σ, which a depth noise model does not miss).
+struct Normals<'r> {
+    rng: &'r mut Rng,
+    spare: Option<f32>,
+}
+
+impl Normals<'_> {
+    fn next(&mut self) -> f32 {
+        if let Some(z) = self.spare.take() {
+            return z;
+        }
+        loop {
+            let x = 2.0 * self.rng.f32() - 1.0;
+            let y = 2.0 * self.rng.f32() - 1.0;
+            let s = x * x + y * y;
+            if s > 0.0 && s < 1.0 {
+                let f = (-2.0 * s.ln() / s).sqrt();
+                self.spare = Some(y * f);
+                return x * f;
+            }
+        }
     }
 }
 
@@ -138,12 +183,24 @@ mod tests {
     use rapier3d::parry::shape::SharedShape;
 
     fn small() -> Intrinsics {
-        Intrinsics { width: 160, height: 120, fx: 135.0, fy: 135.0, cx: 79.5, cy: 59.5 }
+        Intrinsics {
+            width: 160,
+            height: 120,
+            fx: 135.0,
+            fy: 135.0,
+            cx: 79.5,
+            cy: 59.5,
+        }
     }
 
     /// A wall at z = 0.5 in front of the camera (at the world origin, looking along +z).
     fn wall_image() -> DepthImage {
-        let scene = RenderScene::from_shapes([(Iso3::translation(0.0, 0.0, 0.6), SharedShape::cuboid(2.0, 2.0, 0.1), 1)]).unwrap();
+        let scene = RenderScene::from_shapes([(
+            Iso3::translation(0.0, 0.0, 0.6),
+            SharedShape::cuboid(2.0, 2.0, 0.1),
+            1,
+        )])
+        .unwrap();
         scene.render(&small(), &Iso3::identity(), 3.0).unwrap()
     }
 
@@ -158,10 +215,18 @@ mod tests {
     #[test]
     fn axial_sigma_matches() {
         let clean = wall_image();
-        let cfg = NoiseModel { quantize_mm: false, ..NoiseModel::d435() };
+        let cfg = NoiseModel {
+            quantize_mm: false,
+            ..NoiseModel::d435()
+        };
         let mut img = clean.clone();
         cfg.apply(&mut img, &mut Rng::new(5));
-        let diffs: Vec<f64> = img.depth.iter().zip(&clean.depth).map(|(a, b)| (*a - *b) as f64).collect();
+        let diffs: Vec<f64> = img
+            .depth
+            .iter()
+            .zip(&clean.depth)
+            .map(|(a, b)| (*a - *b) as f64)
+            .collect();
         assert!(img.depth.iter().all(|&z| z > 0.0));
         let n = diffs.len() as f64;
         let mean = diffs.iter().sum::<f64>() / n;
@@ -180,18 +245,38 @@ mod tests {
         cfg.apply(&mut a, &mut Rng::new(9));
         cfg.apply(&mut b, &mut Rng::new(9));
         assert_eq!(a.depth, b.depth);
-        assert!(a.depth.iter().all(|z| ((z * 1000.0) - (z * 1000.0).round()).abs() < 1e-3));
+        assert!(a
+            .depth
+            .iter()
+            .all(|z| ((z * 1000.0) - (z * 1000.0).round()).abs() < 1e-3));
     }
 
     #[test]
     fn grazing_and_edge_dropouts() {
         // A backdrop wall, a block in front of it (depth edges) and a plate seen edge-on (grazing).
-        let wall = (Iso3::translation(0.0, 0.0, 1.0), SharedShape::cuboid(2.0, 2.0, 0.01), 1);
-        let block = (Iso3::translation(0.1, 0.0, 0.5), SharedShape::cuboid(0.05, 0.05, 0.05), 2);
-        let plate = (Iso3::new(Vec3::new(-0.3, 0.0, 0.8), Vec3::new(0.0, 1.15, 0.0)), SharedShape::cuboid(0.2, 0.2, 0.002), 3);
+        let wall = (
+            Iso3::translation(0.0, 0.0, 1.0),
+            SharedShape::cuboid(2.0, 2.0, 0.01),
+            1,
+        );
+        let block = (
+            Iso3::translation(0.1, 0.0, 0.5),
+            SharedShape::cuboid(0.05, 0.05, 0.05),
+            2,
+        );
+        let plate = (
+            Iso3::new(Vec3::new(-0.3, 0.0, 0.8), Vec3::new(0.0, 1.15, 0.0)),
+            SharedShape::cuboid(0.2, 0.2, 0.002),
+            3,
+        );
         let scene = RenderScene::from_shapes([wall, block, plate]).unwrap();
         let clean = scene.render(&small(), &Iso3::identity(), 5.0).unwrap();
-        let cfg = NoiseModel { sigma_a: 0.0, sigma_b: 0.0, quantize_mm: false, ..NoiseModel::d435() };
+        let cfg = NoiseModel {
+            sigma_a: 0.0,
+            sigma_b: 0.0,
+            quantize_mm: false,
+            ..NoiseModel::d435()
+        };
         let mut img = clean.clone();
         cfg.apply(&mut img, &mut Rng::new(2));
         let (mut grazing, mut edges) = (0, 0);
@@ -216,7 +301,10 @@ mod tests {
             for j in [i + 1, i + w] {
                 let pair = [clean.id[i], clean.id[j]];
                 if pair.contains(&1) && pair.contains(&2) {
-                    assert!(img.depth[i] == 0.0 && img.depth[j] == 0.0, "edge pixels {i}, {j} kept");
+                    assert!(
+                        img.depth[i] == 0.0 && img.depth[j] == 0.0,
+                        "edge pixels {i}, {j} kept"
+                    );
                     silhouette += 1;
                 }
             }
@@ -227,9 +315,18 @@ mod tests {
     #[test]
     fn toml_config() {
         let cfg: NoiseModel = toml::from_str("enabled = true\nsigma_b = 0.004").unwrap();
-        assert!(cfg.enabled && cfg.sigma_b == 0.004 && cfg.sigma_a == NoiseModel::default().sigma_a);
-        let err = toml::from_str::<NoiseModel>("sigma_c = 1.0").unwrap_err().to_string();
+        assert!(
+            cfg.enabled && cfg.sigma_b == 0.004 && cfg.sigma_a == NoiseModel::default().sigma_a
+        );
+        let err = toml::from_str::<NoiseModel>("sigma_c = 1.0")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("sigma_c"), "{err}");
-        assert!(NoiseModel { dropout_prob: 2.0, ..Default::default() }.validate().is_err());
+        assert!(NoiseModel {
+            dropout_prob: 2.0,
+            ..Default::default()
+        }
+        .validate()
+        .is_err());
     }
 }

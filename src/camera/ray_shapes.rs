@@ -21,8 +21,13 @@ pub(crate) struct Hit {
 /// How one shape is intersected.
 #[derive(Clone, Copy)]
 pub(crate) enum Kernel<'a> {
-    /// Axis-aligned box centred at the origin with these half extents.
-    Cuboid { half: Vec3 },
+    /// Axis-aligned box centred at the origin with these half extents; `faces[..n]` are the
+    /// faces turned towards the ray origin as (axis, plane coordinate).
+    Cuboid {
+        half: Vec3,
+        faces: [(usize, f32); 3],
+        n: usize,
+    },
     /// Ball centred at the origin, radius squared.
     Ball { r2: f32, r: f32 },
     /// Cylinder along the local y axis.
@@ -36,9 +41,26 @@ impl<'a> Kernel<'a> {
     pub fn for_shape(shape: &'a dyn Shape, origin: &Vec3, fast: bool) -> Kernel<'a> {
         let kernel = match shape.as_typed_shape() {
             _ if !fast => return Kernel::Generic(shape),
-            TypedShape::Cuboid(c) => Kernel::Cuboid { half: Vec3::new(c.half_extents.x, c.half_extents.y, c.half_extents.z) },
-            TypedShape::Ball(b) => Kernel::Ball { r2: b.radius * b.radius, r: b.radius },
-            TypedShape::Cylinder(c) => Kernel::Cylinder { half_height: c.half_height, r: c.radius },
+            TypedShape::Cuboid(c) => {
+                let half = Vec3::new(c.half_extents.x, c.half_extents.y, c.half_extents.z);
+                let mut faces = [(0, 0.0); 3];
+                let mut n = 0;
+                for i in 0..3 {
+                    if origin[i].abs() > half[i] {
+                        faces[n] = (i, half[i].copysign(origin[i]));
+                        n += 1;
+                    }
+                }
+                Kernel::Cuboid { half, faces, n }
+            }
+            TypedShape::Ball(b) => Kernel::Ball {
+                r2: b.radius * b.radius,
+                r: b.radius,
+            },
+            TypedShape::Cylinder(c) => Kernel::Cylinder {
+                half_height: c.half_height,
+                r: c.radius,
+            },
             _ => return Kernel::Generic(shape),
         };
         if shape.contains_local_point(Vector::new(origin.x, origin.y, origin.z)) {
@@ -52,7 +74,11 @@ impl<'a> Kernel<'a> {
     #[inline]
     pub fn cast(&self, o: &Vec3, d: &Vec3, t_max: f32) -> Option<Hit> {
         match *self {
-            Kernel::Cuboid { ref half } => cuboid(half, o, d, t_max),
+            Kernel::Cuboid {
+                ref half,
+                ref faces,
+                n,
+            } => cuboid(half, &faces[..n], o, d, t_max),
             Kernel::Ball { r2, r } => ball(r2, r, o, d, t_max),
             Kernel::Cylinder { half_height, r } => cylinder(half_height, r, o, d, t_max),
             Kernel::Generic(shape) => generic(shape, o, d, t_max),
@@ -60,28 +86,25 @@ impl<'a> Kernel<'a> {
     }
 }
 
-/// Slab test; the normal is the axis of the last slab entered.
+/// Box seen from outside: a ray can only enter through a face turned towards its origin,
+/// and crossing such a face's plane within the face is the entry point.
 #[inline]
-fn cuboid(h: &Vec3, o: &Vec3, d: &Vec3, t_max: f32) -> Option<Hit> {
-    let mut t_near = f32::NEG_INFINITY;
-    let mut t_far = f32::INFINITY;
-    let mut axis = 0;
-    for i in 0..3 {
-        let inv = 1.0 / d[i];
-        let t1 = (-h[i] - o[i]) * inv;
-        let t2 = (h[i] - o[i]) * inv;
-        let (lo, hi) = if t1 < t2 { (t1, t2) } else { (t2, t1) };
-        if lo > t_near {
-            t_near = lo;
-            axis = i;
+fn cuboid(h: &Vec3, faces: &[(usize, f32)], o: &Vec3, d: &Vec3, t_max: f32) -> Option<Hit> {
+    for &(i, plane) in faces {
+        let (j, k) = ((i + 1) % 3, (i + 2) % 3);
+        let t = (plane - o[i]) / d[i];
+        if t > 0.0
+            && t < t_max
+            && (o[j] + t * d[j]).abs() <= h[j]
+            && (o[k] + t * d[k]).abs() <= h[k]
+        {
+            return Some(Hit {
+                t,
+                cos: d[i].abs() / d.norm(),
+            });
         }
-        t_far = t_far.min(hi);
     }
-    if t_near <= t_far && t_near > 0.0 && t_near < t_max {
-        Some(Hit { t: t_near, cos: d[axis].abs() / d.norm() })
-    } else {
-        None
-    }
+    None
 }
 
 /// Ball at the origin, using the cancellation-free form of the near root.
@@ -102,7 +125,10 @@ fn ball(r2: f32, r: f32, o: &Vec3, d: &Vec3, t_max: f32) -> Option<Hit> {
         return None;
     }
     let p = o + d * t;
-    Some(Hit { t, cos: (p.dot(d) / (r * d.norm())).abs().min(1.0) })
+    Some(Hit {
+        t,
+        cos: (p.dot(d) / (r * d.norm())).abs().min(1.0),
+    })
 }
 
 /// Cylinder along y: the side (if the origin is outside the infinite cylinder) and the cap
@@ -138,7 +164,10 @@ fn cylinder(hh: f32, r: f32, o: &Vec3, d: &Vec3, t_max: f32) -> Option<Hit> {
         let t = (yc - o.y) / d.y;
         let (px, pz) = (o.x + t * d.x, o.z + t * d.z);
         if t > 0.0 && t < t_best && px * px + pz * pz <= r * r {
-            best = Some(Hit { t, cos: d.y.abs() / d.norm() });
+            best = Some(Hit {
+                t,
+                cos: d.y.abs() / d.norm(),
+            });
         }
     }
     best
@@ -155,7 +184,11 @@ fn generic(shape: &dyn Shape, o: &Vec3, d: &Vec3, t_max: f32) -> Option<Hit> {
     }
     let n = Vec3::new(hit.normal.x, hit.normal.y, hit.normal.z);
     let nn = n.norm();
-    let cos = if nn > 0.0 { (n.dot(d) / (nn * d.norm())).abs().min(1.0) } else { 0.0 };
+    let cos = if nn > 0.0 {
+        (n.dot(d) / (nn * d.norm())).abs().min(1.0)
+    } else {
+        0.0
+    };
     Some(Hit { t, cos })
 }
 
@@ -165,35 +198,95 @@ mod tests {
     use crate::rng::Rng;
     use rapier3d::parry::shape::SharedShape;
 
-    /// The analytic kernels agree with parry on random rays from outside the shape.
+    /// The analytic kernels' hits lie on the surface with nothing of the shape just before
+    /// them, their misses pass outside the shape, and for cuboids and balls they agree with
+    /// parry. parry 0.31's cylinder is a GJK ray cast whose hits can lie up to ~1 cm off the
+    /// surface, so cylinders are only checked against the geometry.
     #[test]
-    fn fast_paths_match_parry() {
-        let shapes = [SharedShape::cuboid(0.03, 0.05, 0.02), SharedShape::ball(0.04), SharedShape::cylinder(0.04, 0.02)];
+    fn fast_paths_are_exact() {
+        let shapes = [
+            SharedShape::cuboid(0.03, 0.05, 0.02),
+            SharedShape::ball(0.04),
+            SharedShape::cylinder(0.04, 0.02),
+        ];
         let mut rng = Rng::new(3);
+        let at = |p: Vec3| Vector::new(p.x, p.y, p.z);
         for shape in &shapes {
+            let name = shape.shape_type();
+            let cyl = shape.as_cylinder();
             let mut hits = 0;
             for _ in 0..4000 {
-                let o = Vec3::new(rng.range(-0.3, 0.3), rng.range(-0.3, 0.3), rng.range(-0.3, 0.3));
-                let target = Vec3::new(rng.range(-0.06, 0.06), rng.range(-0.06, 0.06), rng.range(-0.06, 0.06));
+                let o = Vec3::new(
+                    rng.range(-0.3, 0.3),
+                    rng.range(-0.3, 0.3),
+                    rng.range(-0.3, 0.3),
+                );
+                let target = Vec3::new(
+                    rng.range(-0.06, 0.06),
+                    rng.range(-0.06, 0.06),
+                    rng.range(-0.06, 0.06),
+                );
                 let d = (target - o) * rng.range(0.5, 3.0);
                 let fast = Kernel::for_shape(&**shape, &o, true);
                 if matches!(fast, Kernel::Generic(_)) {
                     continue;
                 }
                 let a = fast.cast(&o, &d, 10.0);
-                let b = Kernel::Generic(&**shape).cast(&o, &d, 10.0);
-                match (a, b) {
-                    (Some(a), Some(b)) => {
-                        hits += 1;
-                        assert!((a.t - b.t).abs() * d.norm() < 2e-5, "{:?}: t {} vs parry {}", shape.shape_type(), a.t, b.t);
-                        assert!((a.cos - b.cos).abs() < 2e-3, "{:?}: cos {} vs parry {}", shape.shape_type(), a.cos, b.cos);
+                let Some(a) = a else {
+                    // A miss: no sample along the ray lies inside (beyond 0.2 mm of the surface).
+                    for i in 0..400 {
+                        let p = o + d * (i as f32 / 200.0);
+                        let proj = shape.project_local_point(at(p), false);
+                        let depth =
+                            (Vec3::new(proj.point.x, proj.point.y, proj.point.z) - p).norm();
+                        assert!(
+                            !(proj.is_inside && depth > 2e-4),
+                            "{name:?}: missed {p:?}, {depth} m inside"
+                        );
                     }
-                    (None, None) => {}
-                    // A ray that grazes an edge may be decided differently; make sure it is a graze.
-                    (a, b) => {
-                        let t = a.or(b).unwrap();
-                        assert!(t.cos < 0.05 || near_edge(shape, &(o + d * t.t)), "{:?}: fast {a:?} vs parry {b:?}", shape.shape_type());
+                    continue;
+                };
+                hits += 1;
+                let p = o + d * a.t;
+                let proj = shape.project_local_point(at(p), false);
+                let off = (Vec3::new(proj.point.x, proj.point.y, proj.point.z) - p).norm();
+                assert!(off < 1e-5, "{name:?}: hit {p:?} is {off} m off the surface");
+                assert!(
+                    !shape.contains_local_point(at(o + d * (a.t - 1e-4 / d.norm()))),
+                    "{name:?}: not the first hit"
+                );
+                if let Some(c) = cyl {
+                    let n = if (p.y.abs() - c.half_height).abs() < 1e-6 {
+                        Vec3::y()
+                    } else {
+                        Vec3::new(p.x, 0.0, p.z).normalize()
+                    };
+                    assert!(
+                        (n.dot(&d).abs() / d.norm() - a.cos).abs() < 1e-4,
+                        "{name:?}: cos {}",
+                        a.cos
+                    );
+                    continue;
+                }
+                match Kernel::Generic(&**shape).cast(&o, &d, 10.0) {
+                    Some(b) => {
+                        assert!(
+                            (a.t - b.t).abs() * d.norm() < 2e-5,
+                            "{name:?}: t {} vs parry {}",
+                            a.t,
+                            b.t
+                        );
+                        assert!(
+                            (a.cos - b.cos).abs() < 2e-3,
+                            "{name:?}: cos {} vs parry {}",
+                            a.cos,
+                            b.cos
+                        );
                     }
+                    None => assert!(
+                        a.cos < 0.05 || near_edge(shape, &p),
+                        "{name:?}: parry misses {a:?}"
+                    ),
                 }
             }
             assert!(hits > 500, "only {hits} hits");
@@ -202,13 +295,10 @@ mod tests {
 
     fn near_edge(shape: &SharedShape, p: &Vec3) -> bool {
         let aabb = shape.compute_local_aabb();
-        let mut close = 0;
-        for i in 0..3 {
-            if (p[i] - aabb.mins[i]).abs() < 1e-4 || (p[i] - aabb.maxs[i]).abs() < 1e-4 {
-                close += 1;
-            }
-        }
-        close >= 2 || (shape.as_cylinder().is_some() && close >= 1)
+        let close = (0..3)
+            .filter(|&i| (p[i] - aabb.mins[i]).abs() < 1e-4 || (p[i] - aabb.maxs[i]).abs() < 1e-4)
+            .count();
+        close >= 2
     }
 
     #[test]
@@ -216,7 +306,9 @@ mod tests {
         let s = SharedShape::cuboid(1.0, 1.0, 1.0);
         let k = Kernel::for_shape(&*s, &Vec3::zeros(), true);
         assert!(matches!(k, Kernel::Generic(_)));
-        let hit = k.cast(&Vec3::zeros(), &Vec3::new(0.0, 0.0, 1.0), 10.0).unwrap();
+        let hit = k
+            .cast(&Vec3::zeros(), &Vec3::new(0.0, 0.0, 1.0), 10.0)
+            .unwrap();
         assert!((hit.t - 1.0).abs() < 1e-6);
     }
 }

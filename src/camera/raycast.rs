@@ -44,7 +44,13 @@ impl DepthImage {
 
     /// Turns the image into a [`DepthFrame`] taken from `t_world_cam`.
     pub fn into_frame(self, t_world_cam: Iso3, timestamp: f64, joints: Vec<f32>) -> DepthFrame {
-        DepthFrame { intrinsics: self.intrinsics, depth: self.depth, t_world_cam, timestamp, joints }
+        DepthFrame {
+            intrinsics: self.intrinsics,
+            depth: self.depth,
+            t_world_cam,
+            timestamp,
+            joints,
+        }
     }
 }
 
@@ -67,13 +73,20 @@ pub struct RenderScene {
 
 impl Default for RenderScene {
     fn default() -> Self {
-        RenderScene { entries: Vec::new(), threads: 1, fast_paths: true }
+        RenderScene {
+            entries: Vec::new(),
+            threads: 1,
+            fast_paths: true,
+        }
     }
 }
 
 impl std::fmt::Debug for RenderScene {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("RenderScene").field("primitives", &self.entries.len()).field("threads", &self.threads).finish()
+        f.debug_struct("RenderScene")
+            .field("primitives", &self.entries.len())
+            .field("threads", &self.threads)
+            .finish()
     }
 }
 
@@ -128,11 +141,17 @@ impl RenderScene {
     /// polylines) and custom shapes are an error.
     pub fn add(&mut self, t_world_shape: Iso3, shape: SharedShape, id: u32) -> Result<()> {
         if id == NO_HIT {
-            return Err(Error::invalid("render shape id", format!("{NO_HIT} is reserved for pixels without a return")));
+            return Err(Error::invalid(
+                "render shape id",
+                format!("{NO_HIT} is reserved for pixels without a return"),
+            ));
         }
         let m = t_world_shape.to_homogeneous();
         if m.iter().any(|v| !v.is_finite()) {
-            return Err(Error::invalid(format!("render shape {id}"), "pose has a NaN or infinite entry"));
+            return Err(Error::invalid(
+                format!("render shape {id}"),
+                "pose has a NaN or infinite entry",
+            ));
         }
         let kind = match shape.as_typed_shape() {
             TypedShape::Compound(c) => {
@@ -165,16 +184,26 @@ impl RenderScene {
         if !kind.is_empty() {
             return Err(Error::invalid(
                 format!("render shape {id}"),
-                format!("{kind} ({:?}) cannot be ray cast into a depth image", shape.shape_type()),
+                format!(
+                    "{kind} ({:?}) cannot be ray cast into a depth image",
+                    shape.shape_type()
+                ),
             ));
         }
         if shape.as_halfspace().is_none() {
             let aabb = shape.compute_local_aabb();
             if !(aabb.mins.is_finite() && aabb.maxs.is_finite()) {
-                return Err(Error::invalid(format!("render shape {id}"), "bounding box is not finite"));
+                return Err(Error::invalid(
+                    format!("render shape {id}"),
+                    "bounding box is not finite",
+                ));
             }
         }
-        self.entries.push(Entry { pose: t_world_shape, shape, id });
+        self.entries.push(Entry {
+            pose: t_world_shape,
+            shape,
+            id,
+        });
         Ok(())
     }
 
@@ -198,13 +227,26 @@ impl RenderScene {
 
     /// Renders a depth image from `t_world_cam` (optical frame); returns beyond `max_range`
     /// (metres along the optical axis) are dropped.
-    pub fn render(&self, intrinsics: &Intrinsics, t_world_cam: &Iso3, max_range: f32) -> Result<DepthImage> {
-        intrinsics.validate().map_err(|m| Error::invalid("intrinsics", m))?;
+    pub fn render(
+        &self,
+        intrinsics: &Intrinsics,
+        t_world_cam: &Iso3,
+        max_range: f32,
+    ) -> Result<DepthImage> {
+        intrinsics
+            .validate()
+            .map_err(|m| Error::invalid("intrinsics", m))?;
         if !(max_range.is_finite() && max_range > 0.0) {
-            return Err(Error::invalid("max_range", format!("{max_range} must be a positive number of metres")));
+            return Err(Error::invalid(
+                "max_range",
+                format!("{max_range} must be a positive number of metres"),
+            ));
         }
         if t_world_cam.to_homogeneous().iter().any(|v| !v.is_finite()) {
-            return Err(Error::invalid("t_world_cam", "pose has a NaN or infinite entry"));
+            return Err(Error::invalid(
+                "t_world_cam",
+                "pose has a NaN or infinite entry",
+            ));
         }
         let prepared = self.prepare(intrinsics, t_world_cam, max_range);
         let (w, n) = (intrinsics.width as usize, intrinsics.pixels());
@@ -217,7 +259,10 @@ impl RenderScene {
             render_rows(&prepared, intrinsics, 0, &mut depth, &mut id, &mut cos);
         } else {
             let mut work: Vec<Vec<Band>> = (0..threads).map(|_| Vec::new()).collect();
-            let chunks = depth.chunks_mut(band).zip(id.chunks_mut(band)).zip(cos.chunks_mut(band));
+            let chunks = depth
+                .chunks_mut(band)
+                .zip(id.chunks_mut(band))
+                .zip(cos.chunks_mut(band));
             for (i, ((d, s), c)) in chunks.enumerate() {
                 work[i % threads].push((i * BAND_ROWS, d, s, c));
             }
@@ -237,7 +282,12 @@ impl RenderScene {
                 *c = 0.0;
             }
         }
-        Ok(DepthImage { intrinsics: *intrinsics, depth, id, cos })
+        Ok(DepthImage {
+            intrinsics: *intrinsics,
+            depth,
+            id,
+            cos,
+        })
     }
 
     /// Per-frame data of every shape that may be visible, nearest first.
@@ -251,10 +301,16 @@ impl RenderScene {
             };
             let r = t_cam_shape.rotation.to_rotation_matrix();
             let r_local_cam = r.matrix().transpose();
-            let origin = t_cam_shape.inverse_transform_point(&crate::math::Pt3::origin()).coords;
+            let origin = t_cam_shape
+                .inverse_transform_point(&crate::math::Pt3::origin())
+                .coords;
             out.push(Prepared {
                 kernel: Kernel::for_shape(&*e.shape, &origin, self.fast_paths),
-                cols: [r_local_cam.column(0).clone_owned(), r_local_cam.column(1).clone_owned(), r_local_cam.column(2).clone_owned()],
+                cols: [
+                    r_local_cam.column(0).clone_owned(),
+                    r_local_cam.column(1).clone_owned(),
+                    r_local_cam.column(2).clone_owned(),
+                ],
                 origin,
                 rect,
                 z_min,
@@ -290,7 +346,14 @@ fn render_bands(prepared: &[Prepared<'_>], k: &Intrinsics, bands: Vec<Band<'_>>)
 }
 
 /// Renders the rows `v0..` covered by the buffers (whole rows of width `k.width`).
-fn render_rows(prepared: &[Prepared<'_>], k: &Intrinsics, v0: usize, depth: &mut [f32], id: &mut [u32], cos: &mut [f32]) {
+fn render_rows(
+    prepared: &[Prepared<'_>],
+    k: &Intrinsics,
+    v0: usize,
+    depth: &mut [f32],
+    id: &mut [u32],
+    cos: &mut [f32],
+) {
     let w = k.width as usize;
     let v1 = v0 + depth.len() / w;
     let (ifx, ify) = (1.0 / k.fx, 1.0 / k.fy);
@@ -321,7 +384,12 @@ fn render_rows(prepared: &[Prepared<'_>], k: &Intrinsics, v0: usize, depth: &mut
 
 /// The pixel rectangle `[u0, u1, v0, v1]` a shape may cover and its smallest possible depth;
 /// `None` when it lies wholly behind the camera, beyond `max_range` or outside the image.
-fn pixel_rect(k: &Intrinsics, t_cam_shape: &Iso3, shape: &SharedShape, max_range: f32) -> Option<([u32; 4], f32)> {
+fn pixel_rect(
+    k: &Intrinsics,
+    t_cam_shape: &Iso3,
+    shape: &SharedShape,
+    max_range: f32,
+) -> Option<([u32; 4], f32)> {
     let full = [0, k.width, 0, k.height];
     if shape.as_halfspace().is_some() {
         return Some((full, 0.0));
@@ -330,7 +398,12 @@ fn pixel_rect(k: &Intrinsics, t_cam_shape: &Iso3, shape: &SharedShape, max_range
     let (lo, hi) = (aabb.mins, aabb.maxs);
     let mut z_min = f32::INFINITY;
     let mut z_max = f32::NEG_INFINITY;
-    let (mut u_min, mut u_max, mut v_min, mut v_max) = (f32::INFINITY, f32::NEG_INFINITY, f32::INFINITY, f32::NEG_INFINITY);
+    let (mut u_min, mut u_max, mut v_min, mut v_max) = (
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+    );
     const NEAR: f32 = 1e-4;
     for c in 0..8 {
         let corner = crate::math::Pt3::new(

@@ -8,6 +8,7 @@ use crate::hardware::Robot;
 use crate::math::{iso_to_rows, Iso3};
 use crate::recon::views::{roll, ViewSphere};
 use crate::sim::cell::{load_scene, Cell};
+use crate::sim::record::{log_cell, log_frame, log_poses};
 use crate::sim::sim_robot::{SimRobot, SimRobotConfig, SimTruth};
 use crate::sim::world::PhysicsParams;
 use crate::viz::Recorder;
@@ -75,19 +76,27 @@ pub fn run(a: &SceneArgs) -> anyhow::Result<()> {
     let seed = a.seed.unwrap_or(spec.seed);
     let final_dir = a.out.clone();
     if final_dir.join("camera.json").exists() && !a.overwrite {
-        anyhow::bail!("{}: already holds a capture (camera.json); pass --overwrite to replace it", final_dir.display());
+        anyhow::bail!(
+            "{}: already holds a capture (camera.json); pass --overwrite to replace it",
+            final_dir.display()
+        );
     }
-    let mut config = SimRobotConfig { seed, ..Default::default() };
+    let mut config = SimRobotConfig {
+        seed,
+        ..Default::default()
+    };
     if a.noise {
         config.noise = crate::camera::noise::NoiseModel::d435();
     }
     let t0 = std::time::Instant::now();
     let mut cell = Cell::build(spec, &lib, seed, PhysicsParams::default(), config)?;
     for (id, name) in &cell.report.fell_off {
-        eprintln!("warning: object {id} ({name}) fell off the table while settling and was removed");
+        eprintln!(
+            "warning: object {id} ({name}) fell off the table while settling and was removed"
+        );
     }
     eprintln!(
-        "scene {} seed {seed}: {} objects settled in {:.2} s simulated ({:.1} s wall)",
+        "scene {} seed {seed}: {} objects settled in {:.2} s simulated ({:.3} s wall)",
         cell.spec.name,
         cell.robot.world.objects.len(),
         cell.report.settle_seconds,
@@ -110,34 +119,51 @@ pub fn run(a: &SceneArgs) -> anyhow::Result<()> {
     };
     rec.finish()?;
     if final_dir.exists() {
-        std::fs::remove_dir_all(&final_dir).with_context(|| format!("removing old {}", final_dir.display()))?;
+        std::fs::remove_dir_all(&final_dir)
+            .with_context(|| format!("removing old {}", final_dir.display()))?;
     }
-    std::fs::rename(&tmp, &final_dir).with_context(|| format!("moving {} to {}", tmp.display(), final_dir.display()))?;
+    std::fs::rename(&tmp, &final_dir)
+        .with_context(|| format!("moving {} to {}", tmp.display(), final_dir.display()))?;
     eprintln!(
         "wrote {} frames to {} ({} of {} planned views unreachable, skipped){}",
         frames,
         final_dir.display(),
         unreachable,
         a.views,
-        a.rerun.as_ref().map(|p| format!("; recording {}", p.display())).unwrap_or_default()
+        a.rerun
+            .as_ref()
+            .map(|p| format!("; recording {}", p.display()))
+            .unwrap_or_default()
     );
     Ok(())
 }
 
 fn tmp_dir(final_dir: &Path) -> anyhow::Result<PathBuf> {
-    let parent = final_dir.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let parent = final_dir
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
     std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
-    let name = final_dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "out".into());
+    let name = final_dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "out".into());
     let tmp = parent.join(format!(".{name}.partial-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
-    std::fs::create_dir_all(tmp.join("meshes")).with_context(|| format!("creating {}", tmp.display()))?;
+    std::fs::create_dir_all(tmp.join("meshes"))
+        .with_context(|| format!("creating {}", tmp.display()))?;
     Ok(tmp)
 }
 
 /// Moves to a camera pose: tries rolls about the optical axis until one is reachable.
 pub fn move_to_view(robot: &mut SimRobot, t_world_cam: &Iso3) -> crate::Result<()> {
     let mut last = None;
-    for r in [0.0f32, std::f32::consts::FRAC_PI_2, -std::f32::consts::FRAC_PI_2, std::f32::consts::PI] {
+    for r in [
+        0.0f32,
+        std::f32::consts::FRAC_PI_2,
+        -std::f32::consts::FRAC_PI_2,
+        std::f32::consts::PI,
+    ] {
         let cam = roll(t_world_cam, r);
         let seed = robot.joint_state()?.positions;
         match robot.model.ik_camera(&cam, &seed, &robot.ik) {
@@ -148,13 +174,23 @@ pub fn move_to_view(robot: &mut SimRobot, t_world_cam: &Iso3) -> crate::Result<(
     Err(last.unwrap_or_else(|| Error::Unreachable("view".into())))
 }
 
-fn capture_views(a: &SceneArgs, cell: &mut Cell, dir: &Path, rec: &mut Recorder, seed: u64) -> anyhow::Result<(usize, usize)> {
+fn capture_views(
+    a: &SceneArgs,
+    cell: &mut Cell,
+    dir: &Path,
+    rec: &mut Recorder,
+    seed: u64,
+) -> anyhow::Result<(usize, usize)> {
     let robot = &mut cell.robot;
-    crate::viz::log_cell(rec, robot, &cell.placed);
+    log_cell(rec, robot, &cell.placed)?;
     // Truth and meshes first (object poses after settling; the arm does not touch them).
     let mut objects = vec![];
     for (id, pose) in robot.object_poses() {
-        let p = cell.placed.iter().find(|p| p.id == id).expect("placed object");
+        let p = cell
+            .placed
+            .iter()
+            .find(|p| p.id == id)
+            .expect("placed object");
         let mesh = format!("meshes/{id:02}_{}.obj", p.name());
         p.object.shape.mesh().write_obj(&dir.join(&mesh))?;
         objects.push(TruthObject {
@@ -186,8 +222,8 @@ fn capture_views(a: &SceneArgs, cell: &mut Cell, dir: &Path, rec: &mut Recorder,
         write_depth_png(&dir.join(&file), &frame)?;
         records.push(FrameRecord::new(&file, &frame));
         rec.set_time(frame.timestamp);
-        crate::viz::log_robot(rec, robot);
-        crate::viz::log_frame(rec, "world/camera", &frame);
+        log_poses(rec, robot)?;
+        log_frame(rec, &frame)?;
         frames.push(frame);
     }
     if frames.is_empty() {
@@ -200,10 +236,18 @@ fn capture_views(a: &SceneArgs, cell: &mut Cell, dir: &Path, rec: &mut Recorder,
         seed,
         table: serde_json::json!({ "top_z": t.top_z, "center": t.center, "size": t.size, "thickness": t.thickness }),
         objects,
-        fell_off: cell.report.fell_off.iter().map(|(id, n)| serde_json::json!({"id": id, "name": n})).collect(),
+        fell_off: cell
+            .report
+            .fell_off
+            .iter()
+            .map(|(id, n)| serde_json::json!({"id": id, "name": n}))
+            .collect(),
         views_planned: views.len(),
         views_unreachable: unreachable,
     };
-    crate::error::write_atomic(&dir.join("truth.json"), serde_json::to_string_pretty(&truth)?.as_bytes())?;
+    crate::error::write_atomic(
+        &dir.join("truth.json"),
+        serde_json::to_string_pretty(&truth)?.as_bytes(),
+    )?;
     Ok((frames.len(), unreachable))
 }

@@ -50,7 +50,12 @@ pub struct GraspBox {
 impl GraspBox {
     /// Whether a grasp-frame point lies inside.
     pub fn contains(&self, p: &Pt3) -> bool {
-        p.x >= self.min.x && p.x <= self.max.x && p.y >= self.min.y && p.y <= self.max.y && p.z >= self.min.z && p.z <= self.max.z
+        p.x >= self.min.x
+            && p.x <= self.max.x
+            && p.y >= self.min.y
+            && p.y <= self.max.y
+            && p.z >= self.min.z
+            && p.z <= self.max.z
     }
     /// Centre of the box.
     pub fn center(&self) -> Pt3 {
@@ -65,16 +70,34 @@ impl GraspBox {
 impl GripperGeometry {
     /// The closing region for an opening `width`: between the inner finger faces, fingertip to palm.
     pub fn closing_region(&self, width: f32) -> GraspBox {
-        let (l, w, h) = (self.finger_length * 0.5, width * 0.5, self.finger_width * 0.5);
-        GraspBox { min: Pt3::new(-l, -w, -h), max: Pt3::new(l, w, h) }
+        let (l, w, h) = (
+            self.finger_length * 0.5,
+            width * 0.5,
+            self.finger_width * 0.5,
+        );
+        GraspBox {
+            min: Pt3::new(-l, -w, -h),
+            max: Pt3::new(l, w, h),
+        }
     }
 
     /// The two finger boxes (−y finger first) at opening `width`.
     pub fn fingers(&self, width: f32) -> [GraspBox; 2] {
-        let (l, w, t, h) = (self.finger_length * 0.5, width * 0.5, self.finger_thickness, self.finger_width * 0.5);
+        let (l, w, t, h) = (
+            self.finger_length * 0.5,
+            width * 0.5,
+            self.finger_thickness,
+            self.finger_width * 0.5,
+        );
         [
-            GraspBox { min: Pt3::new(-l, -w - t, -h), max: Pt3::new(l, -w, h) },
-            GraspBox { min: Pt3::new(-l, w, -h), max: Pt3::new(l, w + t, h) },
+            GraspBox {
+                min: Pt3::new(-l, -w - t, -h),
+                max: Pt3::new(l, -w, h),
+            },
+            GraspBox {
+                min: Pt3::new(-l, w, -h),
+                max: Pt3::new(l, w + t, h),
+            },
         ]
     }
 
@@ -83,7 +106,10 @@ impl GripperGeometry {
         let l = self.finger_length * 0.5;
         let w = self.max_opening * 0.5 + self.finger_thickness;
         let h = self.palm_width * 0.5;
-        GraspBox { min: Pt3::new(-l - self.palm_depth, -w, -h), max: Pt3::new(-l, w, h) }
+        GraspBox {
+            min: Pt3::new(-l - self.palm_depth, -w, -h),
+            max: Pt3::new(-l, w, h),
+        }
     }
 
     /// Distance from the grasp-frame origin back along −x to the palm's rear face, i.e. where the

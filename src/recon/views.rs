@@ -20,7 +20,12 @@ pub struct ViewSphere {
 
 impl Default for ViewSphere {
     fn default() -> Self {
-        ViewSphere { center: [0.5, 0.0, 0.02], radius: 0.45, elevation_deg: [35.0, 85.0], azimuth_deg: [90.0, 270.0] }
+        ViewSphere {
+            center: [0.5, 0.0, 0.02],
+            radius: 0.45,
+            elevation_deg: [35.0, 85.0],
+            azimuth_deg: [90.0, 270.0],
+        }
     }
 }
 
@@ -36,15 +41,24 @@ pub fn look_at(eye: &Vec3, target: &Vec3) -> Iso3 {
     let x = x.normalize();
     let y = z.cross(&x);
     let r = Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[x, y, z]));
-    Iso3::from_parts(Translation3::from(*eye), UnitQuaternion::from_rotation_matrix(&r))
+    Iso3::from_parts(
+        Translation3::from(*eye),
+        UnitQuaternion::from_rotation_matrix(&r),
+    )
 }
 
 impl ViewSphere {
     /// `n` camera poses spread evenly (Fibonacci lattice) over the cap, each looking at the centre.
     pub fn views(&self, n: usize) -> Vec<Iso3> {
         let c = Vec3::from(self.center);
-        let (e0, e1) = (self.elevation_deg[0].to_radians(), self.elevation_deg[1].to_radians());
-        let (a0, a1) = (self.azimuth_deg[0].to_radians(), self.azimuth_deg[1].to_radians());
+        let (e0, e1) = (
+            self.elevation_deg[0].to_radians(),
+            self.elevation_deg[1].to_radians(),
+        );
+        let (a0, a1) = (
+            self.azimuth_deg[0].to_radians(),
+            self.azimuth_deg[1].to_radians(),
+        );
         let (z0, z1) = (e0.sin(), e1.sin());
         let golden = 0.618_034_f32;
         (0..n)
@@ -53,7 +67,8 @@ impl ViewSphere {
                 let zs = z0 + (z1 - z0) * t;
                 let el = zs.clamp(-1.0, 1.0).asin();
                 let az = a0 + (a1 - a0) * ((i as f32 * golden).fract());
-                let eye = c + Vec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin()) * self.radius;
+                let eye =
+                    c + Vec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin()) * self.radius;
                 look_at(&eye, &c)
             })
             .collect()

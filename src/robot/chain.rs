@@ -48,7 +48,11 @@ impl Chain {
             let r = UnitQuaternion::from_scaled_axis(self.axis[i] * q[i]);
             t *= Iso64::from_parts(Translation3::identity(), r);
         }
-        ChainFk { tool: t * t_link7_tool, joint_pos, joint_axis }
+        ChainFk {
+            tool: t * t_link7_tool,
+            joint_pos,
+            joint_axis,
+        }
     }
 
     /// Pose of the last arm link.
@@ -58,7 +62,11 @@ impl Chain {
 
     /// An upper bound on the distance from the first joint's origin to `tool`.
     pub fn reach_bound(&self, t_link7_tool: &Iso64) -> f64 {
-        self.pre[1..].iter().map(|p| p.translation.vector.norm()).sum::<f64>() + t_link7_tool.translation.vector.norm()
+        self.pre[1..]
+            .iter()
+            .map(|p| p.translation.vector.norm())
+            .sum::<f64>()
+            + t_link7_tool.translation.vector.norm()
     }
 }
 
@@ -88,7 +96,11 @@ pub(super) fn pose_error(target: &Iso64, current: &Iso64) -> Vector6<f64> {
         v = -v;
     }
     let n = v.norm();
-    let dr = if n < 1e-12 { v * 2.0 } else { v * (2.0 * n.atan2(w) / n) };
+    let dr = if n < 1e-12 {
+        v * 2.0
+    } else {
+        v * (2.0 * n.atan2(w) / n)
+    };
     Vector6::new(dp.x, dp.y, dp.z, dr.x, dr.y, dr.z)
 }
 

@@ -13,18 +13,28 @@ pub const GRIPPER_TOLERANCE: f32 = 1e-4;
 fn bounds(t_frame_shape: &Iso3, shape: &Shape) -> GraspBox {
     let he = match *shape {
         Shape::Box { half_extents } => half_extents,
-        Shape::Cylinder { radius, half_length } => Vec3::new(radius, radius, half_length),
+        Shape::Cylinder {
+            radius,
+            half_length,
+        } => Vec3::new(radius, radius, half_length),
         Shape::Sphere { radius } => Vec3::repeat(radius),
     };
     let r = t_frame_shape.rotation.to_rotation_matrix();
     let ext = r.matrix().abs() * he;
     let c = Pt3::from(t_frame_shape.translation.vector);
-    GraspBox { min: c - ext, max: c + ext }
+    GraspBox {
+        min: c - ext,
+        max: c + ext,
+    }
 }
 
 /// Whether a rotation maps the axes onto the axes (a signed permutation), within `tol`.
 fn axis_aligned(t: &Iso3, tol: f32) -> bool {
-    t.rotation.to_rotation_matrix().matrix().iter().all(|v| v.abs() < tol || (v.abs() - 1.0).abs() < tol)
+    t.rotation
+        .to_rotation_matrix()
+        .matrix()
+        .iter()
+        .all(|v| v.abs() < tol || (v.abs() - 1.0).abs() < tol)
 }
 
 /// `T_hand_link` of a finger link at joint position `q`.
@@ -34,9 +44,14 @@ fn finger_frame(model: &RobotModel, which: usize, q: f32) -> Iso3 {
 
 /// Bounds in the tcp frame of all collision primitives of finger `which` at position `q`.
 fn finger_bounds(model: &RobotModel, which: usize, q: f32) -> GraspBox {
-    let link = model.link(&model.finger_joints()[which].child).expect("validated at load");
+    let link = model
+        .link(&model.finger_joints()[which].child)
+        .expect("validated at load");
     let t = model.t_hand_tcp.inverse() * finger_frame(model, which, q);
-    let mut b = GraspBox { min: Pt3::new(f32::MAX, f32::MAX, f32::MAX), max: Pt3::new(f32::MIN, f32::MIN, f32::MIN) };
+    let mut b = GraspBox {
+        min: Pt3::new(f32::MAX, f32::MAX, f32::MAX),
+        max: Pt3::new(f32::MIN, f32::MIN, f32::MIN),
+    };
     for p in &link.collisions {
         let pb = bounds(&(t * p.origin), &p.shape);
         b.min = b.min.inf(&pb.min);
@@ -74,7 +89,10 @@ impl RobotModel {
         let [ql, qr] = self.open_finger_positions();
         let closing = (self.max_opening() - width.max(0.0)) * 0.5;
         // Each finger joint moves its inner face along the closing axis one to one.
-        [(ql - closing).clamp(l.limits.lower, l.limits.upper), (qr - closing).clamp(r.limits.lower, r.limits.upper)]
+        [
+            (ql - closing).clamp(l.limits.lower, l.limits.upper),
+            (qr - closing).clamp(r.limits.lower, r.limits.upper),
+        ]
     }
 
     /// The gripper as the URDF builds it, measured in the tcp frame at full opening: each finger
@@ -84,7 +102,9 @@ impl RobotModel {
         let [ql, qr] = self.open_finger_positions();
         let mut fingers = Vec::new();
         for (which, q) in [(0, ql), (1, qr)] {
-            let link = self.link(&self.finger_joints()[which].child).expect("validated at load");
+            let link = self
+                .link(&self.finger_joints()[which].child)
+                .expect("validated at load");
             let t = self.t_hand_tcp.inverse() * finger_frame(self, which, q);
             match link.collisions.as_slice() {
                 [p] if matches!(p.shape, Shape::Box { .. }) && axis_aligned(&(t * p.origin), 1e-4) => {
@@ -99,12 +119,24 @@ impl RobotModel {
             }
         }
         let hand = &self.links[self.hand];
-        let boxes: Vec<&Primitive> = hand.collisions.iter().filter(|p| matches!(p.shape, Shape::Box { .. })).collect();
+        let boxes: Vec<&Primitive> = hand
+            .collisions
+            .iter()
+            .filter(|p| matches!(p.shape, Shape::Box { .. }))
+            .collect();
         let palm = boxes
             .iter()
             .find(|p| p.name.as_deref() == Some("palm"))
-            .or(if boxes.len() == 1 { boxes.first() } else { None })
-            .ok_or_else(|| bad(format!("link `{HAND_LINK}` has no collision box named `palm`")))?;
+            .or(if boxes.len() == 1 {
+                boxes.first()
+            } else {
+                None
+            })
+            .ok_or_else(|| {
+                bad(format!(
+                    "link `{HAND_LINK}` has no collision box named `palm`"
+                ))
+            })?;
         let t_tcp_palm = self.t_hand_tcp.inverse() * palm.origin;
         if !axis_aligned(&t_tcp_palm, 1e-4) {
             return Err(bad("the palm box is not aligned with the tcp axes".into()));
@@ -141,7 +173,9 @@ impl RobotModel {
         ];
         for (name, urdf, geom) in dims {
             if (urdf - geom).abs() > GRIPPER_TOLERANCE {
-                return Err(bad(format!("{name}: URDF has {urdf:.4} m, the gripper geometry {geom:.4} m")));
+                return Err(bad(format!(
+                    "{name}: URDF has {urdf:.4} m, the gripper geometry {geom:.4} m"
+                )));
             }
         }
         // Placement: both fingers (in either order) and the palm where the geometry puts them.
@@ -149,7 +183,8 @@ impl RobotModel {
         let mut urdf_fingers = [finger_bounds(self, 0, ql), finger_bounds(self, 1, qr)];
         urdf_fingers.sort_by(|a, b| a.center().y.total_cmp(&b.center().y));
         let near = |a: &GraspBox, b: &GraspBox| {
-            (a.min - b.min).abs().max() <= GRIPPER_TOLERANCE && (a.max - b.max).abs().max() <= GRIPPER_TOLERANCE
+            (a.min - b.min).abs().max() <= GRIPPER_TOLERANCE
+                && (a.max - b.max).abs().max() <= GRIPPER_TOLERANCE
         };
         for (u, e) in urdf_fingers.iter().zip(g.fingers(g.max_opening).iter()) {
             if !near(u, e) {
@@ -167,7 +202,11 @@ impl RobotModel {
             .collisions
             .iter()
             .find(|p| p.name.as_deref() == Some("palm"))
-            .or_else(|| hand.collisions.iter().find(|p| matches!(p.shape, Shape::Box { .. })))
+            .or_else(|| {
+                hand.collisions
+                    .iter()
+                    .find(|p| matches!(p.shape, Shape::Box { .. }))
+            })
             .expect("found by gripper_geometry");
         let u = bounds(&(self.t_hand_tcp.inverse() * palm.origin), &palm.shape);
         let e = g.palm();

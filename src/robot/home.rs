@@ -13,14 +13,22 @@ const NOMINAL_HOME: ArmQ = [0.0, 0.446, 0.0, -1.737, 0.0, 0.959, 0.0];
 /// The home tcp pose: at [`HOME_TCP_POSITION`], approach straight down (−z), closing axis +y.
 pub fn home_tcp_pose() -> Iso3 {
     let [x, y, z] = HOME_TCP_POSITION;
-    Iso3::from_parts(nalgebra::Translation3::new(x, y, z), frame_from_xy(&-Vec3::z(), &Vec3::y()))
+    Iso3::from_parts(
+        nalgebra::Translation3::new(x, y, z),
+        frame_from_xy(&-Vec3::z(), &Vec3::y()),
+    )
 }
 
 /// Solves the home configuration of `model`: IK from the nominal home, else from restarts,
 /// else the nominal home clamped into the limits.
 pub(super) fn solve_home(model: &RobotModel) -> ArmQ {
     let nominal = model.clamp(&NOMINAL_HOME);
-    let tight = IkOptions { position_tolerance: 1e-5, rotation_tolerance: 1e-5, restarts: 0, ..IkOptions::default() };
+    let tight = IkOptions {
+        position_tolerance: 1e-5,
+        rotation_tolerance: 1e-5,
+        restarts: 0,
+        ..IkOptions::default()
+    };
     model
         .ik(&home_tcp_pose(), &nominal, &tight)
         .or_else(|_| model.ik(&home_tcp_pose(), &nominal, &IkOptions::default()))

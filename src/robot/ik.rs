@@ -69,17 +69,29 @@ struct Attempt {
 impl RobotModel {
     /// Joint positions that put the tcp (grasp frame) at `t_world_tcp`, starting from `seed`.
     pub fn ik(&self, t_world_tcp: &Iso3, seed: &[f32], opts: &IkOptions) -> Result<ArmQ> {
-        Ok(self.ik_solution(t_world_tcp, &self.t_hand_tcp, "tcp", seed, opts)?.q)
+        Ok(self
+            .ik_solution(t_world_tcp, &self.t_hand_tcp, "tcp", seed, opts)?
+            .q)
     }
 
     /// Joint positions that put the camera optical frame at `t_world_cam`.
     pub fn ik_camera(&self, t_world_cam: &Iso3, seed: &[f32], opts: &IkOptions) -> Result<ArmQ> {
-        Ok(self.ik_solution(t_world_cam, &self.t_hand_cam, "camera", seed, opts)?.q)
+        Ok(self
+            .ik_solution(t_world_cam, &self.t_hand_cam, "camera", seed, opts)?
+            .q)
     }
 
     /// Joint positions that put a frame fixed to the hand (`T_hand_frame`) at `t_world_frame`.
-    pub fn ik_frame(&self, t_world_frame: &Iso3, t_hand_frame: &Iso3, seed: &[f32], opts: &IkOptions) -> Result<ArmQ> {
-        Ok(self.ik_solution(t_world_frame, t_hand_frame, "frame", seed, opts)?.q)
+    pub fn ik_frame(
+        &self,
+        t_world_frame: &Iso3,
+        t_hand_frame: &Iso3,
+        seed: &[f32],
+        opts: &IkOptions,
+    ) -> Result<ArmQ> {
+        Ok(self
+            .ik_solution(t_world_frame, t_hand_frame, "frame", seed, opts)?
+            .q)
     }
 
     /// The full IK answer for a frame fixed to the hand; `label` names the frame in errors.
@@ -96,11 +108,20 @@ impl RobotModel {
             return Err(Error::invalid("IK options", "tolerances must be positive"));
         }
         let target = to64(t_world_frame);
-        if !target.translation.vector.iter().chain(target.rotation.coords.iter()).all(|v| v.is_finite()) {
+        if !target
+            .translation
+            .vector
+            .iter()
+            .chain(target.rotation.coords.iter())
+            .all(|v| v.is_finite())
+        {
             return Err(Error::invalid("IK target", "pose has a non-finite value"));
         }
         let tool = self.chain.t_link7_hand * to64(t_hand_frame);
-        let (pt, rt) = (opts.position_tolerance as f64, opts.rotation_tolerance as f64);
+        let (pt, rt) = (
+            opts.position_tolerance as f64,
+            opts.rotation_tolerance as f64,
+        );
         let p = t_world_frame.translation.vector;
         let describe = |pos: f64, rot: f64, attempts: usize| {
             format!(
@@ -159,16 +180,30 @@ impl RobotModel {
             }
         }
         let b = best.expect("at least one attempt");
-        Err(Error::Unreachable(describe(b.pos_err, b.rot_err, opts.restarts + 1)))
+        Err(Error::Unreachable(describe(
+            b.pos_err,
+            b.rot_err,
+            opts.restarts + 1,
+        )))
     }
 
     /// One damped least-squares descent from `start`, clamped to the limits.
-    fn ik_attempt(&self, target: &Iso64, tool: &Iso64, start: [f64; DOF], opts: &IkOptions) -> Attempt {
+    fn ik_attempt(
+        &self,
+        target: &Iso64,
+        tool: &Iso64,
+        start: [f64; DOF],
+        opts: &IkOptions,
+    ) -> Attempt {
         let c = &self.chain;
-        let (pt, rt) = (opts.position_tolerance as f64, opts.rotation_tolerance as f64);
+        let (pt, rt) = (
+            opts.position_tolerance as f64,
+            opts.rotation_tolerance as f64,
+        );
         // Orientation weight: one rotation tolerance costs as much as one position tolerance.
         let rho = (pt / rt).clamp(0.02, 0.5);
-        let weigh = |e: &Vector6<f64>| Vector6::new(e[0], e[1], e[2], rho * e[3], rho * e[4], rho * e[5]);
+        let weigh =
+            |e: &Vector6<f64>| Vector6::new(e[0], e[1], e[2], rho * e[3], rho * e[4], rho * e[5]);
         let errs = |e: &Vector6<f64>| (e.fixed_rows::<3>(0).norm(), e.fixed_rows::<3>(3).norm());
         let tight = |e: &Vector6<f64>| {
             let (p, r) = errs(e);
@@ -220,7 +255,8 @@ impl RobotModel {
                 let mut changed = false;
                 for i in 0..DOF {
                     dq[i] = if free[i] { step[i] } else { 0.0 };
-                    let pushing_out = (q[i] <= c.lower[i] && dq[i] < 0.0) || (q[i] >= c.upper[i] && dq[i] > 0.0);
+                    let pushing_out =
+                        (q[i] <= c.lower[i] && dq[i] < 0.0) || (q[i] >= c.upper[i] && dq[i] > 0.0);
                     if free[i] && pushing_out {
                         free[i] = false;
                         changed = true;
@@ -234,7 +270,8 @@ impl RobotModel {
             if largest > 0.4 {
                 dq.iter_mut().for_each(|v| *v *= 0.4 / largest);
             }
-            let q_new: [f64; DOF] = std::array::from_fn(|i| (q[i] + dq[i]).clamp(c.lower[i], c.upper[i]));
+            let q_new: [f64; DOF] =
+                std::array::from_fn(|i| (q[i] + dq[i]).clamp(c.lower[i], c.upper[i]));
             let fk_new = c.fk(&q_new, tool);
             let e_new = pose_error(target, &fk_new.tool);
             let ew_new = weigh(&e_new);
@@ -258,6 +295,11 @@ impl RobotModel {
             }
         }
         let (pos_err, rot_err) = errs(&e);
-        Attempt { q, pos_err, rot_err, iterations: it }
+        Attempt {
+            q,
+            pos_err,
+            rot_err,
+            iterations: it,
+        }
     }
 }

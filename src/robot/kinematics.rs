@@ -16,11 +16,18 @@ pub(super) fn arm_q64(q: &[f32]) -> Result<[f64; DOF]> {
     if q.len() != DOF && q.len() != DOF + 2 {
         return Err(Error::invalid(
             "joint positions",
-            format!("expected {DOF} arm joints (or {} with the fingers), got {}", DOF + 2, q.len()),
+            format!(
+                "expected {DOF} arm joints (or {} with the fingers), got {}",
+                DOF + 2,
+                q.len()
+            ),
         ));
     }
     if let Some(i) = q.iter().position(|v| !v.is_finite()) {
-        return Err(Error::invalid("joint positions", format!("value {i} is {}", q[i])));
+        return Err(Error::invalid(
+            "joint positions",
+            format!("value {i} is {}", q[i]),
+        ));
     }
     Ok(std::array::from_fn(|i| q[i] as f64))
 }
@@ -78,9 +85,14 @@ impl RobotModel {
         let pos = self.joint_positions(q)?;
         let mut poses = vec![Iso3::identity(); self.links.len()];
         for i in 1..self.links.len() {
-            let ji = self.links[i].parent_joint.expect("only the root has no parent");
+            let ji = self.links[i]
+                .parent_joint
+                .expect("only the root has no parent");
             let j = &self.joints[ji];
-            let p = self.links[..i].iter().position(|l| l.name == j.parent).expect("parents come first");
+            let p = self.links[..i]
+                .iter()
+                .position(|l| l.name == j.parent)
+                .expect("parents come first");
             poses[i] = poses[p] * j.transform(pos[ji]);
         }
         Ok(poses)
@@ -88,9 +100,16 @@ impl RobotModel {
 
     /// `T_world_link` of one link by name; `q` as in [`RobotModel::joint_positions`].
     pub fn link_pose(&self, q: &[f32], name: &str) -> Result<Iso3> {
-        let i = self.links.iter().position(|l| l.name == name).ok_or_else(|| {
-            Error::invalid("link name", format!("`{name}` is not a link of {} ({})", self.name, self.source))
-        })?;
+        let i = self
+            .links
+            .iter()
+            .position(|l| l.name == name)
+            .ok_or_else(|| {
+                Error::invalid(
+                    "link name",
+                    format!("`{name}` is not a link of {} ({})", self.name, self.source),
+                )
+            })?;
         Ok(self.link_poses(q)?[i])
     }
 }

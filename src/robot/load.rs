@@ -3,12 +3,11 @@
 use std::collections::HashMap;
 use std::path::Path;
 
-use nalgebra::{Matrix3, Translation3, UnitQuaternion, Vector3};
-
 use super::chain::{to64, Chain};
+use super::convert::{joint, link};
 use super::model::*;
 use crate::error::{Error, Result};
-use crate::math::{Iso3, Vec3};
+use crate::math::Iso3;
 
 /// The default arm's URDF, embedded so the binary works anywhere.
 pub const DEFAULT_URDF: &str = include_str!("../../robots/ssgrasp_arm.urdf");
@@ -24,177 +23,25 @@ impl RobotModel {
         Self::from_urdf_str(&text, &path.display().to_string())
     }
 
-    /// The default arm (`robots/ssgrasp_arm.urdf`, embedded in the binary).
+    /// The default arm (`robots/ssgrasp_arm.urdf`, embedded in the binary); parsed once per
+    /// process, then cloned.
     pub fn default_arm() -> RobotModel {
-        Self::from_urdf_str(DEFAULT_URDF, DEFAULT_URDF_SOURCE).expect("the embedded URDF is valid (tested)")
+        static MODEL: std::sync::OnceLock<RobotModel> = std::sync::OnceLock::new();
+        MODEL
+            .get_or_init(|| {
+                Self::from_urdf_str(DEFAULT_URDF, DEFAULT_URDF_SOURCE)
+                    .expect("the embedded URDF is valid (tested)")
+            })
+            .clone()
     }
 
     /// Parses and validates URDF text; `source` names it in error messages.
     pub fn from_urdf_str(text: &str, source: &str) -> Result<RobotModel> {
         let err = |msg: String| Error::parse(source, msg);
-        let urdf = urdf_rs::read_from_string(text).map_err(|e| err(format!("URDF parse error: {e}")))?;
+        let urdf =
+            urdf_rs::read_from_string(text).map_err(|e| err(format!("URDF parse error: {e}")))?;
         build(urdf, source).map_err(err)
     }
-}
-
-fn iso(p: &urdf_rs::Pose) -> Iso3 {
-    let [x, y, z] = *p.xyz;
-    let [r, pi, ya] = *p.rpy;
-    Iso3::from_parts(
-        Translation3::new(x as f32, y as f32, z as f32),
-        UnitQuaternion::from_euler_angles(r, pi, ya).cast::<f32>(),
-    )
-}
-
-fn finite(p: &urdf_rs::Pose) -> bool {
-    p.xyz.iter().chain(p.rpy.iter()).all(|v| v.is_finite())
-}
-
-fn shape(g: &urdf_rs::Geometry, what: &str) -> std::result::Result<Shape, String> {
-    let positive = |v: f64, field: &str| {
-        if v.is_finite() && v > 0.0 {
-            Ok(v as f32)
-        } else {
-            Err(format!("{what}: {field} must be positive, got {v}"))
-        }
-    };
-    match g {
-        urdf_rs::Geometry::Box { size } => Ok(Shape::Box {
-            half_extents: Vec3::new(
-                positive(size[0], "box size x")? * 0.5,
-                positive(size[1], "box size y")? * 0.5,
-                positive(size[2], "box size z")? * 0.5,
-            ),
-        }),
-        urdf_rs::Geometry::Cylinder { radius, length } => Ok(Shape::Cylinder {
-            radius: positive(*radius, "cylinder radius")?,
-            half_length: positive(*length, "cylinder length")? * 0.5,
-        }),
-        urdf_rs::Geometry::Sphere { radius } => Ok(Shape::Sphere { radius: positive(*radius, "sphere radius")? }),
-        urdf_rs::Geometry::Capsule { .. } => Err(format!("{what}: capsule is not supported (use box, cylinder or sphere)")),
-        urdf_rs::Geometry::Mesh { filename, .. } => {
-            Err(format!("{what}: mesh `{filename}` is not supported (use box, cylinder or sphere)"))
-        }
-    }
-}
-
-fn inertial(l: &urdf_rs::Link) -> std::result::Result<Option<Inertial>, String> {
-    let i = &l.inertial.inertia;
-    let m = Matrix3::new(i.ixx, i.ixy, i.ixz, i.ixy, i.iyy, i.iyz, i.ixz, i.iyz, i.izz);
-    let mass = l.inertial.mass.value;
-    if mass == 0.0 && m.iter().all(|v| *v == 0.0) {
-        return Ok(None);
-    }
-    let name = &l.name;
-    if !(mass.is_finite() && mass > 0.0) {
-        return Err(format!("link `{name}`: mass must be positive, got {mass}"));
-    }
-    if !finite(&l.inertial.origin) || m.iter().any(|v| !v.is_finite()) {
-        return Err(format!("link `{name}`: inertial has a non-finite value"));
-    }
-    let eig = m.symmetric_eigenvalues();
-    let (a, b, c) = (eig[0], eig[1], eig[2]);
-    let tol = 1e-9 * (a.abs() + b.abs() + c.abs());
-    if a <= 0.0 || b <= 0.0 || c <= 0.0 || a + b < c - tol || a + c < b - tol || b + c < a - tol {
-        return Err(format!(
-            "link `{name}`: inertia tensor is not physical (principal moments {a:.3e}, {b:.3e}, {c:.3e} must be positive and satisfy the triangle inequality)"
-        ));
-    }
-    Ok(Some(Inertial { mass: mass as f32, com: iso(&l.inertial.origin), inertia: m.cast::<f32>() }))
-}
-
-fn primitives<'a>(
-    items: impl Iterator<Item = (Option<&'a String>, &'a urdf_rs::Pose, &'a urdf_rs::Geometry, [f32; 4])>,
-    link: &str,
-    what: &str,
-) -> std::result::Result<Vec<Primitive>, String> {
-    items
-        .enumerate()
-        .map(|(k, (name, origin, geometry, rgba))| {
-            let label = format!("link `{link}` {what} {k}");
-            if !finite(origin) {
-                return Err(format!("{label}: origin has a non-finite value"));
-            }
-            Ok(Primitive { name: name.cloned(), origin: iso(origin), shape: shape(geometry, &label)?, rgba })
-        })
-        .collect()
-}
-
-const GREY: [f32; 4] = [0.6, 0.6, 0.6, 1.0];
-
-fn link(l: &urdf_rs::Link, materials: &HashMap<String, [f32; 4]>) -> std::result::Result<Link, String> {
-    let collisions =
-        primitives(l.collision.iter().map(|c| (c.name.as_ref(), &c.origin, &c.geometry, GREY)), &l.name, "collision")?;
-    let visuals = primitives(
-        l.visual.iter().map(|v| {
-            let rgba = v
-                .material
-                .as_ref()
-                .and_then(|m| m.color.as_ref().map(|c| c.rgba.map(|x| x as f32)).or_else(|| materials.get(&m.name).copied()))
-                .unwrap_or(GREY);
-            (v.name.as_ref(), &v.origin, &v.geometry, rgba)
-        }),
-        &l.name,
-        "visual",
-    )?;
-    Ok(Link { name: l.name.clone(), parent_joint: None, inertial: inertial(l)?, collisions, visuals })
-}
-
-fn joint(j: &urdf_rs::Joint) -> std::result::Result<Joint, String> {
-    let name = &j.name;
-    let kind = match j.joint_type {
-        urdf_rs::JointType::Revolute => JointKind::Revolute,
-        urdf_rs::JointType::Prismatic => JointKind::Prismatic,
-        urdf_rs::JointType::Fixed => JointKind::Fixed,
-        ref other => {
-            return Err(format!(
-                "joint `{name}`: type {other:?} is not supported (only revolute, prismatic and fixed)"
-            ))
-        }
-    };
-    if !finite(&j.origin) {
-        return Err(format!("joint `{name}`: origin has a non-finite value"));
-    }
-    let (axis, limits) = if kind == JointKind::Fixed {
-        (Vec3::zeros(), JointLimits { lower: 0.0, upper: 0.0, velocity: 0.0, effort: 0.0 })
-    } else {
-        let a = Vector3::from(*j.axis.xyz);
-        let n = a.norm();
-        if !n.is_finite() || n < 1e-9 {
-            return Err(format!("joint `{name}`: axis {:?} is not a direction", *j.axis.xyz));
-        }
-        let l = &j.limit;
-        if !(l.lower.is_finite() && l.upper.is_finite() && l.lower < l.upper) {
-            return Err(format!(
-                "joint `{name}`: bad limits: lower {} must be below upper {} (is <limit> missing?)",
-                l.lower, l.upper
-            ));
-        }
-        if !(l.velocity.is_finite() && l.velocity > 0.0 && l.effort.is_finite() && l.effort > 0.0) {
-            return Err(format!(
-                "joint `{name}`: bad limits: velocity {} and effort {} must be positive",
-                l.velocity, l.effort
-            ));
-        }
-        let limits =
-            JointLimits { lower: l.lower as f32, upper: l.upper as f32, velocity: l.velocity as f32, effort: l.effort as f32 };
-        ((a / n).cast::<f32>(), limits)
-    };
-    let mimic = j.mimic.as_ref().map(|m| Mimic {
-        joint: m.joint.clone(),
-        multiplier: m.multiplier.unwrap_or(1.0) as f32,
-        offset: m.offset.unwrap_or(0.0) as f32,
-    });
-    Ok(Joint {
-        name: name.clone(),
-        kind,
-        parent: j.parent.link.clone(),
-        child: j.child.link.clone(),
-        origin: iso(&j.origin),
-        axis,
-        limits,
-        mimic,
-    })
 }
 
 /// Builds and validates the model from parsed URDF.
@@ -202,10 +49,22 @@ fn build(urdf: urdf_rs::Robot, source: &str) -> std::result::Result<RobotModel, 
     let materials: HashMap<String, [f32; 4]> = urdf
         .materials
         .iter()
-        .filter_map(|m| m.color.as_ref().map(|c| (m.name.clone(), c.rgba.map(|x| x as f32))))
+        .filter_map(|m| {
+            m.color
+                .as_ref()
+                .map(|c| (m.name.clone(), c.rgba.map(|x| x as f32)))
+        })
         .collect();
-    let joints = urdf.joints.iter().map(joint).collect::<std::result::Result<Vec<_>, _>>()?;
-    let mut raw_links = urdf.links.iter().map(|l| link(l, &materials)).collect::<std::result::Result<Vec<_>, _>>()?;
+    let joints = urdf
+        .joints
+        .iter()
+        .map(joint)
+        .collect::<std::result::Result<Vec<_>, _>>()?;
+    let mut raw_links = urdf
+        .links
+        .iter()
+        .map(|l| link(l, &materials))
+        .collect::<std::result::Result<Vec<_>, _>>()?;
     if raw_links.is_empty() {
         return Err("the URDF has no links".into());
     }
@@ -225,22 +84,36 @@ fn build(urdf: urdf_rs::Robot, source: &str) -> std::result::Result<RobotModel, 
         }
         for (role, l) in [("parent", &j.parent), ("child", &j.child)] {
             if !link_idx.contains_key(l.as_str()) {
-                return Err(format!("joint `{}`: {role} link `{l}` does not exist", j.name));
+                return Err(format!(
+                    "joint `{}`: {role} link `{l}` does not exist",
+                    j.name
+                ));
             }
         }
         let c = link_idx[j.child.as_str()];
         if let Some(other) = parent_of[c] {
-            return Err(format!("link `{}` is the child of both `{}` and `{}`", j.child, joints[other].name, j.name));
+            return Err(format!(
+                "link `{}` is the child of both `{}` and `{}`",
+                j.child, joints[other].name, j.name
+            ));
         }
         parent_of[c] = Some(ji);
     }
-    let roots: Vec<String> =
-        raw_links.iter().zip(&parent_of).filter(|(_, p)| p.is_none()).map(|(l, _)| l.name.clone()).collect();
+    let roots: Vec<String> = raw_links
+        .iter()
+        .zip(&parent_of)
+        .filter(|(_, p)| p.is_none())
+        .map(|(l, _)| l.name.clone())
+        .collect();
     if roots.len() != 1 {
         return Err(format!(
             "expected one root link, found {}: {} (a joint is missing or a link is disconnected)",
             roots.len(),
-            roots.iter().map(|r| format!("`{r}`")).collect::<Vec<_>>().join(", ")
+            roots
+                .iter()
+                .map(|r| format!("`{r}`"))
+                .collect::<Vec<_>>()
+                .join(", ")
         ));
     }
 
@@ -262,9 +135,18 @@ fn build(urdf: urdf_rs::Robot, source: &str) -> std::result::Result<RobotModel, 
         raw_links[i].parent_joint = *p;
     }
     let links: Vec<Link> = order.iter().map(|&i| raw_links[i].clone()).collect();
-    let index: HashMap<&str, usize> = links.iter().enumerate().map(|(i, l)| (l.name.as_str(), i)).collect();
+    let index: HashMap<&str, usize> = links
+        .iter()
+        .enumerate()
+        .map(|(i, l)| (l.name.as_str(), i))
+        .collect();
 
-    let find_link = |name: &str| index.get(name).copied().ok_or_else(|| format!("missing link `{name}`"));
+    let find_link = |name: &str| {
+        index
+            .get(name)
+            .copied()
+            .ok_or_else(|| format!("missing link `{name}`"))
+    };
     let hand = find_link(HAND_LINK)?;
     let parent_joint = |l: usize| links[l].parent_joint.map(|j| &joints[j]);
 
@@ -284,13 +166,20 @@ fn build(urdf: urdf_rs::Robot, source: &str) -> std::result::Result<RobotModel, 
             ));
         }
     }
-    let arm: Vec<usize> = path.iter().copied().filter(|&j| joints[j].kind == JointKind::Revolute).collect();
+    let arm: Vec<usize> = path
+        .iter()
+        .copied()
+        .filter(|&j| joints[j].kind == JointKind::Revolute)
+        .collect();
     if arm.len() != DOF {
         return Err(format!(
             "the arm chain from `{}` to `{HAND_LINK}` has {} revolute joints ({}), expected {DOF}",
             links[0].name,
             arm.len(),
-            arm.iter().map(|&j| format!("`{}`", joints[j].name)).collect::<Vec<_>>().join(", ")
+            arm.iter()
+                .map(|&j| format!("`{}`", joints[j].name))
+                .collect::<Vec<_>>()
+                .join(", ")
         ));
     }
 
@@ -315,7 +204,8 @@ fn build(urdf: urdf_rs::Robot, source: &str) -> std::result::Result<RobotModel, 
         let mut l = find_link(name)?;
         let mut t = Iso3::identity();
         while l != hand {
-            let j = parent_joint(l).ok_or_else(|| format!("link `{name}` is not attached to `{HAND_LINK}`"))?;
+            let j = parent_joint(l)
+                .ok_or_else(|| format!("link `{name}` is not attached to `{HAND_LINK}`"))?;
             if j.kind != JointKind::Fixed {
                 return Err(format!(
                     "joint `{}` between `{HAND_LINK}` and `{name}` is {:?}, expected fixed",
@@ -333,24 +223,38 @@ fn build(urdf: urdf_rs::Robot, source: &str) -> std::result::Result<RobotModel, 
     // Fingers: prismatic children of the hand.
     let mut fingers = [0; 2];
     for (f, name) in fingers.iter_mut().zip(FINGER_JOINTS) {
-        let ji = *joint_names.get(name).ok_or_else(|| format!("missing joint `{name}`"))?;
+        let ji = *joint_names
+            .get(name)
+            .ok_or_else(|| format!("missing joint `{name}`"))?;
         let j = &joints[ji];
         if j.kind != JointKind::Prismatic {
-            return Err(format!("joint `{name}` is {:?}, expected prismatic", j.kind));
+            return Err(format!(
+                "joint `{name}` is {:?}, expected prismatic",
+                j.kind
+            ));
         }
         if j.parent != HAND_LINK {
-            return Err(format!("joint `{name}`: parent is `{}`, expected `{HAND_LINK}`", j.parent));
+            return Err(format!(
+                "joint `{name}`: parent is `{}`, expected `{HAND_LINK}`",
+                j.parent
+            ));
         }
         if let Some(m) = &j.mimic {
             if !joint_names.contains_key(m.joint.as_str()) {
-                return Err(format!("joint `{name}`: mimics unknown joint `{}`", m.joint));
+                return Err(format!(
+                    "joint `{name}`: mimics unknown joint `{}`",
+                    m.joint
+                ));
             }
         }
         *f = ji;
     }
     for j in &joints {
         if j.mimic.is_some() && !FINGER_JOINTS.contains(&j.name.as_str()) {
-            return Err(format!("joint `{}`: <mimic> is supported on the finger joints only", j.name));
+            return Err(format!(
+                "joint `{}`: <mimic> is supported on the finger joints only",
+                j.name
+            ));
         }
     }
 
@@ -376,9 +280,15 @@ fn build(urdf: urdf_rs::Robot, source: &str) -> std::result::Result<RobotModel, 
         home: [0.0; DOF],
     };
     for f in model.finger_joints() {
-        let count = model.link(&f.child).map(|l| l.collisions.len()).unwrap_or(0);
+        let count = model
+            .link(&f.child)
+            .map(|l| l.collisions.len())
+            .unwrap_or(0);
         if count == 0 {
-            return Err(format!("finger link `{}` has no collision primitive", f.child));
+            return Err(format!(
+                "finger link `{}` has no collision primitive",
+                f.child
+            ));
         }
     }
     model.home = super::home::solve_home(&model);

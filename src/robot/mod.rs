@@ -8,7 +8,10 @@
 //! - [`ik`]: limit-respecting IK with restarts; [`home`]: the ready pose.
 //! - [`gripper_check`]: the URDF's gripper against a [`crate::grasp::gripper::GripperGeometry`].
 
+#![warn(missing_docs)]
+
 mod chain;
+mod convert;
 pub mod gripper_check;
 pub mod home;
 pub mod ik;
@@ -23,6 +26,6 @@ pub use ik::{IkOptions, IkSolution};
 pub use kinematics::Jacobian;
 pub use load::DEFAULT_URDF;
 pub use model::{
-    ArmQ, Inertial, Joint, JointKind, JointLimits, Link, Mimic, Primitive, RobotModel, Shape, CAMERA_LINK, DOF,
-    FINGER_JOINTS, HAND_LINK, TCP_LINK,
+    ArmQ, Inertial, Joint, JointKind, JointLimits, Link, Mimic, Primitive, RobotModel, Shape,
+    CAMERA_LINK, DOF, FINGER_JOINTS, HAND_LINK, TCP_LINK,
 };

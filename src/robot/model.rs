@@ -92,7 +92,9 @@ impl Joint {
                 let r = nalgebra::UnitQuaternion::from_scaled_axis(self.axis * q);
                 self.origin * Iso3::from_parts(nalgebra::Translation3::identity(), r)
             }
-            JointKind::Prismatic => self.origin * Iso3::translation(self.axis.x * q, self.axis.y * q, self.axis.z * q),
+            JointKind::Prismatic => {
+                self.origin * Iso3::translation(self.axis.x * q, self.axis.y * q, self.axis.z * q)
+            }
         }
     }
 }
@@ -254,7 +256,9 @@ impl RobotModel {
     /// Whether `q` (7 arm joints) lies within the position limits (`tol` radians of slack).
     pub fn within_limits(&self, q: &[f32], tol: f32) -> bool {
         q.len() == DOF
-            && self.arm_joints().zip(q).all(|(j, &v)| v.is_finite() && v >= j.limits.lower - tol && v <= j.limits.upper + tol)
+            && self.arm_joints().zip(q).all(|(j, &v)| {
+                v.is_finite() && v >= j.limits.lower - tol && v <= j.limits.upper + tol
+            })
     }
     /// `q` clamped into the position limits.
     pub fn clamp(&self, q: &ArmQ) -> ArmQ {

@@ -22,13 +22,25 @@ fn model() -> RobotModel {
 
 fn assert_pos(t: &Iso3, p: [f32; 3], what: &str) {
     let d = (t.translation.vector - Vec3::from(p)).norm();
-    assert!(d < 1e-5, "{what}: position {:?}, expected {p:?}", t.translation.vector.as_slice());
+    assert!(
+        d < 1e-5,
+        "{what}: position {:?}, expected {p:?}",
+        t.translation.vector.as_slice()
+    );
 }
 
 fn assert_axes(t: &Iso3, x: [f32; 3], y: [f32; 3], what: &str) {
     let (ax, ay) = (t.rotation * Vec3::x(), t.rotation * Vec3::y());
-    assert!((ax - Vec3::from(x)).norm() < 1e-5, "{what}: x axis {:?}, expected {x:?}", ax.as_slice());
-    assert!((ay - Vec3::from(y)).norm() < 1e-5, "{what}: y axis {:?}, expected {y:?}", ay.as_slice());
+    assert!(
+        (ax - Vec3::from(x)).norm() < 1e-5,
+        "{what}: x axis {:?}, expected {x:?}",
+        ax.as_slice()
+    );
+    assert!(
+        (ay - Vec3::from(y)).norm() < 1e-5,
+        "{what}: y axis {:?}, expected {y:?}",
+        ay.as_slice()
+    );
 }
 
 fn q_with(i: usize, v: f32) -> ArmQ {
@@ -43,17 +55,25 @@ fn loads_default_and_file() {
     assert_eq!(m.name(), "ssgrasp_arm");
     assert_eq!(m.root_link(), "base_link");
     let names = m.arm_joint_names();
-    assert_eq!(names, (1..=7).map(|i| format!("joint{i}")).collect::<Vec<_>>());
+    assert_eq!(
+        names,
+        (1..=7).map(|i| format!("joint{i}")).collect::<Vec<_>>()
+    );
     let deg = [170.0f32, 120.0, 170.0, 120.0, 170.0, 120.0, 175.0];
     let effort = [176.0, 176.0, 110.0, 110.0, 110.0, 40.0, 40.0];
     for ((j, d), e) in m.arm_joints().zip(deg).zip(effort) {
         assert_eq!(j.kind, JointKind::Revolute);
-        assert!((j.limits.upper - d.to_radians()).abs() < 1e-5 && (j.limits.lower + d.to_radians()).abs() < 1e-5);
+        assert!(
+            (j.limits.upper - d.to_radians()).abs() < 1e-5
+                && (j.limits.lower + d.to_radians()).abs() < 1e-5
+        );
         assert_eq!(j.limits.effort, e);
         assert!(j.limits.velocity > 1.0);
     }
     // Masses decrease outwards along the arm; every body link has collision and visual geometry.
-    let masses: Vec<f32> = (1..=7).map(|i| m.link(&format!("link{i}")).unwrap().inertial.unwrap().mass).collect();
+    let masses: Vec<f32> = (1..=7)
+        .map(|i| m.link(&format!("link{i}")).unwrap().inertial.unwrap().mass)
+        .collect();
     assert!(masses.windows(2).all(|w| w[0] >= w[1]), "{masses:?}");
     for l in m.links() {
         let frame_only = l.name == TCP_LINK || l.name == CAMERA_LINK;
@@ -62,7 +82,10 @@ fn loads_default_and_file() {
         assert_eq!(l.inertial.is_none(), frame_only, "{}", l.name);
     }
     let [l, r] = m.finger_joints();
-    assert_eq!((l.kind, r.kind), (JointKind::Prismatic, JointKind::Prismatic));
+    assert_eq!(
+        (l.kind, r.kind),
+        (JointKind::Prismatic, JointKind::Prismatic)
+    );
     assert_eq!(r.mimic.as_ref().unwrap().joint, "finger_left_joint");
     assert!((m.max_opening() - 0.07).abs() < 1e-6);
 
@@ -70,7 +93,9 @@ fn loads_default_and_file() {
     let f = RobotModel::load(path).unwrap();
     assert_eq!(f.links(), m.links());
     assert_eq!(f.joints(), m.joints());
-    let missing = RobotModel::load("/nonexistent/arm.urdf").unwrap_err().to_string();
+    let missing = RobotModel::load("/nonexistent/arm.urdf")
+        .unwrap_err()
+        .to_string();
     assert!(missing.contains("/nonexistent/arm.urdf"), "{missing}");
 }
 
@@ -82,28 +107,62 @@ fn fk_zero_configuration() {
     let hand = m.hand_pose(&q).unwrap();
     assert_pos(&hand, [0.0, 0.0, flange], "hand");
     assert_axes(&hand, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], "hand");
-    assert_pos(&m.link_pose(&q, "link2").unwrap(), [0.0, 0.0, SHOULDER], "shoulder");
-    assert_pos(&m.link_pose(&q, "link4").unwrap(), [0.0, 0.0, SHOULDER + UPPER_ARM], "elbow");
-    assert_pos(&m.link_pose(&q, "link6").unwrap(), [0.0, 0.0, SHOULDER + UPPER_ARM + FOREARM], "wrist");
+    assert_pos(
+        &m.link_pose(&q, "link2").unwrap(),
+        [0.0, 0.0, SHOULDER],
+        "shoulder",
+    );
+    assert_pos(
+        &m.link_pose(&q, "link4").unwrap(),
+        [0.0, 0.0, SHOULDER + UPPER_ARM],
+        "elbow",
+    );
+    assert_pos(
+        &m.link_pose(&q, "link6").unwrap(),
+        [0.0, 0.0, SHOULDER + UPPER_ARM + FOREARM],
+        "wrist",
+    );
     // tcp: approach (x) straight up, closing axis y = world y, z = x × y = −world x.
     let tcp = m.tcp_pose(&q).unwrap();
     assert_pos(&tcp, [0.0, 0.0, flange + FLANGE_TCP], "tcp");
     assert_axes(&tcp, [0.0, 0.0, 1.0], [0.0, 1.0, 0.0], "tcp");
     let tree = m.link_pose(&q, TCP_LINK).unwrap();
-    assert!((tree.translation.vector - tcp.translation.vector).norm() < 1e-6 && tree.rotation.angle_to(&tcp.rotation) < 1e-5);
+    assert!(
+        (tree.translation.vector - tcp.translation.vector).norm() < 1e-6
+            && tree.rotation.angle_to(&tcp.rotation) < 1e-5
+    );
     // Camera: 7 cm along hand x, 12.5 mm forward; optical z tilted 0.2 rad towards the axis.
     let (s, c) = 0.2f32.sin_cos();
     let cam = m.camera_pose(&q).unwrap();
     assert_pos(&cam, [0.07, 0.0, flange + 0.0125], "camera");
     assert_axes(&cam, [0.0, 1.0, 0.0], [-c, 0.0, -s], "camera");
     assert!((cam.rotation * Vec3::z() - Vec3::new(-s, 0.0, c)).norm() < 1e-5);
-    assert!((m.link_pose(&q, CAMERA_LINK).unwrap().translation.vector - cam.translation.vector).norm() < 1e-6);
+    assert!(
+        (m.link_pose(&q, CAMERA_LINK).unwrap().translation.vector - cam.translation.vector).norm()
+            < 1e-6
+    );
     // Fingers fully open: inner faces 35 mm either side of the hand's y = 0 plane.
-    assert_pos(&m.link_pose(&q, "finger_left").unwrap(), [0.0, 0.035, flange + 0.02], "left finger");
-    assert_pos(&m.link_pose(&q, "finger_right").unwrap(), [0.0, -0.035, flange + 0.02], "right finger");
+    assert_pos(
+        &m.link_pose(&q, "finger_left").unwrap(),
+        [0.0, 0.035, flange + 0.02],
+        "left finger",
+    );
+    assert_pos(
+        &m.link_pose(&q, "finger_right").unwrap(),
+        [0.0, -0.035, flange + 0.02],
+        "right finger",
+    );
     let q9 = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.01, 0.01];
-    assert_pos(&m.link_pose(&q9, "finger_right").unwrap(), [0.0, -0.01, flange + 0.02], "closed right finger");
-    assert!(m.link_pose(&q, "nope").unwrap_err().to_string().contains("nope"));
+    assert_pos(
+        &m.link_pose(&q9, "finger_right").unwrap(),
+        [0.0, -0.01, flange + 0.02],
+        "closed right finger",
+    );
+    assert!(m
+        .link_pose(&q, "nope")
+        .unwrap_err()
+        .to_string()
+        .contains("nope"));
     assert!(m.tcp_pose(&[0.0; 3]).is_err());
 }
 
@@ -116,7 +175,11 @@ fn fk_single_joint_rotations() {
     let t = m.hand_pose(&q_with(0, FRAC_PI_2)).unwrap();
     assert_pos(&t, [0.0, 0.0, flange], "q1 hand");
     assert_axes(&t, [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], "q1 hand");
-    assert_pos(&m.camera_pose(&q_with(0, FRAC_PI_2)).unwrap(), [0.0, 0.07, flange + 0.0125], "q1 camera");
+    assert_pos(
+        &m.camera_pose(&q_with(0, FRAC_PI_2)).unwrap(),
+        [0.0, 0.07, flange + 0.0125],
+        "q1 camera",
+    );
     // joint2 by 90° about y at the shoulder: the arm lies along +x at shoulder height.
     let reach = UPPER_ARM + FOREARM + WRIST_FLANGE;
     let t = m.tcp_pose(&q_with(1, FRAC_PI_2)).unwrap();
@@ -124,7 +187,11 @@ fn fk_single_joint_rotations() {
     assert_axes(&t, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], "q2 tcp");
     // joint4 by −90° about −y at the elbow: the forearm points along +x.
     let t = m.hand_pose(&q_with(3, -FRAC_PI_2)).unwrap();
-    assert_pos(&t, [FOREARM + WRIST_FLANGE, 0.0, SHOULDER + UPPER_ARM], "q4 hand");
+    assert_pos(
+        &t,
+        [FOREARM + WRIST_FLANGE, 0.0, SHOULDER + UPPER_ARM],
+        "q4 hand",
+    );
     // joint6 by 90° about y at the wrist.
     let t = m.tcp_pose(&q_with(5, FRAC_PI_2)).unwrap();
     assert_pos(&t, [WRIST_FLANGE + FLANGE_TCP, 0.0, wrist], "q6 tcp");
@@ -135,7 +202,11 @@ fn fk_single_joint_rotations() {
     // joints 2 and 4 together: upper arm along +x, forearm back up.
     let mut q = q_with(1, FRAC_PI_2);
     q[3] = FRAC_PI_2;
-    assert_pos(&m.hand_pose(&q).unwrap(), [UPPER_ARM, 0.0, SHOULDER + FOREARM + WRIST_FLANGE], "q2+q4 hand");
+    assert_pos(
+        &m.hand_pose(&q).unwrap(),
+        [UPPER_ARM, 0.0, SHOULDER + FOREARM + WRIST_FLANGE],
+        "q2+q4 hand",
+    );
 }
 
 #[test]
@@ -151,8 +222,14 @@ fn jacobian_matches_finite_differences() {
         let t1 = m.tcp_pose(&qp).unwrap();
         let v = (t1.translation.vector - t0.translation.vector) / h;
         let w = (t1.rotation * t0.rotation.inverse()).scaled_axis() / h;
-        assert!((v - j.fixed_view::<3, 1>(0, i)).norm() < 2e-3, "joint {i} linear");
-        assert!((w - j.fixed_view::<3, 1>(3, i)).norm() < 2e-3, "joint {i} angular");
+        assert!(
+            (v - j.fixed_view::<3, 1>(0, i)).norm() < 2e-3,
+            "joint {i} linear"
+        );
+        assert!(
+            (w - j.fixed_view::<3, 1>(3, i)).norm() < 2e-3,
+            "joint {i} angular"
+        );
     }
 }
 
@@ -163,15 +240,24 @@ fn home_points_down_over_the_workspace() {
     assert!(m.within_limits(&q, 0.0));
     let tcp = m.tcp_pose(&q).unwrap();
     assert_pos(&tcp, HOME_TCP_POSITION, "home tcp");
-    assert!((tcp.rotation * Vec3::x() - Vec3::new(0.0, 0.0, -1.0)).norm() < 1e-4, "approach down");
-    assert!((tcp.rotation * Vec3::y() - Vec3::y()).norm() < 1e-4, "closing along y");
+    assert!(
+        (tcp.rotation * Vec3::x() - Vec3::new(0.0, 0.0, -1.0)).norm() < 1e-4,
+        "approach down"
+    );
+    assert!(
+        (tcp.rotation * Vec3::y() - Vec3::y()).norm() < 1e-4,
+        "closing along y"
+    );
     assert!(q[3] < -1.0, "elbow up: {q:?}");
     // The camera looks down at the table (z = 0) close to below the tcp.
     let cam = m.camera_pose(&q).unwrap();
     let dir = cam.rotation * Vec3::z();
     assert!(dir.z < -0.9, "{dir:?}");
     let hit = cam.translation.vector + dir * (-cam.translation.vector.z / dir.z);
-    assert!((hit.xy() - tcp.translation.vector.xy()).norm() < 0.1, "camera centre ray hits {hit:?}");
+    assert!(
+        (hit.xy() - tcp.translation.vector.xy()).norm() < 0.1,
+        "camera centre ray hits {hit:?}"
+    );
 }
 
 #[test]
@@ -187,14 +273,30 @@ fn ik_round_trip_random_poses() {
         let q: ArmQ = std::array::from_fn(|i| rng.range(lo[i], hi[i]));
         let target = m.tcp_pose(&q).unwrap();
         let t = std::time::Instant::now();
-        let r = m.ik_solution(&target, &m.t_hand_tcp(), "tcp", &m.home(), &IkOptions { seed: k, ..opts.clone() });
+        let r = m.ik_solution(
+            &target,
+            &m.t_hand_tcp(),
+            "tcp",
+            &m.home(),
+            &IkOptions {
+                seed: k,
+                ..opts.clone()
+            },
+        );
         worst = worst.max(t.elapsed());
         if let Ok(s) = r {
-            assert!(m.within_limits(&s.q, 0.0), "solution out of limits: {:?}", s.q);
+            assert!(
+                m.within_limits(&s.q, 0.0),
+                "solution out of limits: {:?}",
+                s.q
+            );
             let got = m.tcp_pose(&s.q).unwrap();
             let dp = (got.translation.vector - target.translation.vector).norm();
             let dr = got.rotation.angle_to(&target.rotation);
-            assert!(dp <= 1e-3 + 1e-6 && dr <= 0.5f32.to_radians() + 1e-5, "residual {dp} m {dr} rad");
+            assert!(
+                dp <= 1e-3 + 1e-6 && dr <= 0.5f32.to_radians() + 1e-5,
+                "residual {dp} m {dr} rad"
+            );
             solved += 1;
             attempts += s.attempts;
         }
@@ -214,14 +316,22 @@ fn ik_from_nearby_seed_stays_near() {
     let mut target = m.tcp_pose(&home).unwrap();
     target.translation.vector += Vec3::new(0.05, -0.03, 0.02);
     let q = m.ik(&target, &home, &IkOptions::default()).unwrap();
-    let d: f32 = q.iter().zip(&home).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
+    let d: f32 = q
+        .iter()
+        .zip(&home)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f32::max);
     assert!(d < 0.5, "moved {d} rad from home: {q:?}");
     // Deterministic: same inputs, same bytes.
     assert_eq!(q, m.ik(&target, &home, &IkOptions::default()).unwrap());
     // Camera IK round trip.
     let cam = m.camera_pose(&home).unwrap();
-    let qc = m.ik_camera(&cam, &[0.0; DOF], &IkOptions::default()).unwrap();
-    assert!((m.camera_pose(&qc).unwrap().translation.vector - cam.translation.vector).norm() < 1e-3);
+    let qc = m
+        .ik_camera(&cam, &[0.0; DOF], &IkOptions::default())
+        .unwrap();
+    assert!(
+        (m.camera_pose(&qc).unwrap().translation.vector - cam.translation.vector).norm() < 1e-3
+    );
 }
 
 #[test]
@@ -249,13 +359,17 @@ fn edited(from: &str, to: &str) -> String {
 }
 
 fn without_joint(name: &str) -> String {
-    let start = DEFAULT_URDF.find(&format!("<joint name=\"{name}\"")).unwrap();
+    let start = DEFAULT_URDF
+        .find(&format!("<joint name=\"{name}\""))
+        .unwrap();
     let end = start + DEFAULT_URDF[start..].find("</joint>").unwrap() + "</joint>".len();
     format!("{}{}", &DEFAULT_URDF[..start], &DEFAULT_URDF[end..])
 }
 
 fn load_err(text: &str) -> String {
-    let e = RobotModel::from_urdf_str(text, "bad.urdf").unwrap_err().to_string();
+    let e = RobotModel::from_urdf_str(text, "bad.urdf")
+        .unwrap_err()
+        .to_string();
     assert!(e.starts_with("bad.urdf: "), "{e}");
     e
 }
@@ -268,17 +382,32 @@ fn malformed_urdf_errors() {
     assert!(e.contains("root link") && e.contains("link4"), "{e}");
     let e = load_err(&without_joint("finger_left_joint"));
     assert!(e.contains("finger_left"), "{e}");
-    let e = load_err(&edited("<joint name=\"joint3\" type=\"revolute\">", "<joint name=\"joint3\" type=\"prismatic\">"));
+    let e = load_err(&edited(
+        "<joint name=\"joint3\" type=\"revolute\">",
+        "<joint name=\"joint3\" type=\"prismatic\">",
+    ));
     assert!(e.contains("joint3") && e.contains("prismatic"), "{e}");
-    let e = load_err(&edited("<joint name=\"joint3\" type=\"revolute\">", "<joint name=\"joint3\" type=\"fixed\">"));
+    let e = load_err(&edited(
+        "<joint name=\"joint3\" type=\"revolute\">",
+        "<joint name=\"joint3\" type=\"fixed\">",
+    ));
     assert!(e.contains("6 revolute joints"), "{e}");
-    let e = load_err(&edited("<joint name=\"joint3\" type=\"revolute\">", "<joint name=\"joint3\" type=\"continuous\">"));
+    let e = load_err(&edited(
+        "<joint name=\"joint3\" type=\"revolute\">",
+        "<joint name=\"joint3\" type=\"continuous\">",
+    ));
     assert!(e.contains("joint3") && e.contains("Continuous"), "{e}");
-    let e = load_err(&edited("lower=\"-2.094395\" upper=\"2.094395\"", "lower=\"2.094395\" upper=\"-2.094395\""));
+    let e = load_err(&edited(
+        "lower=\"-2.094395\" upper=\"2.094395\"",
+        "lower=\"2.094395\" upper=\"-2.094395\"",
+    ));
     assert!(e.contains("joint2") && e.contains("bad limits"), "{e}");
     let e = load_err(&edited("<link name=\"tcp\"/>", ""));
     assert!(e.contains("tcp"), "{e}");
-    let e = load_err(&edited("<sphere radius=\"0.06\"/>", "<mesh filename=\"wrist.stl\"/>"));
+    let e = load_err(&edited(
+        "<sphere radius=\"0.06\"/>",
+        "<mesh filename=\"wrist.stl\"/>",
+    ));
     assert!(e.contains("link6") && e.contains("mesh"), "{e}");
     let e = load_err(&edited("<mass value=\"4\"/>", "<mass value=\"-4\"/>"));
     assert!(e.contains("link1") && e.contains("mass"), "{e}");
@@ -300,18 +429,90 @@ fn gripper_check() {
     ] {
         assert!((a - b).abs() < 1e-6, "{measured:?}");
     }
-    let e = m.check_gripper(&GripperGeometry { finger_length: 0.06, ..g }).unwrap_err().to_string();
+    let e = m
+        .check_gripper(&GripperGeometry {
+            finger_length: 0.06,
+            ..g
+        })
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("finger_length"), "{e}");
-    let e = m.check_gripper(&GripperGeometry { max_opening: 0.08, ..g }).unwrap_err().to_string();
+    let e = m
+        .check_gripper(&GripperGeometry {
+            max_opening: 0.08,
+            ..g
+        })
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("max_opening"), "{e}");
-    let e = m.check_gripper(&GripperGeometry { palm_width: 0.05, ..g }).unwrap_err().to_string();
+    let e = m
+        .check_gripper(&GripperGeometry {
+            palm_width: 0.05,
+            ..g
+        })
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("palm_width"), "{e}");
     // A tcp moved off the closing region's centre fails on placement.
-    let shifted = edited("<origin xyz=\"0 0 0.045\" rpy=\"0 -1.5707963 0\"/>", "<origin xyz=\"0 0 0.05\" rpy=\"0 -1.5707963 0\"/>");
-    let e = RobotModel::from_urdf_str(&shifted, "shifted.urdf").unwrap().check_gripper(&g).unwrap_err().to_string();
+    let shifted = edited(
+        "<origin xyz=\"0 0 0.045\" rpy=\"0 -1.5707963 0\"/>",
+        "<origin xyz=\"0 0 0.05\" rpy=\"0 -1.5707963 0\"/>",
+    );
+    let e = RobotModel::from_urdf_str(&shifted, "shifted.urdf")
+        .unwrap()
+        .check_gripper(&g)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("placement"), "{e}");
     // Finger widths map to finger joint positions.
     assert_eq!(m.finger_positions_for_width(0.07), [0.035, 0.035]);
     let [a, b] = m.finger_positions_for_width(0.03);
     assert!((a - 0.015).abs() < 1e-6 && (b - 0.015).abs() < 1e-6);
+}
+
+/// Larger IK statistics: `cargo test --release --lib robot::tests::ik_stress -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn ik_stress() {
+    let m = model();
+    let mut rng = Rng::new(7);
+    let (lo, hi) = (m.lower(), m.upper());
+    for (label, seed) in [
+        ("home", m.home()),
+        ("zero", [0.0; DOF]),
+        ("mid", m.mid_range()),
+    ] {
+        let n = 20000;
+        let (mut solved, mut attempts, mut worst) = (0usize, 0usize, std::time::Duration::ZERO);
+        let start = std::time::Instant::now();
+        for k in 0..n {
+            let q: ArmQ = std::array::from_fn(|i| rng.range(lo[i], hi[i]));
+            let target = m.tcp_pose(&q).unwrap();
+            let t = std::time::Instant::now();
+            let r = m.ik_solution(
+                &target,
+                &m.t_hand_tcp(),
+                "tcp",
+                &seed,
+                &IkOptions {
+                    seed: k,
+                    ..Default::default()
+                },
+            );
+            worst = worst.max(t.elapsed());
+            match r {
+                Ok(s) => {
+                    assert!(m.within_limits(&s.q, 0.0));
+                    solved += 1;
+                    attempts += s.attempts;
+                }
+                Err(e) => eprintln!("  {label} failed for q = {q:?}: {e}"),
+            }
+        }
+        eprintln!(
+            "IK from {label}: {solved}/{n} solved, {:.2} attempts per solve, {:?} per solve, worst {worst:?}",
+            attempts as f32 / solved.max(1) as f32,
+            start.elapsed() / n as u32
+        );
+    }
 }

@@ -26,24 +26,55 @@ pub fn arm_build(model: &RobotModel) -> Result<ArmBuild> {
     let mut link_bodies: Vec<Option<(usize, Iso3)>> = vec![None; links.len()];
     let mut bodies: Vec<LinkBuild> = vec![];
     let mut out_joints: Vec<JointBuild> = vec![];
-    let root = links.iter().position(|l| l.parent_joint.is_none()).ok_or_else(|| Error::invalid("robot model", "no root link"))?;
-    bodies.push(LinkBuild { name: links[root].name.clone(), inertials: vec![], shapes: vec![] });
+    let root = links
+        .iter()
+        .position(|l| l.parent_joint.is_none())
+        .ok_or_else(|| Error::invalid("robot model", "no root link"))?;
+    bodies.push(LinkBuild {
+        name: links[root].name.clone(),
+        inertials: vec![],
+        shapes: vec![],
+    });
     link_bodies[root] = Some((0, Iso3::identity()));
     // Joints in the model are ordered parent before child; keep resolving until all links placed.
     let mut pending: Vec<usize> = (0..joints.len()).collect();
     let order_arm: Vec<String> = model.arm_joint_names();
-    pending.sort_by_key(|&j| order_arm.iter().position(|n| *n == joints[j].name).unwrap_or(usize::MAX));
+    pending.sort_by_key(|&j| {
+        order_arm
+            .iter()
+            .position(|n| *n == joints[j].name)
+            .unwrap_or(usize::MAX)
+    });
     let mut guard = 0;
     while !pending.is_empty() {
         guard += 1;
         if guard > joints.len() + 2 {
-            return Err(Error::invalid("robot model", "joint tree is not connected to the root"));
+            return Err(Error::invalid(
+                "robot model",
+                "joint tree is not connected to the root",
+            ));
         }
         let mut rest = vec![];
         for &ji in &pending {
             let j = &joints[ji];
-            let parent = links.iter().position(|l| l.name == j.parent).ok_or_else(|| Error::invalid("robot model", format!("joint {} has unknown parent {}", j.name, j.parent)))?;
-            let child = links.iter().position(|l| l.name == j.child).ok_or_else(|| Error::invalid("robot model", format!("joint {} has unknown child {}", j.name, j.child)))?;
+            let parent = links
+                .iter()
+                .position(|l| l.name == j.parent)
+                .ok_or_else(|| {
+                    Error::invalid(
+                        "robot model",
+                        format!("joint {} has unknown parent {}", j.name, j.parent),
+                    )
+                })?;
+            let child = links
+                .iter()
+                .position(|l| l.name == j.child)
+                .ok_or_else(|| {
+                    Error::invalid(
+                        "robot model",
+                        format!("joint {} has unknown child {}", j.name, j.child),
+                    )
+                })?;
             let Some((pb, t_pb_parent)) = link_bodies[parent] else {
                 rest.push(ji);
                 continue;
@@ -51,10 +82,18 @@ pub fn arm_build(model: &RobotModel) -> Result<ArmBuild> {
             match j.kind {
                 ModelJointKind::Fixed => link_bodies[child] = Some((pb, t_pb_parent * j.origin)),
                 ModelJointKind::Revolute | ModelJointKind::Prismatic => {
-                    bodies.push(LinkBuild { name: links[child].name.clone(), inertials: vec![], shapes: vec![] });
+                    bodies.push(LinkBuild {
+                        name: links[child].name.clone(),
+                        inertials: vec![],
+                        shapes: vec![],
+                    });
                     let body = bodies.len() - 1;
                     link_bodies[child] = Some((body, Iso3::identity()));
-                    let kind = if j.kind == ModelJointKind::Revolute { JointKind::Revolute } else { JointKind::Prismatic };
+                    let kind = if j.kind == ModelJointKind::Revolute {
+                        JointKind::Revolute
+                    } else {
+                        JointKind::Prismatic
+                    };
                     out_joints.push(JointBuild {
                         parent: pb,
                         origin: t_pb_parent * j.origin,
@@ -68,20 +107,33 @@ pub fn arm_build(model: &RobotModel) -> Result<ArmBuild> {
         }
         pending = rest;
     }
-    let link_bodies: Vec<(usize, Iso3)> = link_bodies.into_iter().map(|b| b.expect("all links placed")).collect();
+    let link_bodies: Vec<(usize, Iso3)> = link_bodies
+        .into_iter()
+        .map(|b| b.expect("all links placed"))
+        .collect();
     for (li, l) in links.iter().enumerate() {
         let (b, t_b_l) = link_bodies[li];
         if let Some(inertial) = &l.inertial {
-            bodies[b].inertials.push((inertial.mass, t_b_l * inertial.com, inertial.inertia));
+            bodies[b]
+                .inertials
+                .push((inertial.mass, t_b_l * inertial.com, inertial.inertia));
         }
         for p in &l.collisions {
             let shape = match p.shape {
-                Shape::Box { half_extents } => SharedShape::cuboid(half_extents.x, half_extents.y, half_extents.z),
+                Shape::Box { half_extents } => {
+                    SharedShape::cuboid(half_extents.x, half_extents.y, half_extents.z)
+                }
                 Shape::Sphere { radius } => SharedShape::ball(radius),
-                Shape::Cylinder { radius, half_length } => {
+                Shape::Cylinder {
+                    radius,
+                    half_length,
+                } => {
                     // rapier cylinders run along y; URDF ones along z.
                     let rot = Iso3::rotation(crate::math::Vec3::x() * std::f32::consts::FRAC_PI_2);
-                    bodies[b].shapes.push((t_b_l * p.origin * rot, SharedShape::cylinder(half_length, radius)));
+                    bodies[b].shapes.push((
+                        t_b_l * p.origin * rot,
+                        SharedShape::cylinder(half_length, radius),
+                    ));
                     continue;
                 }
             };
@@ -89,7 +141,17 @@ pub fn arm_build(model: &RobotModel) -> Result<ArmBuild> {
         }
     }
     if out_joints.len() != crate::robot::DOF + 2 {
-        return Err(Error::invalid("robot model", format!("expected 7 arm joints and 2 finger joints, found {} moving joints", out_joints.len())));
+        return Err(Error::invalid(
+            "robot model",
+            format!(
+                "expected 7 arm joints and 2 finger joints, found {} moving joints",
+                out_joints.len()
+            ),
+        ));
     }
-    Ok(ArmBuild { links: bodies, joints: out_joints, link_bodies })
+    Ok(ArmBuild {
+        links: bodies,
+        joints: out_joints,
+        link_bodies,
+    })
 }

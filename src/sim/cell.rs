@@ -61,25 +61,49 @@ pub struct Cell {
 impl Cell {
     /// Arranges the scene from `seed`, drops and settles the objects (the arm is added after,
     /// so it never disturbs them) and puts the arm at its home pose.
-    pub fn build(spec: SceneSpec, lib: &ObjectLibrary, seed: u64, params: PhysicsParams, config: SimRobotConfig) -> Result<Cell> {
+    pub fn build(
+        spec: SceneSpec,
+        lib: &ObjectLibrary,
+        seed: u64,
+        params: PhysicsParams,
+        config: SimRobotConfig,
+    ) -> Result<Cell> {
         let placed = arrange(&spec, lib, seed)?;
         let mut world = World::new(params);
         let t = &spec.table;
         world.add_table(t.top_z, t.center, t.size, t.thickness, t.friction);
         for p in &placed {
-            world.add_object(p.id, p.name(), p.object.shape.shared_shape(), &p.pose, p.object.mass, p.object.friction())?;
+            world.add_object(
+                p.id,
+                p.name(),
+                p.object.shape.shared_shape(),
+                &p.pose,
+                p.object.mass,
+                p.object.friction(),
+            )?;
         }
         let settle_seconds = world.settle(5.0);
         let mut fell_off = vec![];
         for p in &placed {
-            let pose = world.object_pose(p.id).ok_or_else(|| Error::Hardware(format!("object {} vanished", p.id)))?;
+            let pose = world
+                .object_pose(p.id)
+                .ok_or_else(|| Error::Hardware(format!("object {} vanished", p.id)))?;
             if !spec.table.on_table(&pose) {
                 fell_off.push((p.id, p.name().to_string()));
                 world.remove_object(p.id);
             }
         }
         let robot = SimRobot::new(world, RobotModel::default_arm(), config)?;
-        Ok(Cell { robot, placed, report: CellReport { seed, settle_seconds, fell_off }, spec })
+        Ok(Cell {
+            robot,
+            placed,
+            report: CellReport {
+                seed,
+                settle_seconds,
+                fell_off,
+            },
+            spec,
+        })
     }
 
     /// Current true pose of each remaining object.

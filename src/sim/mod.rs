@@ -1,6 +1,9 @@
 //! The simulated cell: scenes, the rapier world and `SimRobot`.
 
 pub mod arm_build;
+pub mod cell;
+pub mod record;
 pub mod scene;
 pub mod shapes;
+pub mod sim_robot;
 pub mod world;

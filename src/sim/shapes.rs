@@ -14,10 +14,10 @@
 use crate::error::{write_atomic, Result};
 use crate::math::{Iso3, Pt3, Vec3};
 use nalgebra::{Translation3, UnitQuaternion};
-use rapier3d::parry;
 use parry::math::Vector as PVec;
 use parry::query::PointQuery;
 use parry::shape::{SharedShape, TriMesh};
+use rapier3d::parry;
 use serde::{Deserialize, Serialize};
 use std::f32::consts::{FRAC_PI_2, PI, TAU};
 use std::path::Path;
@@ -28,8 +28,10 @@ const SEGMENTS: usize = 48;
 const HALF_RINGS: usize = 12;
 /// Distance (m) a surface point is pushed outward to test whether another piece covers it.
 const COVER_EPS: f32 = 1e-5;
-/// Subdivision depth used to split mesh triangles that are partly covered by another piece.
-const MAX_REFINE: u32 = 5;
+/// Largest subdivision depth for mesh triangles that are partly covered by another piece.
+const MAX_REFINE: u32 = 8;
+/// Partly covered mesh triangles are split until their edges are shorter than this (m).
+const MIN_EDGE: f32 = 5e-4;
 
 /// A shape as written in the object library: a table tagged by `type`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -149,11 +151,25 @@ pub struct SurfacePoint {
 /// The primitive geometry of one convex piece in its own frame (axes along y, as parry's).
 #[derive(Clone, Debug)]
 enum PieceKind {
-    Ball { r: f32 },
-    Cuboid { h: Vec3 },
-    Cylinder { r: f32, hh: f32 },
-    Capsule { r: f32, hh: f32 },
-    Convex { planes: Vec<(Vec3, f32)>, verts: Vec<Vec3>, tris: Vec<[u32; 3]> },
+    Ball {
+        r: f32,
+    },
+    Cuboid {
+        h: Vec3,
+    },
+    Cylinder {
+        r: f32,
+        hh: f32,
+    },
+    Capsule {
+        r: f32,
+        hh: f32,
+    },
+    Convex {
+        planes: Vec<(Vec3, f32)>,
+        verts: Vec<Vec3>,
+        tris: Vec<[u32; 3]>,
+    },
 }
 
 /// One convex piece: geometry, pose in the object frame, parry shape in the piece frame.
@@ -190,7 +206,8 @@ impl Piece {
             PieceKind::Capsule { r, hh } => SharedShape::capsule_y(*hh, *r),
             PieceKind::Convex { verts, .. } => {
                 let pts: Vec<PVec> = verts.iter().map(pv).collect();
-                SharedShape::convex_hull(&pts).ok_or("convex hull of the points failed (degenerate input?)")?
+                SharedShape::convex_hull(&pts)
+                    .ok_or("convex hull of the points failed (degenerate input?)")?
             }
         };
         Ok(Piece { pose, kind, shape })
@@ -199,10 +216,14 @@ impl Piece {
     /// A convex polyhedron piece from points (hull computed here).
     fn convex(pose: Iso3, points: &[Vec3]) -> std::result::Result<Self, String> {
         if points.len() < 4 {
-            return Err(format!("a convex hull needs at least 4 points, got {}", points.len()));
+            return Err(format!(
+                "a convex hull needs at least 4 points, got {}",
+                points.len()
+            ));
         }
         let pts: Vec<PVec> = points.iter().map(pv).collect();
-        let (hv, ht) = parry::transformation::try_convex_hull(&pts).map_err(|e| format!("convex hull failed: {e:?}"))?;
+        let (hv, ht) = parry::transformation::try_convex_hull(&pts)
+            .map_err(|e| format!("convex hull failed: {e:?}"))?;
         let verts: Vec<Vec3> = hv.into_iter().map(nv).collect();
         if verts.len() < 4 || ht.len() < 4 {
             return Err("the points are coplanar: their convex hull has no volume".into());
@@ -211,7 +232,11 @@ impl Piece {
         let mut tris = Vec::with_capacity(ht.len());
         let mut planes = Vec::with_capacity(ht.len());
         for t in ht {
-            let (a, b, c) = (verts[t[0] as usize], verts[t[1] as usize], verts[t[2] as usize]);
+            let (a, b, c) = (
+                verts[t[0] as usize],
+                verts[t[1] as usize],
+                verts[t[2] as usize],
+            );
             let n = (b - a).cross(&(c - a));
             let len = n.norm();
             if len < 1e-14 {
@@ -228,12 +253,21 @@ impl Piece {
         }
         let vol: f32 = tris
             .iter()
-            .map(|t| verts[t[0] as usize].dot(&verts[t[1] as usize].cross(&verts[t[2] as usize])) / 6.0)
+            .map(|t| {
+                verts[t[0] as usize].dot(&verts[t[1] as usize].cross(&verts[t[2] as usize])) / 6.0
+            })
             .sum();
         if vol < 1e-12 {
             return Err("the points' convex hull has no volume".into());
         }
-        Piece::new(pose, PieceKind::Convex { planes, verts, tris })
+        Piece::new(
+            pose,
+            PieceKind::Convex {
+                planes,
+                verts,
+                tris,
+            },
+        )
     }
 
     /// Signed distance and outward normal in the piece frame.
@@ -278,7 +312,11 @@ impl Piece {
                 let n = if l > 1e-12 { v / l } else { radial(p.x, p.z).1 };
                 (l - r, n)
             }
-            PieceKind::Convex { planes, .. } => {
+            PieceKind::Convex {
+                planes,
+                verts,
+                tris,
+            } => {
                 let (mut best, mut bn) = (f32::NEG_INFINITY, Vec3::z());
                 for (n, d) in planes {
                     let s = n.dot(p) - d;
@@ -290,8 +328,26 @@ impl Piece {
                 if best <= 0.0 {
                     return (best, bn);
                 }
-                let proj = self.shape.project_local_point(pv(p), true);
-                let q = nv(proj.point);
+                // Outside: the closest point lies on a face that faces the point. (Exact; parry
+                // 0.31's GJK point projection was seen to miss by millimetres here.)
+                let mut q = p - bn * best;
+                let mut d2 = f32::INFINITY;
+                for (t, (n, d)) in tris.iter().zip(planes) {
+                    if n.dot(p) - d < -1e-6 {
+                        continue;
+                    }
+                    let c = closest_on_triangle(
+                        p,
+                        &verts[t[0] as usize],
+                        &verts[t[1] as usize],
+                        &verts[t[2] as usize],
+                    );
+                    let e = (p - c).norm_squared();
+                    if e < d2 {
+                        d2 = e;
+                        q = c;
+                    }
+                }
                 let d = (p - q).norm();
                 if d > 1e-7 {
                     (d, (p - q) / d)
@@ -302,9 +358,28 @@ impl Piece {
         }
     }
 
+    /// A cheap lower bound of the signed distance in the object frame (exact for the round
+    /// pieces and cuboids, the farthest face plane for polyhedra).
+    fn sdf_bound(&self, p: &Vec3) -> f32 {
+        match &self.kind {
+            PieceKind::Convex { planes, .. } => {
+                let local = self
+                    .pose
+                    .inverse_transform_vector(&(p - self.pose.translation.vector));
+                planes
+                    .iter()
+                    .map(|(n, d)| n.dot(&local) - d)
+                    .fold(f32::NEG_INFINITY, f32::max)
+            }
+            _ => self.sdf(p).0,
+        }
+    }
+
     /// Signed distance and outward normal in the object frame.
     fn sdf(&self, p: &Vec3) -> (f32, Vec3) {
-        let local = self.pose.inverse_transform_vector(&(p - self.pose.translation.vector));
+        let local = self
+            .pose
+            .inverse_transform_vector(&(p - self.pose.translation.vector));
         let (d, n) = self.local_sdf(&local);
         (d, self.pose.rotation * n)
     }
@@ -334,7 +409,14 @@ impl Piece {
                         )
                     })
                     .collect();
-                let quads = [[0, 2, 6, 4], [1, 5, 7, 3], [0, 4, 5, 1], [2, 3, 7, 6], [0, 1, 3, 2], [4, 6, 7, 5]];
+                let quads = [
+                    [0, 2, 6, 4],
+                    [1, 5, 7, 3],
+                    [0, 4, 5, 1],
+                    [2, 3, 7, 6],
+                    [0, 1, 3, 2],
+                    [4, 6, 7, 5],
+                ];
                 let mut t = Vec::new();
                 for q in quads {
                     t.push([q[0], q[1], q[2]]);
@@ -368,6 +450,39 @@ impl Piece {
     fn volume(&self) -> f32 {
         self.shape.mass_properties(1.0).mass()
     }
+}
+
+/// The point of triangle `abc` closest to `p` (Ericson, Real-Time Collision Detection 5.1.5).
+fn closest_on_triangle(p: &Vec3, a: &Vec3, b: &Vec3, c: &Vec3) -> Vec3 {
+    let (ab, ac, ap) = (b - a, c - a, p - a);
+    let (d1, d2) = (ab.dot(&ap), ac.dot(&ap));
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return *a;
+    }
+    let bp = p - b;
+    let (d3, d4) = (ab.dot(&bp), ac.dot(&bp));
+    if d3 >= 0.0 && d4 <= d3 {
+        return *b;
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        return a + ab * (d1 / (d1 - d3));
+    }
+    let cp = p - c;
+    let (d5, d6) = (ab.dot(&cp), ac.dot(&cp));
+    if d6 >= 0.0 && d5 <= d6 {
+        return *c;
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        return a + ac * (d2 / (d2 - d6));
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
+    }
+    let denom = 1.0 / (va + vb + vc);
+    a + ab * (vb * denom) + ac * (vc * denom)
 }
 
 /// Surface of revolution about y from a profile of (radius, y) points, bottom to top; points
@@ -426,17 +541,27 @@ fn orient_outward(v: &[Vec3], tris: Vec<[u32; 3]>, center: &Vec3) -> Vec<[u32; 3
 }
 
 fn iso(position: [f32; 3], rot: UnitQuaternion<f32>) -> Iso3 {
-    Iso3::from_parts(Translation3::new(position[0], position[1], position[2]), rot)
+    Iso3::from_parts(
+        Translation3::new(position[0], position[1], position[2]),
+        rot,
+    )
 }
 
 /// Points on an ellipsoid (UV sampling, including the axis end points).
 fn ellipsoid_points(radii: [f32; 3], rings: usize, segments: usize) -> Vec<Vec3> {
-    let mut pts = vec![Vec3::new(0.0, 0.0, -radii[2]), Vec3::new(0.0, 0.0, radii[2])];
+    let mut pts = vec![
+        Vec3::new(0.0, 0.0, -radii[2]),
+        Vec3::new(0.0, 0.0, radii[2]),
+    ];
     for i in 1..rings {
         let t = PI * i as f32 / rings as f32;
         for s in 0..segments {
             let a = TAU * s as f32 / segments as f32;
-            pts.push(Vec3::new(radii[0] * t.sin() * a.cos(), radii[1] * t.sin() * a.sin(), -radii[2] * t.cos()));
+            pts.push(Vec3::new(
+                radii[0] * t.sin() * a.cos(),
+                radii[1] * t.sin() * a.sin(),
+                -radii[2] * t.cos(),
+            ));
         }
     }
     pts
@@ -446,7 +571,9 @@ fn positive(what: &str, v: f32) -> std::result::Result<(), String> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(format!("{what} must be a positive number of metres, got {v}"))
+        Err(format!(
+            "{what} must be a positive number of metres, got {v}"
+        ))
     }
 }
 
@@ -465,7 +592,10 @@ impl ShapeSpec {
         Ok(match self {
             ShapeSpec::Ball { radius } => {
                 positive("shape.radius", *radius)?;
-                vec![Piece::new(Iso3::identity(), PieceKind::Ball { r: *radius })?]
+                vec![Piece::new(
+                    Iso3::identity(),
+                    PieceKind::Ball { r: *radius },
+                )?]
             }
             ShapeSpec::Cuboid { size } => {
                 for (i, s) in size.iter().enumerate() {
@@ -478,29 +608,47 @@ impl ShapeSpec {
                 positive("shape.radius", *radius)?;
                 positive("shape.height", *height)?;
                 let pose = Iso3::from_parts(Translation3::identity(), up);
-                vec![Piece::new(pose, PieceKind::Cylinder { r: *radius, hh: height * 0.5 })?]
+                vec![Piece::new(
+                    pose,
+                    PieceKind::Cylinder {
+                        r: *radius,
+                        hh: height * 0.5,
+                    },
+                )?]
             }
             ShapeSpec::Capsule { radius, length } => {
                 positive("shape.radius", *radius)?;
                 positive("shape.length", *length)?;
                 if *length < 2.0 * radius {
-                    return Err(format!("shape.length ({length}) must be at least 2 × shape.radius ({radius})"));
+                    return Err(format!(
+                        "shape.length ({length}) must be at least 2 × shape.radius ({radius})"
+                    ));
                 }
                 let pose = Iso3::from_parts(Translation3::identity(), up);
-                vec![Piece::new(pose, PieceKind::Capsule { r: *radius, hh: length * 0.5 - radius })?]
+                vec![Piece::new(
+                    pose,
+                    PieceKind::Capsule {
+                        r: *radius,
+                        hh: length * 0.5 - radius,
+                    },
+                )?]
             }
             ShapeSpec::Ellipsoid { radii } => {
                 for (i, r) in radii.iter().enumerate() {
                     positive(&format!("shape.radii[{i}]"), *r)?;
                 }
-                vec![Piece::convex(Iso3::identity(), &ellipsoid_points(*radii, 14, 28))?]
+                vec![Piece::convex(
+                    Iso3::identity(),
+                    &ellipsoid_points(*radii, 14, 28),
+                )?]
             }
             ShapeSpec::ConvexHull { points } => {
                 for (i, p) in points.iter().enumerate() {
                     finite3(&format!("shape.points[{i}]"), p)?;
                 }
                 let pts: Vec<Vec3> = points.iter().map(|p| Vec3::new(p[0], p[1], p[2])).collect();
-                vec![Piece::convex(Iso3::identity(), &pts).map_err(|e| format!("shape.points: {e}"))?]
+                vec![Piece::convex(Iso3::identity(), &pts)
+                    .map_err(|e| format!("shape.points: {e}"))?]
             }
             ShapeSpec::BallHull { balls } => {
                 if balls.is_empty() {
@@ -511,11 +659,21 @@ impl ShapeSpec {
                     finite3(&format!("shape.balls[{i}]"), b)?;
                     positive(&format!("shape.balls[{i}] radius"), b[3])?;
                     let c = Vec3::new(b[0], b[1], b[2]);
-                    pts.extend(ellipsoid_points([b[3]; 3], 14, 28).into_iter().map(|p| p + c));
+                    pts.extend(
+                        ellipsoid_points([b[3]; 3], 14, 28)
+                            .into_iter()
+                            .map(|p| p + c),
+                    );
                 }
                 vec![Piece::convex(Iso3::identity(), &pts)?]
             }
-            ShapeSpec::StarPrism { points, outer_radius, inner_radius, length, taper } => {
+            ShapeSpec::StarPrism {
+                points,
+                outer_radius,
+                inner_radius,
+                length,
+                taper,
+            } => {
                 if !(3..=12).contains(points) {
                     return Err(format!("shape.points must be 3 to 12, got {points}"));
                 }
@@ -528,9 +686,18 @@ impl ShapeSpec {
                 if !(taper.is_finite() && *taper > 0.0 && *taper <= 1.0) {
                     return Err(format!("shape.taper must be in (0, 1], got {taper}"));
                 }
-                star_pieces(*points as usize, *outer_radius, *inner_radius, *length, *taper)?
+                star_pieces(
+                    *points as usize,
+                    *outer_radius,
+                    *inner_radius,
+                    *length,
+                    *taper,
+                )?
             }
-            ShapeSpec::Torus { major_radius, minor_radius } => {
+            ShapeSpec::Torus {
+                major_radius,
+                minor_radius,
+            } => {
                 positive("shape.major_radius", *major_radius)?;
                 positive("shape.minor_radius", *minor_radius)?;
                 if minor_radius >= major_radius {
@@ -538,7 +705,7 @@ impl ShapeSpec {
                         "shape.minor_radius ({minor_radius}) must be below shape.major_radius ({major_radius})"
                     ));
                 }
-                torus_pieces(*major_radius, *minor_radius, 16, 12)?
+                torus_pieces(*major_radius, *minor_radius, 24, 16)?
             }
             ShapeSpec::Compound { parts } => {
                 if parts.is_empty() {
@@ -549,10 +716,13 @@ impl ShapeSpec {
                     finite3(&format!("shape.parts[{i}].position"), &part.position)?;
                     finite3(&format!("shape.parts[{i}].rpy_deg"), &part.rpy_deg)?;
                     let t = iso(part.position, rotation_from_rpy_deg(part.rpy_deg));
-                    let sub = part.shape.pieces().map_err(|e| match e.strip_prefix("shape.") {
-                        Some(rest) => format!("shape.parts[{i}].{rest}"),
-                        None => format!("shape.parts[{i}]: {e}"),
-                    })?;
+                    let sub = part
+                        .shape
+                        .pieces()
+                        .map_err(|e| match e.strip_prefix("shape.") {
+                            Some(rest) => format!("shape.parts[{i}].{rest}"),
+                            None => format!("shape.parts[{i}]: {e}"),
+                        })?;
                     out.extend(sub.into_iter().map(|mut p| {
                         p.pose = t * p.pose;
                         p
@@ -565,7 +735,13 @@ impl ShapeSpec {
 }
 
 /// A star prism as one convex kite piece per star point, with a parabolic taper profile.
-fn star_pieces(n: usize, ro: f32, ri: f32, len: f32, taper: f32) -> std::result::Result<Vec<Piece>, String> {
+fn star_pieces(
+    n: usize,
+    ro: f32,
+    ri: f32,
+    len: f32,
+    taper: f32,
+) -> std::result::Result<Vec<Piece>, String> {
     let levels: Vec<(f32, f32)> = if taper >= 1.0 {
         vec![(-len * 0.5, 1.0), (len * 0.5, 1.0)]
     } else {
@@ -598,7 +774,12 @@ fn star_pieces(n: usize, ro: f32, ri: f32, len: f32, taper: f32) -> std::result:
 }
 
 /// A torus as `n` convex segments, each the hull of two polygonal tube cross-sections.
-fn torus_pieces(big: f32, small: f32, n: usize, m: usize) -> std::result::Result<Vec<Piece>, String> {
+fn torus_pieces(
+    big: f32,
+    small: f32,
+    n: usize,
+    m: usize,
+) -> std::result::Result<Vec<Piece>, String> {
     let section = |k: usize| -> Vec<Vec3> {
         let th = TAU * (k % n) as f32 / n as f32;
         (0..m)
@@ -652,33 +833,49 @@ impl ObjectShape {
         let shape = if pieces.len() == 1 && pieces[0].pose == Iso3::identity() {
             pieces[0].shape.clone()
         } else {
-            SharedShape::compound(pieces.iter().map(|p| (p.pose.into(), p.shape.clone())).collect())
+            SharedShape::compound(
+                pieces
+                    .iter()
+                    .map(|p| (p.pose.into(), p.shape.clone()))
+                    .collect(),
+            )
         };
-        let mut tess_tol = 0.0f32;
-        let mut verts: Vec<Vec3> = Vec::new();
-        let mut tris: Vec<[u32; 3]> = Vec::new();
-        for (i, piece) in pieces.iter().enumerate() {
-            let (lv, lt, tol) = piece.local_mesh();
-            tess_tol = tess_tol.max(tol);
-            let pv: Vec<Vec3> = lv.iter().map(|v| piece.pose * Pt3::from(*v)).map(|p| p.coords).collect();
+        let local: Vec<_> = pieces.iter().map(Piece::local_mesh).collect();
+        let tess_tol = local.iter().map(|m| m.2).fold(0.0f32, f32::max);
+        let mut out: (Vec<Vec3>, Vec<[u32; 3]>) = (Vec::new(), Vec::new());
+        for (i, (piece, (lv, lt, _))) in pieces.iter().zip(local).enumerate() {
+            let pv: Vec<Vec3> = lv
+                .iter()
+                .map(|v| (piece.pose * Pt3::from(*v)).coords)
+                .collect();
             if pieces.len() == 1 {
-                verts = pv;
-                tris = lt;
+                out = (pv, lt);
                 break;
             }
             for t in lt {
                 let tri = [pv[t[0] as usize], pv[t[1] as usize], pv[t[2] as usize]];
-                keep_uncovered(&pieces, i, tri, 0, &mut verts, &mut tris);
+                keep_uncovered(&pieces, i, tri, 0, tess_tol, &mut out);
             }
         }
-        let mesh = weld(&verts, &tris);
+        let mesh = weld(&out.0, &out.1);
         let surface = if pieces.len() > 1 {
-            let v: Vec<PVec> = mesh.vertices.iter().map(|p| PVec::new(p[0], p[1], p[2])).collect();
-            Some(TriMesh::new(v, mesh.triangles.clone()).map_err(|e| format!("surface mesh: {e:?}"))?)
+            let v: Vec<PVec> = mesh
+                .vertices
+                .iter()
+                .map(|p| PVec::new(p[0], p[1], p[2]))
+                .collect();
+            Some(
+                TriMesh::new(v, mesh.triangles.clone())
+                    .map_err(|e| format!("surface mesh: {e:?}"))?,
+            )
         } else {
             None
         };
-        let all: Vec<Vec3> = mesh.vertices.iter().map(|p| Vec3::new(p[0], p[1], p[2])).collect();
+        let all: Vec<Vec3> = mesh
+            .vertices
+            .iter()
+            .map(|p| Vec3::new(p[0], p[1], p[2]))
+            .collect();
         let clampable_width = match spec {
             ShapeSpec::Ball { radius } | ShapeSpec::Capsule { radius, .. } => 2.0 * radius,
             ShapeSpec::Cuboid { size } => size.iter().copied().fold(f32::INFINITY, f32::min),
@@ -756,16 +953,26 @@ impl ObjectShape {
     /// Axis-aligned bounds (min, max corners) of the shape placed at `pose`, in that frame.
     pub fn aabb(&self, pose: &Iso3) -> (Pt3, Pt3) {
         let a = self.shape.compute_aabb(&(*pose).into());
-        (Pt3::new(a.mins.x, a.mins.y, a.mins.z), Pt3::new(a.maxs.x, a.maxs.y, a.maxs.z))
+        (
+            Pt3::new(a.mins.x, a.mins.y, a.mins.z),
+            Pt3::new(a.maxs.x, a.maxs.y, a.maxs.z),
+        )
     }
 
     /// Signed distance, outward normal and closest point of the true surface for a point in
     /// the object frame.
     pub fn local_surface_query(&self, p: &Pt3) -> SurfacePoint {
         let p = p.coords;
-        let done = |d: f32, n: Vec3| SurfacePoint { distance: d, normal: n, closest: Pt3::from(p - n * d) };
+        let done = |d: f32, n: Vec3| SurfacePoint {
+            distance: d,
+            normal: n,
+            closest: Pt3::from(p - n * d),
+        };
         let sds: Vec<(f32, Vec3)> = self.pieces.iter().map(|pc| pc.sdf(&p)).collect();
-        let &(m, nk) = sds.iter().min_by(|a, b| a.0.total_cmp(&b.0)).expect("a shape has pieces");
+        let &(m, nk) = sds
+            .iter()
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .expect("a shape has pieces");
         if m >= 0.0 || self.pieces.len() == 1 {
             return done(m, nk);
         }
@@ -773,16 +980,26 @@ impl ObjectShape {
         // no other piece covers it; the surface mesh covers the rest (it is exact for polyhedra).
         let mut best: Option<(f32, Vec3)> = None;
         for (i, &(d, n)) in sds.iter().enumerate() {
-            if d < 0.0 && best.is_none_or(|b| -d < b.0) && !covered(&self.pieces, i, &(p - n * d), &n) {
+            if d < 0.0
+                && best.is_none_or(|b| -d < b.0)
+                && !covered(&self.pieces, i, &(p - n * d), &n, 0.0)
+            {
                 best = Some((-d, n));
             }
         }
-        let surface = self.surface.as_ref().expect("compounds have a surface mesh");
+        let surface = self
+            .surface
+            .as_ref()
+            .expect("compounds have a surface mesh");
         let q = nv(surface.project_local_point(pv(&p), false).point);
         let dm = (q - p).norm();
         match best {
             Some((db, nb)) if db <= dm + self.tess_tol => done(-db, nb),
-            _ if dm > 1e-7 => SurfacePoint { distance: -dm, normal: (q - p) / dm, closest: Pt3::from(q) },
+            _ if dm > 1e-7 => SurfacePoint {
+                distance: -dm,
+                normal: (q - p) / dm,
+                closest: Pt3::from(q),
+            },
             _ => done(m, nk),
         }
     }
@@ -791,7 +1008,11 @@ impl ObjectShape {
     /// for a world-frame point `p`, with the object at `pose`; results in the world frame.
     pub fn surface_query(&self, pose: &Iso3, p: &Pt3) -> SurfacePoint {
         let local = self.local_surface_query(&pose.inverse_transform_point(p));
-        SurfacePoint { distance: local.distance, normal: pose.rotation * local.normal, closest: pose * local.closest }
+        SurfacePoint {
+            distance: local.distance,
+            normal: pose.rotation * local.normal,
+            closest: pose * local.closest,
+        }
     }
 
     /// Whether a world-frame point lies inside the object at `pose`.
@@ -803,25 +1024,38 @@ impl ObjectShape {
 
 /// Whether the surface point `q` of piece `i` (outward normal `n`) is covered by another piece:
 /// inside it, or on a coincident surface of an earlier piece (so only one copy is kept).
-fn covered(pieces: &[Piece], i: usize, q: &Vec3, n: &Vec3) -> bool {
-    let x = q + n * COVER_EPS;
+/// `tol` is the tessellation tolerance: a mesh point may lie that far inside the true surface.
+fn covered(pieces: &[Piece], i: usize, q: &Vec3, n: &Vec3, tol: f32) -> bool {
+    let push = COVER_EPS + 1.5 * tol;
+    let x = q + n * push;
     pieces.iter().enumerate().any(|(j, pc)| {
         if j == i {
             return false;
         }
+        let bound = pc.sdf_bound(q);
+        if bound > 2.0 * push {
+            return false; // far outside: neither inside nor on its surface
+        }
         if pc.sdf(&x).0 < 0.0 {
             return true;
         }
-        j < i && {
+        j < i && bound > -push && {
             let (d, nj) = pc.sdf(q);
-            d.abs() < COVER_EPS && nj.dot(n) > 0.9
+            d.abs() < push && nj.dot(n) > 0.99
         }
     })
 }
 
 /// Appends the parts of triangle `tri` of piece `i` that no other piece covers, splitting
 /// triangles whose corners disagree.
-fn keep_uncovered(pieces: &[Piece], i: usize, tri: [Vec3; 3], depth: u32, verts: &mut Vec<Vec3>, tris: &mut Vec<[u32; 3]>) {
+fn keep_uncovered(
+    pieces: &[Piece],
+    i: usize,
+    tri: [Vec3; 3],
+    depth: u32,
+    tol: f32,
+    out: &mut (Vec<Vec3>, Vec<[u32; 3]>),
+) {
     let n = (tri[1] - tri[0]).cross(&(tri[2] - tri[0]));
     let len = n.norm();
     if len < 1e-16 {
@@ -829,21 +1063,30 @@ fn keep_uncovered(pieces: &[Piece], i: usize, tri: [Vec3; 3], depth: u32, verts:
     }
     let n = n / len;
     let c = (tri[0] + tri[1] + tri[2]) / 3.0;
-    let cc = covered(pieces, i, &c, &n);
-    let corners = tri.map(|v| covered(pieces, i, &v, &n));
-    if corners.iter().all(|&x| x == cc) || depth >= MAX_REFINE {
+    let cc = covered(pieces, i, &c, &n, tol);
+    // Corners pulled slightly inward, so an edge lying on another piece's edge stays unambiguous.
+    let corners = tri.map(|v| covered(pieces, i, &(v + (c - v) * 0.1), &n, tol));
+    let longest = (0..3)
+        .map(|k| (tri[k] - tri[(k + 1) % 3]).norm())
+        .fold(0.0, f32::max);
+    if corners.iter().all(|&x| x == cc) || depth >= MAX_REFINE || longest < MIN_EDGE {
         if !cc {
-            let base = verts.len() as u32;
-            verts.extend_from_slice(&tri);
-            tris.push([base, base + 1, base + 2]);
+            let base = out.0.len() as u32;
+            out.0.extend_from_slice(&tri);
+            out.1.push([base, base + 1, base + 2]);
         }
         return;
     }
     let m01 = (tri[0] + tri[1]) * 0.5;
     let m12 = (tri[1] + tri[2]) * 0.5;
     let m20 = (tri[2] + tri[0]) * 0.5;
-    for sub in [[tri[0], m01, m20], [m01, tri[1], m12], [m20, m12, tri[2]], [m01, m12, m20]] {
-        keep_uncovered(pieces, i, sub, depth + 1, verts, tris);
+    for sub in [
+        [tri[0], m01, m20],
+        [m01, tri[1], m12],
+        [m20, m12, tri[2]],
+        [m01, m12, m20],
+    ] {
+        keep_uncovered(pieces, i, sub, depth + 1, tol, out);
     }
 }
 
@@ -893,10 +1136,12 @@ fn min_width(points: &[Vec3]) -> f32 {
     }
     dirs.iter()
         .map(|d| {
-            let (lo, hi) = points.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| {
-                let s = p.dot(d);
-                (lo.min(s), hi.max(s))
-            });
+            let (lo, hi) = points
+                .iter()
+                .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| {
+                    let s = p.dot(d);
+                    (lo.min(s), hi.max(s))
+                });
             hi - lo
         })
         .fold(f32::INFINITY, f32::min)
@@ -906,13 +1151,20 @@ impl TriMeshData {
     /// Enclosed volume by the signed-volume (divergence) sum; exact for a closed outward mesh.
     pub fn volume(&self) -> f32 {
         let v = |i: u32| Vec3::from(self.vertices[i as usize]);
-        self.triangles.iter().map(|t| v(t[0]).dot(&v(t[1]).cross(&v(t[2])))).sum::<f32>() / 6.0
+        self.triangles
+            .iter()
+            .map(|t| v(t[0]).dot(&v(t[1]).cross(&v(t[2]))))
+            .sum::<f32>()
+            / 6.0
     }
 
     /// Total surface area (m²).
     pub fn area(&self) -> f32 {
         let v = |i: u32| Vec3::from(self.vertices[i as usize]);
-        self.triangles.iter().map(|t| (v(t[1]) - v(t[0])).cross(&(v(t[2]) - v(t[0]))).norm() * 0.5).sum()
+        self.triangles
+            .iter()
+            .map(|t| (v(t[1]) - v(t[0])).cross(&(v(t[2]) - v(t[0]))).norm() * 0.5)
+            .sum()
     }
 
     /// The mesh with every vertex mapped by `pose` (e.g. object frame → world).
@@ -925,7 +1177,10 @@ impl TriMeshData {
                 [p.x, p.y, p.z]
             })
             .collect();
-        TriMeshData { vertices, triangles: self.triangles.clone() }
+        TriMeshData {
+            vertices,
+            triangles: self.triangles.clone(),
+        }
     }
 
     /// Area-weighted unit vertex normals.
@@ -950,7 +1205,12 @@ impl TriMeshData {
     pub fn to_obj_string(&self) -> String {
         use std::fmt::Write;
         let mut s = String::with_capacity(40 * (self.vertices.len() + self.triangles.len()) + 64);
-        let _ = writeln!(s, "# ssgrasp object mesh: {} vertices, {} triangles", self.vertices.len(), self.triangles.len());
+        let _ = writeln!(
+            s,
+            "# ssgrasp object mesh: {} vertices, {} triangles",
+            self.vertices.len(),
+            self.triangles.len()
+        );
         for v in &self.vertices {
             let _ = writeln!(s, "v {} {} {}", v[0], v[1], v[2]);
         }
@@ -970,7 +1230,8 @@ impl TriMeshData {
             self.vertices.len(),
             self.triangles.len()
         );
-        let mut out = Vec::with_capacity(header.len() + 24 * self.vertices.len() + 13 * self.triangles.len());
+        let mut out =
+            Vec::with_capacity(header.len() + 24 * self.vertices.len() + 13 * self.triangles.len());
         out.extend_from_slice(header.as_bytes());
         for (v, n) in self.vertices.iter().zip(self.vertex_normals()) {
             for c in v.iter().chain(n.iter()) {
@@ -1007,8 +1268,14 @@ mod tests {
 
     #[test]
     fn cuboid_and_ball_mesh_volumes() {
-        let c = shape(ShapeSpec::Cuboid { size: [0.1, 0.05, 0.02] });
-        assert!((c.mesh().volume() - 1e-4).abs() < 1e-9, "{}", c.mesh().volume());
+        let c = shape(ShapeSpec::Cuboid {
+            size: [0.1, 0.05, 0.02],
+        });
+        assert!(
+            (c.mesh().volume() - 1e-4).abs() < 1e-9,
+            "{}",
+            c.mesh().volume()
+        );
         let r = 0.03;
         let b = shape(ShapeSpec::Ball { radius: r });
         let exact = 4.0 / 3.0 * PI * r * r * r;
@@ -1020,44 +1287,98 @@ mod tests {
     #[test]
     fn primitive_volumes_match_parry() {
         for s in [
-            ShapeSpec::Cylinder { radius: 0.02, height: 0.1 },
-            ShapeSpec::Capsule { radius: 0.015, length: 0.08 },
-            ShapeSpec::Ellipsoid { radii: [0.035, 0.026, 0.024] },
-            ShapeSpec::BallHull { balls: vec![[0.0, 0.0, 0.0, 0.029], [0.0, 0.0, 0.045, 0.017]] },
+            ShapeSpec::Cylinder {
+                radius: 0.02,
+                height: 0.1,
+            },
+            ShapeSpec::Capsule {
+                radius: 0.015,
+                length: 0.08,
+            },
+            ShapeSpec::Ellipsoid {
+                radii: [0.035, 0.026, 0.024],
+            },
+            ShapeSpec::BallHull {
+                balls: vec![[0.0, 0.0, 0.0, 0.029], [0.0, 0.0, 0.045, 0.017]],
+            },
         ] {
             let o = shape(s.clone());
             let rel = (o.volume() - o.collider_volume()).abs() / o.collider_volume();
-            assert!(rel < 0.02, "{s:?}: mesh {} parry {}", o.volume(), o.collider_volume());
+            assert!(
+                rel < 0.02,
+                "{s:?}: mesh {} parry {}",
+                o.volume(),
+                o.collider_volume()
+            );
         }
     }
 
     #[test]
     fn compound_meshes_are_closed_unions() {
-        let star = shape(ShapeSpec::StarPrism { points: 5, outer_radius: 0.028, inner_radius: 0.017, length: 0.085, taper: 0.6 });
-        let torus = shape(ShapeSpec::Torus { major_radius: 0.022, minor_radius: 0.007 });
+        let star = shape(ShapeSpec::StarPrism {
+            points: 5,
+            outer_radius: 0.028,
+            inner_radius: 0.017,
+            length: 0.085,
+            taper: 0.6,
+        });
+        let torus = shape(ShapeSpec::Torus {
+            major_radius: 0.022,
+            minor_radius: 0.007,
+        });
         for o in [&star, &torus] {
             let rel = (o.volume() - o.collider_volume()).abs() / o.collider_volume();
-            assert!(rel < 1e-3, "mesh {} pieces {}", o.volume(), o.collider_volume());
+            assert!(
+                rel < 1e-3,
+                "mesh {} pieces {}",
+                o.volume(),
+                o.collider_volume()
+            );
         }
         let exact = 2.0 * PI * PI * 0.022 * 0.007f32.powi(2);
         assert!((torus.volume() - exact).abs() / exact < 0.06);
-        assert!((torus.clampable_width() - 0.014).abs() < 1e-4, "{}", torus.clampable_width());
+        assert!(
+            (torus.clampable_width() - 0.014).abs() < 1e-4,
+            "{}",
+            torus.clampable_width()
+        );
         // Overlapping parts: the volume lies between the largest part and the sum of the parts.
         let bottle = shape(ShapeSpec::Compound {
             parts: vec![
-                PartSpec { shape: ShapeSpec::Cylinder { radius: 0.018, height: 0.06 }, position: [0.0, 0.0, 0.0], rpy_deg: [0.0; 3] },
-                PartSpec { shape: ShapeSpec::Cylinder { radius: 0.02, height: 0.02 }, position: [0.0, 0.0, 0.035], rpy_deg: [0.0; 3] },
+                PartSpec {
+                    shape: ShapeSpec::Cylinder {
+                        radius: 0.018,
+                        height: 0.06,
+                    },
+                    position: [0.0, 0.0, 0.0],
+                    rpy_deg: [0.0; 3],
+                },
+                PartSpec {
+                    shape: ShapeSpec::Cylinder {
+                        radius: 0.02,
+                        height: 0.02,
+                    },
+                    position: [0.0, 0.0, 0.035],
+                    rpy_deg: [0.0; 3],
+                },
             ],
         });
         let sum = bottle.collider_volume();
         let overlap = PI * 0.018f32.powi(2) * 0.005;
         let exact = sum - overlap;
-        assert!((bottle.volume() - exact).abs() / exact < 0.01, "{} vs {}", bottle.volume(), exact);
+        assert!(
+            (bottle.volume() - exact).abs() / exact < 0.01,
+            "{} vs {}",
+            bottle.volume(),
+            exact
+        );
     }
 
     #[test]
     fn surface_query_primitives() {
-        let c = shape(ShapeSpec::Cuboid { size: [0.1, 0.06, 0.04] });
+        let c = shape(ShapeSpec::Cuboid {
+            size: [0.1, 0.06, 0.04],
+        });
         let pose = Iso3::new(Vec3::new(0.5, 0.0, 0.02), Vec3::new(0.0, 0.0, 0.3));
         let q = c.surface_query(&pose, &(pose * Pt3::new(0.0, 0.0, 0.01)));
         assert!((q.distance + 0.01).abs() < 1e-6);
@@ -1065,37 +1386,62 @@ mod tests {
         let q = c.surface_query(&pose, &(pose * Pt3::new(0.07, 0.0, 0.0)));
         assert!((q.distance - 0.02).abs() < 1e-6);
         assert!((q.closest - pose * Pt3::new(0.05, 0.0, 0.0)).norm() < 1e-6);
-        let cyl = shape(ShapeSpec::Cylinder { radius: 0.02, height: 0.1 });
+        let cyl = shape(ShapeSpec::Cylinder {
+            radius: 0.02,
+            height: 0.1,
+        });
         let q = cyl.local_surface_query(&Pt3::new(0.0, 0.0, 0.06));
         assert!((q.distance - 0.01).abs() < 1e-6 && (q.normal - Vec3::z()).norm() < 1e-6);
         let q = cyl.local_surface_query(&Pt3::new(0.0, 0.015, 0.0));
         assert!((q.distance + 0.005).abs() < 1e-6 && (q.normal - Vec3::y()).norm() < 1e-6);
-        let e = shape(ShapeSpec::Ellipsoid { radii: [0.03, 0.02, 0.01] });
+        let e = shape(ShapeSpec::Ellipsoid {
+            radii: [0.03, 0.02, 0.01],
+        });
         let q = e.local_surface_query(&Pt3::new(0.0, 0.0, 0.004));
-        assert!((q.distance + 0.006).abs() < 1e-4 && q.normal.z > 0.99, "{q:?}");
+        assert!(
+            (q.distance + 0.006).abs() < 1e-4 && q.normal.z > 0.99,
+            "{q:?}"
+        );
     }
 
     #[test]
     fn surface_query_compound_matches_mesh() {
-        let star = shape(ShapeSpec::StarPrism { points: 5, outer_radius: 0.028, inner_radius: 0.017, length: 0.085, taper: 0.6 });
+        let star = shape(ShapeSpec::StarPrism {
+            points: 5,
+            outer_radius: 0.028,
+            inner_radius: 0.017,
+            length: 0.085,
+            taper: 0.6,
+        });
         let mesh = star.surface.as_ref().unwrap();
         let mut rng = crate::rng::Rng::new(3);
         for _ in 0..400 {
-            let p = Pt3::new(rng.range(-0.035, 0.035), rng.range(-0.035, 0.035), rng.range(-0.05, 0.05));
+            let p = Pt3::new(
+                rng.range(-0.035, 0.035),
+                rng.range(-0.035, 0.035),
+                rng.range(-0.05, 0.05),
+            );
             let q = star.local_surface_query(&p);
             let proj = mesh.project_local_point(pv(&p.coords), false);
             let dm = (nv(proj.point) - p.coords).norm();
-            assert!((q.distance.abs() - dm).abs() < 2e-5, "at {p:?}: {} vs mesh {dm}", q.distance);
+            assert!(
+                (q.distance.abs() - dm).abs() < 2e-5,
+                "at {p:?}: {} vs mesh {dm}",
+                q.distance
+            );
             assert_eq!(q.distance < 0.0, star.contains(&Iso3::identity(), &p));
             assert!((q.normal.norm() - 1.0).abs() < 1e-4);
             // The closest point lies on the surface.
-            assert!(star.local_surface_query(&q.closest).distance.abs() < 1e-4);
+            let back = star.local_surface_query(&q.closest);
+            assert!(back.distance.abs() < 1e-4, "at {p:?}: {q:?}, back {back:?}");
         }
     }
 
     #[test]
     fn writers() {
-        let c = shape(ShapeSpec::Cuboid { size: [0.1, 0.05, 0.02] });
+        let c = shape(ShapeSpec::Cuboid {
+            size: [0.1, 0.05, 0.02],
+        });
         let obj = c.mesh().to_obj_string();
         assert_eq!(obj.lines().filter(|l| l.starts_with("v ")).count(), 8);
         assert_eq!(obj.lines().filter(|l| l.starts_with("f ")).count(), 12);
@@ -1106,10 +1452,18 @@ mod tests {
 
     #[test]
     fn bad_fields_are_named() {
-        let e = ObjectShape::new(&ShapeSpec::Cylinder { radius: -1.0, height: 0.1 }).unwrap_err();
+        let e = ObjectShape::new(&ShapeSpec::Cylinder {
+            radius: -1.0,
+            height: 0.1,
+        })
+        .unwrap_err();
         assert!(e.contains("shape.radius"), "{e}");
         let e = ObjectShape::new(&ShapeSpec::Compound {
-            parts: vec![PartSpec { shape: ShapeSpec::Ball { radius: 0.0 }, position: [0.0; 3], rpy_deg: [0.0; 3] }],
+            parts: vec![PartSpec {
+                shape: ShapeSpec::Ball { radius: 0.0 },
+                position: [0.0; 3],
+                rpy_deg: [0.0; 3],
+            }],
         })
         .unwrap_err();
         assert!(e.contains("shape.parts[0].radius"), "{e}");

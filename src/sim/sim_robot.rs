@@ -98,10 +98,25 @@ impl SimRobot {
         let gripper = GripperGeometry::default();
         model.check_gripper(&gripper)?;
         let arm_dofs = model.arm_joints().len();
-        let hand_index = model.links().iter().position(|l| l.name == crate::robot::HAND_LINK).ok_or_else(|| Error::invalid("robot model", "no hand link"))?;
+        let hand_index = model
+            .links()
+            .iter()
+            .position(|l| l.name == crate::robot::HAND_LINK)
+            .ok_or_else(|| Error::invalid("robot model", "no hand link"))?;
         let hand_body = build.link_bodies[hand_index].0;
         let rng = Rng::new(config.seed);
-        let mut robot = SimRobot { world, model, gripper, config, build, ik: IkOptions::default(), rng, arm_dofs, hand_body, finger_force: 40.0 };
+        let mut robot = SimRobot {
+            world,
+            model,
+            gripper,
+            config,
+            build,
+            ik: IkOptions::default(),
+            rng,
+            arm_dofs,
+            hand_body,
+            finger_force: 40.0,
+        };
         let home = robot.model.home();
         robot.teleport(&home, robot.gripper.max_opening)?;
         Ok(robot)
@@ -117,16 +132,26 @@ impl SimRobot {
 
     fn check_len(&self, q: &[f32]) -> Result<()> {
         if q.len() != self.arm_dofs {
-            return Err(Error::invalid("joint target", format!("{} values for {} arm joints", q.len(), self.arm_dofs)));
+            return Err(Error::invalid(
+                "joint target",
+                format!("{} values for {} arm joints", q.len(), self.arm_dofs),
+            ));
         }
         if let Some(i) = q.iter().position(|v| !v.is_finite()) {
-            return Err(Error::invalid("joint target", format!("{} is {}", self.joint_name(i), q[i])));
+            return Err(Error::invalid(
+                "joint target",
+                format!("{} is {}", self.joint_name(i), q[i]),
+            ));
         }
         Ok(())
     }
 
     fn joint_name(&self, i: usize) -> String {
-        self.model.arm_joints().nth(i).map(|j| j.name.clone()).unwrap_or_default()
+        self.model
+            .arm_joints()
+            .nth(i)
+            .map(|j| j.name.clone())
+            .unwrap_or_default()
     }
 
     fn arm_q(&self) -> Result<Vec<f32>> {
@@ -147,12 +172,22 @@ impl SimRobot {
         let start = self.world.time;
         loop {
             let now = self.arm_q()?;
-            let err = now.iter().zip(q).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
+            let err = now
+                .iter()
+                .zip(q)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f32::max);
             if err < self.config.joint_tolerance {
                 return Ok(());
             }
             if self.world.time - start > timeout {
-                let worst = now.iter().zip(q).enumerate().max_by(|a, b| (a.1 .0 - a.1 .1).abs().total_cmp(&(b.1 .0 - b.1 .1).abs())).map(|(i, _)| i).unwrap_or(0);
+                let worst = now
+                    .iter()
+                    .zip(q)
+                    .enumerate()
+                    .max_by(|a, b| (a.1 .0 - a.1 .1).abs().total_cmp(&(b.1 .0 - b.1 .1).abs()))
+                    .map(|(i, _)| i)
+                    .unwrap_or(0);
                 return Err(Error::Timeout(format!(
                     "arm did not reach its target within {timeout:.1} s (joint {} off by {:.3} rad; blocked by a contact?)",
                     self.joint_name(worst),
@@ -173,7 +208,12 @@ impl SimRobot {
 
     /// The simulated (true) pose of the hand link, for judging and tests.
     pub fn true_hand_pose(&self) -> Result<Iso3> {
-        let hand_index = self.model.links().iter().position(|l| l.name == crate::robot::HAND_LINK).unwrap_or(0);
+        let hand_index = self
+            .model
+            .links()
+            .iter()
+            .position(|l| l.name == crate::robot::HAND_LINK)
+            .unwrap_or(0);
         Ok(self.world.link_pose(self.hand_body)? * self.build.link_bodies[hand_index].1)
     }
 
@@ -195,18 +235,32 @@ impl SimRobot {
 
 impl Robot for SimRobot {
     fn joint_state(&mut self) -> Result<JointState> {
-        Ok(JointState { names: self.model.arm_joint_names(), positions: self.arm_q()?, timestamp: self.world.time })
+        Ok(JointState {
+            names: self.model.arm_joint_names(),
+            positions: self.arm_q()?,
+            timestamp: self.world.time,
+        })
     }
 
     fn move_joints(&mut self, target: &[f32], timeout: f64) -> Result<()> {
         self.check_len(target)?;
         for (j, &v) in self.model.arm_joints().zip(target) {
             if v < j.limits.lower - 1e-4 || v > j.limits.upper + 1e-4 {
-                return Err(Error::Limit { joint: j.name.clone(), msg: format!("target {v:.4} rad outside [{:.4}, {:.4}]", j.limits.lower, j.limits.upper) });
+                return Err(Error::Limit {
+                    joint: j.name.clone(),
+                    msg: format!(
+                        "target {v:.4} rad outside [{:.4}, {:.4}]",
+                        j.limits.lower, j.limits.upper
+                    ),
+                });
             }
         }
         let start_q = self.arm_q()?;
-        let span = start_q.iter().zip(target).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
+        let span = start_q
+            .iter()
+            .zip(target)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f32::max);
         let duration = (span / self.config.joint_speed.max(1e-3)) as f64;
         let t0 = self.world.time;
         let mut q = start_q.clone();
@@ -220,7 +274,9 @@ impl Robot for SimRobot {
             self.set_arm_targets(&q)?;
             self.world.step();
             if self.world.time - t0 > timeout {
-                return Err(Error::Timeout(format!("joint move needs {duration:.1} s, more than the {timeout:.1} s allowed")));
+                return Err(Error::Timeout(format!(
+                    "joint move needs {duration:.1} s, more than the {timeout:.1} s allowed"
+                )));
             }
         }
         self.set_arm_targets(target)?;
@@ -237,7 +293,10 @@ impl Robot for SimRobot {
     fn move_linear(&mut self, t_world_tcp: &Iso3, speed: f32, timeout: f64) -> Result<()> {
         let mut q = self.arm_q()?;
         let start = self.model.tcp_pose(&q)?;
-        let local = IkOptions { restarts: 0, ..self.ik.clone() };
+        let local = IkOptions {
+            restarts: 0,
+            ..self.ik.clone()
+        };
         let dist = (t_world_tcp.translation.vector - start.translation.vector).norm();
         let ang = start.rotation.angle_to(&t_world_tcp.rotation);
         let steps = ((dist / 0.005).max(ang / 0.05).ceil() as usize).max(1);
@@ -245,10 +304,22 @@ impl Robot for SimRobot {
         let mut path = Vec::with_capacity(steps);
         for k in 1..=steps {
             let s = k as f32 / steps as f32;
-            let p = start.translation.vector.lerp(&t_world_tcp.translation.vector, s);
+            let p = start
+                .translation
+                .vector
+                .lerp(&t_world_tcp.translation.vector, s);
             let r = start.rotation.slerp(&t_world_tcp.rotation, s);
             let pose = Iso3::from_parts(p.into(), r);
-            q = self.model.ik(&pose, &q, &local).map_err(|e| Error::Unreachable(format!("straight line blocked at {:.0} % of the way: {e}", s * 100.0)))?.to_vec();
+            q = self
+                .model
+                .ik(&pose, &q, &local)
+                .map_err(|e| {
+                    Error::Unreachable(format!(
+                        "straight line blocked at {:.0} % of the way: {e}",
+                        s * 100.0
+                    ))
+                })?
+                .to_vec();
             path.push(q.clone());
         }
         let dt_per = (dist.max(ang * 0.1) / speed.max(1e-3)) as f64 / steps as f64;
@@ -260,7 +331,9 @@ impl Robot for SimRobot {
                 self.world.step();
             }
             if self.world.time - t0 > timeout {
-                return Err(Error::Timeout(format!("linear move did not finish within {timeout:.1} s")));
+                return Err(Error::Timeout(format!(
+                    "linear move did not finish within {timeout:.1} s"
+                )));
             }
         }
         let last = path.last().cloned().unwrap_or(q);
@@ -270,12 +343,20 @@ impl Robot for SimRobot {
 
     fn open_gripper(&mut self, width: f32) -> Result<()> {
         if !(0.0..=self.gripper.max_opening + 1e-6).contains(&width) {
-            return Err(Error::Limit { joint: "gripper".into(), msg: format!("opening {width:.4} m outside [0, {}]", self.gripper.max_opening) });
+            return Err(Error::Limit {
+                joint: "gripper".into(),
+                msg: format!(
+                    "opening {width:.4} m outside [0, {}]",
+                    self.gripper.max_opening
+                ),
+            });
         }
         let [cl, cr] = self.model.finger_positions_for_width(width);
         let n = self.arm_dofs;
-        self.world.set_joint_target(n, cl, Some(self.config.open_force))?;
-        self.world.set_joint_target(n + 1, cr, Some(self.config.open_force))?;
+        self.world
+            .set_joint_target(n, cl, Some(self.config.open_force))?;
+        self.world
+            .set_joint_target(n + 1, cr, Some(self.config.open_force))?;
         let t0 = self.world.time;
         while self.world.time - t0 < 1.0 {
             self.world.step();
@@ -289,7 +370,10 @@ impl Robot for SimRobot {
     fn close_gripper(&mut self, force: f32) -> Result<f32> {
         let effort = self.model.finger_joints()[0].limits.effort;
         if !(force.is_finite() && force > 0.0 && force <= effort) {
-            return Err(Error::Limit { joint: "gripper".into(), msg: format!("grip force {force} N outside (0, {effort}] N") });
+            return Err(Error::Limit {
+                joint: "gripper".into(),
+                msg: format!("grip force {force} N outside (0, {effort}] N"),
+            });
         }
         self.finger_force = force;
         // Drive past closed (the joint limit stops it); the force cap makes the squeeze `force`.
@@ -302,7 +386,11 @@ impl Robot for SimRobot {
         while self.world.time - t0 < 1.5 {
             self.world.step();
             let w = self.gripper_width()?;
-            still = if (w - last).abs() < 2e-6 { still + self.world.params.dt as f64 } else { 0.0 };
+            still = if (w - last).abs() < 2e-6 {
+                still + self.world.params.dt as f64
+            } else {
+                0.0
+            };
             last = w;
             if still > 0.05 {
                 break;
@@ -348,16 +436,30 @@ impl Robot for SimRobot {
 
 impl SimTruth for SimRobot {
     fn object_poses(&self) -> Vec<(u32, Iso3)> {
-        self.world.objects.iter().filter_map(|o| self.world.object_pose(o.id).map(|p| (o.id, p))).collect()
+        self.world
+            .objects
+            .iter()
+            .filter_map(|o| self.world.object_pose(o.id).map(|p| (o.id, p)))
+            .collect()
     }
 
     fn objects_touching_robot(&self) -> Vec<u32> {
-        let cols: Vec<_> = self.world.arm.iter().flat_map(|a| a.link_colliders.iter().skip(1).flatten().copied()).collect();
+        let cols: Vec<_> = self
+            .world
+            .arm
+            .iter()
+            .flat_map(|a| a.link_colliders.iter().skip(1).flatten().copied())
+            .collect();
         self.world.objects_touching(&cols)
     }
 
     fn objects_touching_fingers(&self) -> Vec<u32> {
-        let cols: Vec<_> = self.world.arm.iter().flat_map(|a| a.link_colliders.iter().rev().take(2).flatten().copied()).collect();
+        let cols: Vec<_> = self
+            .world
+            .arm
+            .iter()
+            .flat_map(|a| a.link_colliders.iter().rev().take(2).flatten().copied())
+            .collect();
         self.world.objects_touching(&cols)
     }
 

@@ -27,6 +27,12 @@ pub struct PhysicsParams {
     pub finger_stiffness: f32,
     /// Finger motor damping (force-based, N·s/m).
     pub finger_damping: f32,
+    /// Rolling resistance of objects in contact (1/s): their spin decays at this rate, since
+    /// rapier has no rolling friction and round fruit would otherwise roll off the table.
+    pub rolling_damping: f32,
+    /// Typical object size (m); rapier scales its allowed penetration (0.5 %) and contact
+    /// prediction distance (2 %) by it.
+    pub length_unit: f32,
 }
 
 impl Default for PhysicsParams {
@@ -34,12 +40,14 @@ impl Default for PhysicsParams {
         PhysicsParams {
             dt: 1.0 / 240.0,
             solver_iterations: 4,
-            contact_natural_frequency: 90.0,
+            contact_natural_frequency: 200.0,
             gravity: 9.81,
             joint_stiffness: 4000.0,
             joint_damping: 130.0,
             finger_stiffness: 20000.0,
             finger_damping: 200.0,
+            rolling_damping: 20.0,
+            length_unit: 0.1,
         }
     }
 }
@@ -137,44 +145,106 @@ impl World {
         phys.gravity = to_gvec(&Vec3::new(0.0, 0.0, -params.gravity));
         phys.integration_parameters.dt = params.dt;
         phys.integration_parameters.num_solver_iterations = params.solver_iterations.max(1);
-        phys.integration_parameters.contact_softness.natural_frequency = params.contact_natural_frequency;
-        World { phys, params, table: None, table_top: 0.0, objects: Vec::new(), arm: None, time: 0.0 }
+        phys.integration_parameters
+            .contact_softness
+            .natural_frequency = params.contact_natural_frequency;
+        phys.integration_parameters
+            .static_contact_softness
+            .natural_frequency = 2.0 * params.contact_natural_frequency;
+        // Tabletop objects are centimetres: allowed penetration 0.5 mm, prediction 2 mm.
+        phys.integration_parameters.length_unit = params.length_unit;
+        World {
+            phys,
+            params,
+            table: None,
+            table_top: 0.0,
+            objects: Vec::new(),
+            arm: None,
+            time: 0.0,
+        }
     }
 
     /// Adds the table as a fixed box whose top is at `top` (world z), centred at (cx, cy).
-    pub fn add_table(&mut self, top: f32, center: [f32; 2], size: [f32; 2], thickness: f32, friction: f32) {
-        let body = self.phys.insert_body(RigidBodyBuilder::fixed().translation(to_gvec(&Vec3::new(center[0], center[1], top - thickness * 0.5))));
+    pub fn add_table(
+        &mut self,
+        top: f32,
+        center: [f32; 2],
+        size: [f32; 2],
+        thickness: f32,
+        friction: f32,
+    ) {
+        let body = self
+            .phys
+            .insert_body(RigidBodyBuilder::fixed().translation(to_gvec(&Vec3::new(
+                center[0],
+                center[1],
+                top - thickness * 0.5,
+            ))));
         let col = ColliderBuilder::cuboid(size[0] * 0.5, size[1] * 0.5, thickness * 0.5)
             .friction(friction)
-            .collision_groups(InteractionGroups::new(GROUP_SCENE, Group::ALL, InteractionTestMode::And))
+            .collision_groups(InteractionGroups::new(
+                GROUP_SCENE,
+                Group::ALL,
+                InteractionTestMode::And,
+            ))
             .build();
         self.table = Some(self.phys.insert_collider(col, Some(body)));
         self.table_top = top;
     }
 
     /// Adds a free object with a shape, pose, mass and friction; returns its body handle.
-    pub fn add_object(&mut self, id: u32, name: &str, shape: SharedShape, pose: &Iso3, mass: f32, friction: f32) -> Result<RigidBodyHandle> {
+    pub fn add_object(
+        &mut self,
+        id: u32,
+        name: &str,
+        shape: SharedShape,
+        pose: &Iso3,
+        mass: f32,
+        friction: f32,
+    ) -> Result<RigidBodyHandle> {
         if !(mass.is_finite() && mass > 0.0) {
-            return Err(Error::invalid(format!("object {name}"), format!("mass {mass} must be positive")));
+            return Err(Error::invalid(
+                format!("object {name}"),
+                format!("mass {mass} must be positive"),
+            ));
         }
-        if !pose.translation.vector.iter().all(|v| v.is_finite()) || !pose.rotation.coords.iter().all(|v| v.is_finite()) {
+        if !pose.translation.vector.iter().all(|v| v.is_finite())
+            || !pose.rotation.coords.iter().all(|v| v.is_finite())
+        {
             return Err(Error::invalid(format!("object {name}"), "pose has a NaN"));
         }
-        let body = self.phys.insert_body(RigidBodyBuilder::dynamic().pose(to_pose(pose)).ccd_enabled(true).angular_damping(0.2).linear_damping(0.05));
+        let body = self.phys.insert_body(
+            RigidBodyBuilder::dynamic()
+                .pose(to_pose(pose))
+                .ccd_enabled(true)
+                .angular_damping(0.5)
+                .linear_damping(0.1),
+        );
         let col = ColliderBuilder::new(shape)
             .mass(mass)
             .friction(friction)
-            .collision_groups(InteractionGroups::new(GROUP_SCENE, Group::ALL, InteractionTestMode::And))
+            .collision_groups(InteractionGroups::new(
+                GROUP_SCENE,
+                Group::ALL,
+                InteractionTestMode::And,
+            ))
             .user_data(id as u128)
             .build();
         let collider = self.phys.insert_collider(col, Some(body));
-        self.objects.push(WorldObject { id, name: name.to_string(), body, collider });
+        self.objects.push(WorldObject {
+            id,
+            name: name.to_string(),
+            body,
+            collider,
+        });
         Ok(body)
     }
 
     /// Removes an object (e.g. after a successful grasp); false if the id is unknown.
     pub fn remove_object(&mut self, id: u32) -> bool {
-        let Some(i) = self.objects.iter().position(|o| o.id == id) else { return false };
+        let Some(i) = self.objects.iter().position(|o| o.id == id) else {
+            return false;
+        };
         let o = self.objects.remove(i);
         self.phys.remove_body_with_colliders(o.body, true);
         true
@@ -195,29 +265,69 @@ impl World {
 
     /// Builds an articulated body: `links[0]` fixed at `base`, each joint `i` attaching
     /// `links[i + 1]` to `links[joints[i].parent]`, motors on every joint.
-    pub fn add_articulation(&mut self, base: &Iso3, links: &[LinkBuild], joints: &[JointBuild]) -> Result<ArmHandles> {
+    pub fn add_articulation(
+        &mut self,
+        base: &Iso3,
+        links: &[LinkBuild],
+        joints: &[JointBuild],
+    ) -> Result<ArmHandles> {
         if links.len() != joints.len() + 1 {
-            return Err(Error::invalid("articulation", format!("{} links need {} joints, got {}", links.len(), links.len() - 1, joints.len())));
+            return Err(Error::invalid(
+                "articulation",
+                format!(
+                    "{} links need {} joints, got {}",
+                    links.len(),
+                    links.len() - 1,
+                    joints.len()
+                ),
+            ));
         }
         // Link world poses at zero joint positions.
         let mut poses = vec![*base];
         for (i, j) in joints.iter().enumerate() {
             if j.parent > i {
-                return Err(Error::invalid("articulation", format!("joint {i} has parent {} that comes after it", j.parent)));
+                return Err(Error::invalid(
+                    "articulation",
+                    format!("joint {i} has parent {} that comes after it", j.parent),
+                ));
             }
             poses.push(poses[j.parent] * j.origin);
         }
-        let mut handles = ArmHandles { links: vec![], link_colliders: vec![], joints: vec![], kinds: vec![] };
+        let mut handles = ArmHandles {
+            links: vec![],
+            link_colliders: vec![],
+            joints: vec![],
+            kinds: vec![],
+        };
         for (i, l) in links.iter().enumerate() {
-            let builder = if i == 0 { RigidBodyBuilder::fixed() } else { RigidBodyBuilder::dynamic().gravity_scale(0.0).can_sleep(false) };
+            let builder = if i == 0 {
+                RigidBodyBuilder::fixed()
+            } else {
+                RigidBodyBuilder::dynamic()
+                    .gravity_scale(0.0)
+                    .can_sleep(false)
+            };
             let mut mprops = MassProperties::default();
             for (m, frame, inertia) in &l.inertials {
-                mprops += MassProperties::with_inertia_matrix(rapier3d::math::Vector::ZERO, m.max(1e-4), mat3(inertia)).transform_by(&to_pose(frame));
+                mprops += MassProperties::with_inertia_matrix(
+                    rapier3d::math::Vector::ZERO,
+                    m.max(1e-4),
+                    mat3(inertia),
+                )
+                .transform_by(&to_pose(frame));
             }
             if mprops.mass() <= 0.0 {
-                mprops = MassProperties::new(rapier3d::math::Vector::ZERO, 1e-3, rapier3d::math::Vector::splat(1e-6));
+                mprops = MassProperties::new(
+                    rapier3d::math::Vector::ZERO,
+                    1e-3,
+                    rapier3d::math::Vector::splat(1e-6),
+                );
             }
-            let body = self.phys.insert_body(builder.pose(to_pose(&poses[i])).additional_mass_properties(mprops));
+            let body = self.phys.insert_body(
+                builder
+                    .pose(to_pose(&poses[i]))
+                    .additional_mass_properties(mprops),
+            );
             let mut cols = vec![];
             for (pose, shape) in &l.shapes {
                 let col = ColliderBuilder::new(shape.clone())
@@ -226,7 +336,11 @@ impl World {
                     // Min with 1.0 makes the contact friction equal to the object's μ.
                     .friction(1.0)
                     .friction_combine_rule(CoefficientCombineRule::Min)
-                    .collision_groups(InteractionGroups::new(GROUP_ROBOT, GROUP_SCENE, InteractionTestMode::And))
+                    .collision_groups(InteractionGroups::new(
+                        GROUP_ROBOT,
+                        GROUP_SCENE,
+                        InteractionTestMode::And,
+                    ))
                     .active_events(ActiveEvents::empty())
                     .build();
                 cols.push(self.phys.insert_collider(col, Some(body)));
@@ -241,23 +355,39 @@ impl World {
                 JointKind::Revolute => (JointAxesMask::LOCKED_REVOLUTE_AXES, JointAxis::AngX),
                 JointKind::Prismatic => (JointAxesMask::LOCKED_PRISMATIC_AXES, JointAxis::LinX),
             };
-            let mut data = GenericJointBuilder::new(free).local_frame1(to_pose(&f1)).local_frame2(to_pose(&frame)).contacts_enabled(false).build();
+            let mut data = GenericJointBuilder::new(free)
+                .local_frame1(to_pose(&f1))
+                .local_frame2(to_pose(&frame))
+                .contacts_enabled(false)
+                .build();
             data.set_limits(axis, j.limits);
             match j.kind {
                 JointKind::Revolute => {
                     data.set_motor_model(axis, MotorModel::AccelerationBased);
-                    data.set_motor_position(axis, 0.0, self.params.joint_stiffness, self.params.joint_damping);
+                    data.set_motor_position(
+                        axis,
+                        0.0,
+                        self.params.joint_stiffness,
+                        self.params.joint_damping,
+                    );
                 }
                 JointKind::Prismatic => {
                     data.set_motor_model(axis, MotorModel::ForceBased);
-                    data.set_motor_position(axis, 0.0, self.params.finger_stiffness, self.params.finger_damping);
+                    data.set_motor_position(
+                        axis,
+                        0.0,
+                        self.params.finger_stiffness,
+                        self.params.finger_damping,
+                    );
                 }
             }
             data.set_motor_max_force(axis, j.max_effort);
             let h = self
                 .phys
                 .insert_multibody_joint(handles.links[j.parent], handles.links[i + 1], data)
-                .ok_or_else(|| Error::invalid("articulation", format!("joint {i} would close a loop")))?;
+                .ok_or_else(|| {
+                    Error::invalid("articulation", format!("joint {i} would close a loop"))
+                })?;
             handles.joints.push(h);
             handles.kinds.push(j.kind);
         }
@@ -266,7 +396,9 @@ impl World {
     }
 
     fn arm(&self) -> Result<&ArmHandles> {
-        self.arm.as_ref().ok_or_else(|| Error::Hardware("the world has no arm".into()))
+        self.arm
+            .as_ref()
+            .ok_or_else(|| Error::Hardware("the world has no arm".into()))
     }
 
     /// Current positions of the articulation's joints (radians or metres).
@@ -274,7 +406,11 @@ impl World {
         let arm = self.arm()?;
         let mut out = Vec::with_capacity(arm.joints.len());
         for (h, kind) in arm.joints.iter().zip(&arm.kinds) {
-            let (mb, link_id) = self.phys.multibody_joints.get(*h).ok_or_else(|| Error::Hardware("multibody joint vanished".into()))?;
+            let (mb, link_id) = self
+                .phys
+                .multibody_joints
+                .get(*h)
+                .ok_or_else(|| Error::Hardware("multibody joint vanished".into()))?;
             let coords = mb.link(link_id).expect("link of a joint").joint().coords();
             out.push(match kind {
                 JointKind::Revolute => coords[3],
@@ -285,19 +421,41 @@ impl World {
     }
 
     /// Sets the motor target of joint `i` (radians or metres) and its force cap.
-    pub fn set_joint_target(&mut self, i: usize, target: f32, max_effort: Option<f32>) -> Result<()> {
+    pub fn set_joint_target(
+        &mut self,
+        i: usize,
+        target: f32,
+        max_effort: Option<f32>,
+    ) -> Result<()> {
         let (h, kind) = {
             let arm = self.arm()?;
-            let h = *arm.joints.get(i).ok_or_else(|| Error::invalid("joint index", format!("{i} out of range")))?;
+            let h = *arm
+                .joints
+                .get(i)
+                .ok_or_else(|| Error::invalid("joint index", format!("{i} out of range")))?;
             (h, arm.kinds[i])
         };
         let (stiff, damp, axis) = match kind {
-            JointKind::Revolute => (self.params.joint_stiffness, self.params.joint_damping, JointAxis::AngX),
-            JointKind::Prismatic => (self.params.finger_stiffness, self.params.finger_damping, JointAxis::LinX),
+            JointKind::Revolute => (
+                self.params.joint_stiffness,
+                self.params.joint_damping,
+                JointAxis::AngX,
+            ),
+            JointKind::Prismatic => (
+                self.params.finger_stiffness,
+                self.params.finger_damping,
+                JointAxis::LinX,
+            ),
         };
-        let (mb, link_id) = self.phys.multibody_joints.get_mut(h).ok_or_else(|| Error::Hardware("multibody joint vanished".into()))?;
+        let (mb, link_id) = self
+            .phys
+            .multibody_joints
+            .get_mut(h)
+            .ok_or_else(|| Error::Hardware("multibody joint vanished".into()))?;
         let link = mb.link_mut(link_id).expect("link of a joint");
-        link.joint.data.set_motor_position(axis, target, stiff, damp);
+        link.joint
+            .data
+            .set_motor_position(axis, target, stiff, damp);
         if let Some(f) = max_effort {
             link.joint.data.set_motor_max_force(axis, f);
         }
@@ -308,10 +466,19 @@ impl World {
     pub fn set_joint_positions(&mut self, q: &[f32]) -> Result<()> {
         let arm = self.arm()?.clone();
         if q.len() != arm.joints.len() {
-            return Err(Error::invalid("joint positions", format!("{} values for {} joints", q.len(), arm.joints.len())));
+            return Err(Error::invalid(
+                "joint positions",
+                format!("{} values for {} joints", q.len(), arm.joints.len()),
+            ));
         }
         let now = self.joint_positions()?;
-        let ndofs = self.phys.multibody_joints.get(arm.joints[0]).ok_or_else(|| Error::Hardware("multibody joint vanished".into()))?.0.ndofs();
+        let ndofs = self
+            .phys
+            .multibody_joints
+            .get(arm.joints[0])
+            .ok_or_else(|| Error::Hardware("multibody joint vanished".into()))?
+            .0
+            .ndofs();
         let mut disp = vec![0.0; ndofs];
         // Generalised coordinates are ordered by link assembly id, one per joint here.
         for (i, h) in arm.joints.iter().enumerate() {
@@ -319,7 +486,11 @@ impl World {
             let aid = mb.link(link_id).expect("link").assembly_id();
             disp[aid] = q[i] - now[i];
         }
-        let (mb, _) = self.phys.multibody_joints.get_mut(arm.joints[0]).expect("joint");
+        let (mb, _) = self
+            .phys
+            .multibody_joints
+            .get_mut(arm.joints[0])
+            .expect("joint");
         mb.apply_displacements(&disp);
         mb.generalized_velocity_mut().fill(0.0);
         mb.forward_kinematics(&self.phys.bodies, false);
@@ -333,13 +504,33 @@ impl World {
     /// World pose of articulation link `i` as simulated (truth; the robot API uses FK instead).
     pub fn link_pose(&self, i: usize) -> Result<Iso3> {
         let arm = self.arm()?;
-        let h = arm.links.get(i).ok_or_else(|| Error::invalid("link index", format!("{i} out of range")))?;
+        let h = arm
+            .links
+            .get(i)
+            .ok_or_else(|| Error::invalid("link index", format!("{i} out of range")))?;
         Ok(from_pose(self.phys.bodies[*h].position()))
     }
 
     /// Advances the simulation by one time step.
     pub fn step(&mut self) {
         self.phys.step();
+        if self.params.rolling_damping > 0.0 {
+            let k = 1.0 / (1.0 + self.params.rolling_damping * self.params.dt);
+            for o in &self.objects {
+                let touching = self
+                    .phys
+                    .narrow_phase
+                    .contact_pairs_with(o.collider)
+                    .any(|p| p.has_any_active_contact());
+                if touching {
+                    let b = &mut self.phys.bodies[o.body];
+                    let w = b.angvel();
+                    if w.length_squared() > 1e-8 {
+                        b.set_angvel(w * k, false);
+                    }
+                }
+            }
+        }
         self.time += self.params.dt as f64;
     }
 
@@ -354,7 +545,11 @@ impl World {
                 let b = &self.phys.bodies[o.body];
                 b.linvel().length() > 0.005 || b.angvel().length() > 0.05
             });
-            calm = if moving { 0.0 } else { calm + self.params.dt as f64 };
+            calm = if moving {
+                0.0
+            } else {
+                calm + self.params.dt as f64
+            };
             if calm >= 0.1 {
                 break;
             }
@@ -364,17 +559,29 @@ impl World {
 
     /// Whether two colliders are in contact now (an active contact point in the narrow phase).
     pub fn touching(&self, a: ColliderHandle, b: ColliderHandle) -> bool {
-        self.phys.narrow_phase.contact_pair(a, b).is_some_and(|p| p.has_any_active_contact())
+        self.phys
+            .narrow_phase
+            .contact_pair(a, b)
+            .is_some_and(|p| p.has_any_active_contact())
     }
 
     /// Magnitude of the contact force between two colliders over the last step (N).
     pub fn contact_force(&self, a: ColliderHandle, b: ColliderHandle) -> f32 {
-        self.phys.narrow_phase.contact_pair(a, b).map(|p| p.total_impulse_magnitude() / self.params.dt).unwrap_or(0.0)
+        self.phys
+            .narrow_phase
+            .contact_pair(a, b)
+            .map(|p| p.total_impulse_magnitude() / self.params.dt)
+            .unwrap_or(0.0)
     }
 
     /// Ids of objects touching any of the given colliders.
     pub fn objects_touching(&self, colliders: &[ColliderHandle]) -> Vec<u32> {
-        let mut out: Vec<u32> = self.objects.iter().filter(|o| colliders.iter().any(|c| self.touching(*c, o.collider))).map(|o| o.id).collect();
+        let mut out: Vec<u32> = self
+            .objects
+            .iter()
+            .filter(|o| colliders.iter().any(|c| self.touching(*c, o.collider)))
+            .map(|o| o.id)
+            .collect();
         out.dedup();
         out
     }
@@ -404,7 +611,11 @@ impl World {
             for &i in robot_links {
                 for h in arm.link_colliders.get(i).into_iter().flatten() {
                     let c = &self.phys.colliders[*h];
-                    out.push((from_pose(c.position()), c.shared_shape().clone(), 1000 + i as u32));
+                    out.push((
+                        from_pose(c.position()),
+                        c.shared_shape().clone(),
+                        1000 + i as u32,
+                    ));
                 }
             }
         }
@@ -416,9 +627,22 @@ impl World {
 fn complete_frame(axis: &Vec3) -> Iso3 {
     let x = axis.normalize();
     let y = crate::math::any_orthogonal(&x);
-    Iso3::from_parts(nalgebra::Translation3::identity(), crate::math::frame_from_xy(&x, &y))
+    Iso3::from_parts(
+        nalgebra::Translation3::identity(),
+        crate::math::frame_from_xy(&x, &y),
+    )
 }
 
 fn mat3(m: &nalgebra::Matrix3<f32>) -> rapier3d::math::Matrix {
-    rapier3d::math::Matrix::from_cols_array(&[m[(0, 0)], m[(1, 0)], m[(2, 0)], m[(0, 1)], m[(1, 1)], m[(2, 1)], m[(0, 2)], m[(1, 2)], m[(2, 2)]])
+    rapier3d::math::Matrix::from_cols_array(&[
+        m[(0, 0)],
+        m[(1, 0)],
+        m[(2, 0)],
+        m[(0, 1)],
+        m[(1, 1)],
+        m[(2, 1)],
+        m[(0, 2)],
+        m[(1, 2)],
+        m[(2, 2)],
+    ])
 }

@@ -53,13 +53,22 @@ impl std::fmt::Debug for Recorder {
 }
 
 /// What a [`Sink`] logs: plain data, already validated and converted from the crate's types.
+#[cfg_attr(not(feature = "rerun"), allow(dead_code))]
 pub(crate) enum Item<'a> {
     /// `ViewCoordinates::RIGHT_HAND_Z_UP` (logged static on `world`).
     ViewZUp,
     /// A rigid transform of the entity relative to its parent entity.
-    Transform { translation: [f32; 3], rotation_xyzw: [f32; 4] },
+    Transform {
+        translation: [f32; 3],
+        rotation_xyzw: [f32; 4],
+    },
     /// A shaded triangle mesh.
-    Mesh { vertices: &'a [[f32; 3]], normals: Vec<[f32; 3]>, triangles: &'a [[u32; 3]], colour: [u8; 4] },
+    Mesh {
+        vertices: &'a [[f32; 3]],
+        normals: Vec<[f32; 3]>,
+        triangles: &'a [[u32; 3]],
+        colour: [u8; 4],
+    },
     /// Solid, optionally rotated boxes.
     Boxes {
         centres: Cow<'a, [[f32; 3]]>,
@@ -69,11 +78,22 @@ pub(crate) enum Item<'a> {
         labels: Vec<String>,
     },
     /// A point cloud; `radius` in metres.
-    Points { points: &'a [[f32; 3]], colours: &'a [[u8; 4]], radius: f32 },
+    Points {
+        points: &'a [[f32; 3]],
+        colours: &'a [[u8; 4]],
+        radius: f32,
+    },
     /// Arrows from `origins` along `vectors`.
-    Arrows { origins: &'a [[f32; 3]], vectors: &'a [[f32; 3]], colour: [u8; 4] },
+    Arrows {
+        origins: &'a [[f32; 3]],
+        vectors: &'a [[f32; 3]],
+        colour: [u8; 4],
+    },
     /// Polylines.
-    LineStrips { strips: &'a [Vec<[f32; 3]>], colour: [u8; 4] },
+    LineStrips {
+        strips: &'a [Vec<[f32; 3]>],
+        colour: [u8; 4],
+    },
     /// Pinhole camera (RDF) with its pose; the depth image goes to the child [`DEPTH_CHILD`].
     Camera {
         translation: [f32; 3],
@@ -147,20 +167,49 @@ impl Recorder {
     pub fn transform(&self, path: &str, pose: &Iso3) -> Result<()> {
         let Some(s) = &self.sink else { return Ok(()) };
         let (translation, rotation_xyzw) = iso_parts(pose);
-        s.log(path, Item::Transform { translation, rotation_xyzw }, false)
+        s.log(
+            path,
+            Item::Transform {
+                translation,
+                rotation_xyzw,
+            },
+            false,
+        )
     }
 
     /// A triangle mesh in the entity's frame, shaded with area-weighted vertex normals.
-    pub fn mesh(&self, path: &str, vertices: &[[f32; 3]], triangles: &[[u32; 3]], colour: [u8; 4]) -> Result<()> {
+    pub fn mesh(
+        &self,
+        path: &str,
+        vertices: &[[f32; 3]],
+        triangles: &[[u32; 3]],
+        colour: [u8; 4],
+    ) -> Result<()> {
         let Some(s) = &self.sink else { return Ok(()) };
-        if let Some((t, tri)) = triangles.iter().enumerate().find(|(_, t)| t.iter().any(|&i| i as usize >= vertices.len())) {
+        if let Some((t, tri)) = triangles
+            .iter()
+            .enumerate()
+            .find(|(_, t)| t.iter().any(|&i| i as usize >= vertices.len()))
+        {
             return Err(Error::invalid(
                 format!("mesh {path}"),
-                format!("triangle {t} = {tri:?} indexes past the {} vertices", vertices.len()),
+                format!(
+                    "triangle {t} = {tri:?} indexes past the {} vertices",
+                    vertices.len()
+                ),
             ));
         }
         let normals = vertex_normals(vertices, triangles);
-        s.log(path, Item::Mesh { vertices, normals, triangles, colour }, false)
+        s.log(
+            path,
+            Item::Mesh {
+                vertices,
+                normals,
+                triangles,
+                colour,
+            },
+            false,
+        )
     }
 
     /// Solid boxes: `centres` and `half_sizes` in metres, optional rotations (one per box),
@@ -178,11 +227,17 @@ impl Recorder {
         let n = centres.len();
         let what = || format!("boxes {path}");
         if half_sizes.len() != n {
-            return Err(Error::invalid(what(), format!("{n} centres but {} half sizes", half_sizes.len())));
+            return Err(Error::invalid(
+                what(),
+                format!("{n} centres but {} half sizes", half_sizes.len()),
+            ));
         }
         if let Some(r) = rotations {
             if r.len() != n {
-                return Err(Error::invalid(what(), format!("{n} centres but {} rotations", r.len())));
+                return Err(Error::invalid(
+                    what(),
+                    format!("{n} centres but {} rotations", r.len()),
+                ));
             }
         }
         check_count(&what(), "colours", colours.len(), n)?;
@@ -198,14 +253,39 @@ impl Recorder {
     }
 
     /// A point cloud; `colours` empty, one for all, or one per point; `radius` in metres.
-    pub fn points(&self, path: &str, points: &[[f32; 3]], colours: &[[u8; 4]], radius: f32) -> Result<()> {
+    pub fn points(
+        &self,
+        path: &str,
+        points: &[[f32; 3]],
+        colours: &[[u8; 4]],
+        radius: f32,
+    ) -> Result<()> {
         let Some(s) = &self.sink else { return Ok(()) };
-        check_count(&format!("points {path}"), "colours", colours.len(), points.len())?;
-        s.log(path, Item::Points { points, colours, radius }, false)
+        check_count(
+            &format!("points {path}"),
+            "colours",
+            colours.len(),
+            points.len(),
+        )?;
+        s.log(
+            path,
+            Item::Points {
+                points,
+                colours,
+                radius,
+            },
+            false,
+        )
     }
 
     /// Arrows starting at `origins` along `vectors` (metres), all in one colour.
-    pub fn arrows(&self, path: &str, origins: &[[f32; 3]], vectors: &[[f32; 3]], colour: [u8; 4]) -> Result<()> {
+    pub fn arrows(
+        &self,
+        path: &str,
+        origins: &[[f32; 3]],
+        vectors: &[[f32; 3]],
+        colour: [u8; 4],
+    ) -> Result<()> {
         let Some(s) = &self.sink else { return Ok(()) };
         if origins.len() != vectors.len() {
             return Err(Error::invalid(
@@ -213,7 +293,15 @@ impl Recorder {
                 format!("{} origins but {} vectors", origins.len(), vectors.len()),
             ));
         }
-        s.log(path, Item::Arrows { origins, vectors, colour }, false)
+        s.log(
+            path,
+            Item::Arrows {
+                origins,
+                vectors,
+                colour,
+            },
+            false,
+        )
     }
 
     /// Polylines (e.g. a planned path or a trajectory), all in one colour.
@@ -227,11 +315,17 @@ impl Recorder {
     pub fn pinhole_depth(&self, path: &str, frame: &DepthFrame) -> Result<()> {
         let Some(s) = &self.sink else { return Ok(()) };
         let k = &frame.intrinsics;
-        k.validate().map_err(|m| Error::invalid(format!("depth frame {path}"), m))?;
+        k.validate()
+            .map_err(|m| Error::invalid(format!("depth frame {path}"), m))?;
         if frame.depth.len() != k.pixels() {
             return Err(Error::invalid(
                 format!("depth frame {path}"),
-                format!("{} depth values for a {}×{} image", frame.depth.len(), k.width, k.height),
+                format!(
+                    "{} depth values for a {}×{} image",
+                    frame.depth.len(),
+                    k.width,
+                    k.height
+                ),
             ));
         }
         let (translation, rotation_xyzw) = iso_parts(&frame.t_world_cam);
@@ -265,8 +359,21 @@ impl Recorder {
 
     /// One gripper (two fingers and the palm as boxes) at grasp `pose` in world coordinates,
     /// opened to `width`.
-    pub fn grasp(&self, path: &str, pose: &Iso3, width: f32, gripper: &GripperGeometry, colour: [u8; 4]) -> Result<()> {
-        self.grasps(path, std::slice::from_ref(pose), &[width], gripper, &[colour])
+    pub fn grasp(
+        &self,
+        path: &str,
+        pose: &Iso3,
+        width: f32,
+        gripper: &GripperGeometry,
+        colour: [u8; 4],
+    ) -> Result<()> {
+        self.grasps(
+            path,
+            std::slice::from_ref(pose),
+            &[width],
+            gripper,
+            &[colour],
+        )
     }
 
     /// Many grippers in one entity (e.g. candidates coloured by [`score_colour`]); `widths` and
@@ -287,8 +394,12 @@ impl Recorder {
             return Err(Error::invalid(what, "no width given"));
         }
         let n = poses.len() * 3;
-        let (mut centres, mut half_sizes, mut rotations, mut box_colours) =
-            (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
+        let (mut centres, mut half_sizes, mut rotations, mut box_colours) = (
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+        );
         for (i, pose) in poses.iter().enumerate() {
             let width = widths[i.min(widths.len() - 1)];
             for (c, h) in gripper_boxes(pose, width, gripper) {
@@ -313,7 +424,11 @@ impl Recorder {
 
 /// The three boxes of a gripper at `pose`: world centre and half extents (axes along the pose's
 /// rotation), fingers first (−y finger, +y finger), then the palm.
-pub fn gripper_boxes(pose: &Iso3, width: f32, gripper: &GripperGeometry) -> [([f32; 3], [f32; 3]); 3] {
+pub fn gripper_boxes(
+    pose: &Iso3,
+    width: f32,
+    gripper: &GripperGeometry,
+) -> [([f32; 3], [f32; 3]); 3] {
     let [f0, f1] = gripper.fingers(width);
     [f0, f1, gripper.palm()].map(|b| (pt(&(pose * b.center())), vec(&b.half_extents())))
 }
@@ -328,7 +443,9 @@ pub fn vertex_normals(vertices: &[[f32; 3]], triangles: &[[u32; 3]]) -> Vec<[f32
             acc[i as usize] += n;
         }
     }
-    acc.iter().map(|n| n.try_normalize(1e-20).map_or([0.0, 0.0, 1.0], |n| vec(&n))).collect()
+    acc.iter()
+        .map(|n| n.try_normalize(1e-20).map_or([0.0, 0.0, 1.0], |n| vec(&n)))
+        .collect()
 }
 
 /// Points as plain arrays, for [`Recorder::points`] and friends.
@@ -348,10 +465,19 @@ pub fn vec(v: &Vec3) -> [f32; 3] {
 
 /// Red (score 0) through yellow to green (score 1), opaque; scores are clamped to 0..1.
 pub fn score_colour(score: f32) -> [u8; 4] {
-    let s = if score.is_nan() { 0.0 } else { score.clamp(0.0, 1.0) };
+    let s = if score.is_nan() {
+        0.0
+    } else {
+        score.clamp(0.0, 1.0)
+    };
     let r = (2.0 * (1.0 - s)).min(1.0);
     let g = (2.0 * s).min(1.0);
-    [(r * 255.0).round() as u8, (g * 220.0).round() as u8, 40, 255]
+    [
+        (r * 255.0).round() as u8,
+        (g * 220.0).round() as u8,
+        40,
+        255,
+    ]
 }
 
 /// A distinct colour for object or class `i` (a 10-colour palette, repeating).
@@ -385,14 +511,20 @@ fn check_count(what: &str, field: &str, got: usize, n: usize) -> Result<()> {
     if got <= 1 || got == n {
         Ok(())
     } else {
-        Err(Error::invalid(what, format!("{got} {field} for {n} instances (give 0, 1 or {n})")))
+        Err(Error::invalid(
+            what,
+            format!("{got} {field} for {n} instances (give 0, 1 or {n})"),
+        ))
     }
 }
 
 /// The error for a rerun failure on the recording at `path`.
 #[cfg_attr(not(feature = "rerun"), allow(dead_code))]
 fn rerun_error(path: &Path, doing: &str, e: impl std::fmt::Display) -> Error {
-    Error::io(PathBuf::from(path), std::io::Error::other(format!("rerun: {doing}: {e}")))
+    Error::io(
+        PathBuf::from(path),
+        std::io::Error::other(format!("rerun: {doing}: {e}")),
+    )
 }
 
 #[cfg(test)]

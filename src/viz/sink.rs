@@ -27,7 +27,10 @@ impl Sink {
         let rec = rerun::RecordingStreamBuilder::new("ssgrasp")
             .save(path)
             .map_err(|e| rerun_error(path, "creating the recording", e))?;
-        Ok(Sink { rec, path: path.to_path_buf() })
+        Ok(Sink {
+            rec,
+            path: path.to_path_buf(),
+        })
     }
 
     /// The file written.
@@ -40,7 +43,8 @@ impl Sink {
         let nanos = (seconds * 1e9).round();
         let nanos = if nanos.is_finite() { nanos as i64 } else { 0 };
         if let Ok(name) = TimelineName::try_new(timeline) {
-            self.rec.set_time(name, TimeCell::from_duration_nanos(nanos));
+            self.rec
+                .set_time(name, TimeCell::from_duration_nanos(nanos));
         }
     }
 
@@ -53,12 +57,18 @@ impl Sink {
 
     /// Flushes, closes the file (footer) and checks it is there.
     pub(super) fn finish(self) -> Result<()> {
-        self.rec.flush_blocking().map_err(|e| rerun_error(&self.path, "flushing", e))?;
+        self.rec
+            .flush_blocking()
+            .map_err(|e| rerun_error(&self.path, "flushing", e))?;
         // Swapping the file sink out drops it, which joins its writer and writes the footer.
         self.rec.disconnect();
         let meta = std::fs::metadata(&self.path).map_err(|e| crate::Error::io(&self.path, e))?;
         if meta.len() == 0 {
-            return Err(rerun_error(&self.path, "finishing", "the file is empty after the flush"));
+            return Err(rerun_error(
+                &self.path,
+                "finishing",
+                "the file is empty after the flush",
+            ));
         }
         Ok(())
     }
@@ -68,13 +78,23 @@ impl Sink {
         use rerun::archetypes as a;
         let r = &self.rec;
         let res = match item {
-            Item::ViewZUp => r.log_with_static(entity, is_static, &a::ViewCoordinates::RIGHT_HAND_Z_UP()),
-            Item::Transform { translation, rotation_xyzw } => r.log_with_static(
+            Item::ViewZUp => {
+                r.log_with_static(entity, is_static, &a::ViewCoordinates::RIGHT_HAND_Z_UP())
+            }
+            Item::Transform {
+                translation,
+                rotation_xyzw,
+            } => r.log_with_static(
                 entity,
                 is_static,
                 &a::Transform3D::from_translation_rotation(translation, quat(rotation_xyzw)),
             ),
-            Item::Mesh { vertices, normals, triangles, colour } => r.log_with_static(
+            Item::Mesh {
+                vertices,
+                normals,
+                triangles,
+                colour,
+            } => r.log_with_static(
                 entity,
                 is_static,
                 &a::Mesh3D::new(vertices.iter().copied())
@@ -82,9 +102,18 @@ impl Sink {
                     .with_vertex_normals(normals)
                     .with_albedo_factor(colour),
             ),
-            Item::Boxes { centres, half_sizes, rotations_xyzw, colours, labels } => {
-                let mut b = a::Boxes3D::from_centers_and_half_sizes(centres.iter().copied(), half_sizes.iter().copied())
-                    .with_fill_mode(FillMode::Solid);
+            Item::Boxes {
+                centres,
+                half_sizes,
+                rotations_xyzw,
+                colours,
+                labels,
+            } => {
+                let mut b = a::Boxes3D::from_centers_and_half_sizes(
+                    centres.iter().copied(),
+                    half_sizes.iter().copied(),
+                )
+                .with_fill_mode(FillMode::Solid);
                 if let Some(q) = rotations_xyzw {
                     b = b.with_quaternions(q.into_iter().map(quat));
                 }
@@ -96,14 +125,22 @@ impl Sink {
                 }
                 r.log_with_static(entity, is_static, &b)
             }
-            Item::Points { points, colours, radius } => {
+            Item::Points {
+                points,
+                colours,
+                radius,
+            } => {
                 let mut p = a::Points3D::new(points.iter().copied()).with_radii([radius]);
                 if !colours.is_empty() {
                     p = p.with_colors(colours.iter().copied());
                 }
                 r.log_with_static(entity, is_static, &p)
             }
-            Item::Arrows { origins, vectors, colour } => r.log_with_static(
+            Item::Arrows {
+                origins,
+                vectors,
+                colour,
+            } => r.log_with_static(
                 entity,
                 is_static,
                 &a::Arrows3D::from_vectors(vectors.iter().copied())
@@ -113,10 +150,17 @@ impl Sink {
             Item::LineStrips { strips, colour } => r.log_with_static(
                 entity,
                 is_static,
-                &a::LineStrips3D::new(strips.iter().map(|s| s.iter().copied())).with_colors([colour]),
+                &a::LineStrips3D::new(strips.iter().map(|s| s.iter().copied()))
+                    .with_colors([colour]),
             ),
-            Item::Camera { translation, rotation_xyzw, projection, resolution, depth } => {
-                r.log_with_static(
+            Item::Camera {
+                translation,
+                rotation_xyzw,
+                projection,
+                resolution,
+                depth,
+            } => r
+                .log_with_static(
                     entity,
                     is_static,
                     &a::Transform3D::from_translation_rotation(translation, quat(rotation_xyzw)),
@@ -133,11 +177,14 @@ impl Sink {
                 })
                 .and_then(|()| {
                     let bytes: Vec<u8> = depth.iter().flat_map(|d| d.to_le_bytes()).collect();
-                    let image = a::DepthImage::from_data_type_and_bytes(bytes, resolution, rerun::ChannelDatatype::F32)
-                        .with_meter(1.0);
+                    let image = a::DepthImage::from_data_type_and_bytes(
+                        bytes,
+                        resolution,
+                        rerun::ChannelDatatype::F32,
+                    )
+                    .with_meter(1.0);
                     r.log_with_static(format!("{entity}/{DEPTH_CHILD}"), is_static, &image)
-                })
-            }
+                }),
             Item::Text(message) => r.log_with_static(
                 entity,
                 is_static,

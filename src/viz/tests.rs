@@ -66,7 +66,11 @@ fn sphere_mesh(r: f32, rings: u32, segs: u32) -> (Vec<[f32; 3]>, Vec<[u32; 3]>) 
         let th = i as f32 / rings as f32 * std::f32::consts::PI;
         for j in 0..segs {
             let ph = j as f32 / segs as f32 * std::f32::consts::TAU;
-            v.push([r * th.sin() * ph.cos(), r * th.sin() * ph.sin(), r * th.cos()]);
+            v.push([
+                r * th.sin() * ph.cos(),
+                r * th.sin() * ph.sin(),
+                r * th.cos(),
+            ]);
         }
     }
     for i in 0..rings {
@@ -120,8 +124,13 @@ fn look_at(eye: Vec3, target: Vec3) -> Iso3 {
     let fwd = (target - eye).normalize();
     let right = fwd.cross(&Vec3::z()).normalize();
     let down = fwd.cross(&right);
-    let rot = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[right, down, fwd]));
-    Iso3::from_parts(eye.into(), nalgebra::UnitQuaternion::from_rotation_matrix(&rot))
+    let rot = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[
+        right, down, fwd,
+    ]));
+    Iso3::from_parts(
+        eye.into(),
+        nalgebra::UnitQuaternion::from_rotation_matrix(&rot),
+    )
 }
 
 /// Writes a small but complete scene: table, three objects, an arm, a depth frame with its
@@ -138,9 +147,18 @@ fn write_sample(rec: &Recorder) -> Result<()> {
     rec.mesh(paths::TABLE, &table.0, &table.1, [170, 140, 110, 255])?;
 
     let objects = [
-        (sphere_mesh(0.035, 16, 24), Iso3::translation(0.5, -0.12, 0.035)),
-        (box_mesh([0.02, 0.03, 0.05]), Iso3::new(Vec3::new(0.5, 0.1, 0.05), Vec3::new(0.0, 0.0, 0.4))),
-        (cylinder_mesh(0.025, 0.12, 32), Iso3::translation(0.62, 0.0, 0.06)),
+        (
+            sphere_mesh(0.035, 16, 24),
+            Iso3::translation(0.5, -0.12, 0.035),
+        ),
+        (
+            box_mesh([0.02, 0.03, 0.05]),
+            Iso3::new(Vec3::new(0.5, 0.1, 0.05), Vec3::new(0.0, 0.0, 0.4)),
+        ),
+        (
+            cylinder_mesh(0.025, 0.12, 32),
+            Iso3::translation(0.62, 0.0, 0.06),
+        ),
     ];
     let mut world_tris = Vec::new();
     for (i, (mesh, pose)) in objects.iter().enumerate() {
@@ -170,10 +188,23 @@ fn write_sample(rec: &Recorder) -> Result<()> {
     }
 
     // Depth frame from a camera above the objects looking down at the table.
-    let k = Intrinsics { width: 320, height: 240, fx: 270.0, fy: 270.0, cx: 159.5, cy: 119.5 };
+    let k = Intrinsics {
+        width: 320,
+        height: 240,
+        fx: 270.0,
+        fy: 270.0,
+        cx: 159.5,
+        cy: 119.5,
+    };
     let t_world_cam = look_at(Vec3::new(0.25, 0.0, 0.5), Vec3::new(0.56, 0.0, 0.0));
     let depth = render_depth(&k, &t_world_cam, &world_tris);
-    let frame = DepthFrame { intrinsics: k, depth, t_world_cam, timestamp: 0.0, joints: vec![] };
+    let frame = DepthFrame {
+        intrinsics: k,
+        depth,
+        t_world_cam,
+        timestamp: 0.0,
+        joints: vec![],
+    };
     rec.pinhole_depth(paths::CAMERA, &frame)?;
 
     // Deprojected cloud (eq. 2), coloured by height.
@@ -196,8 +227,10 @@ fn write_sample(rec: &Recorder) -> Result<()> {
             [0.5 + 0.03 * a.cos(), -0.12 + 0.03 * a.sin(), 0.053]
         })
         .collect();
-    let normals: Vec<[f32; 3]> =
-        origins.iter().map(|o| vec(&((Vec3::from(*o) - Vec3::new(0.5, -0.12, 0.035)).normalize() * 0.03))).collect();
+    let normals: Vec<[f32; 3]> = origins
+        .iter()
+        .map(|o| vec(&((Vec3::from(*o) - Vec3::new(0.5, -0.12, 0.035)).normalize() * 0.03)))
+        .collect();
     rec.arrows("world/normals", &origins, &normals, [255, 255, 255, 255])?;
 
     let mut poses = Vec::new();
@@ -215,13 +248,20 @@ fn write_sample(rec: &Recorder) -> Result<()> {
 
     let chosen = Iso3::from_parts(
         Vec3::new(0.5, 0.1, 0.08).into(),
-        frame_from_xy(&Vec3::new(0.0, 0.0, -1.0), &Vec3::new(0.4f32.cos(), 0.4f32.sin(), 0.0)),
+        frame_from_xy(
+            &Vec3::new(0.0, 0.0, -1.0),
+            &Vec3::new(0.4f32.cos(), 0.4f32.sin(), 0.0),
+        ),
     );
     rec.grasp(paths::CHOSEN, &chosen, 0.05, &gripper, [0, 200, 255, 255])?;
     let pre = gripper.retreat(&chosen, 0.1);
     rec.line_strips(
         "world/grasps/approach",
-        &[vec![vec(&joints[3]), vec(&pre.translation.vector), vec(&chosen.translation.vector)]],
+        &[vec![
+            vec(&joints[3]),
+            vec(&pre.translation.vector),
+            vec(&chosen.translation.vector),
+        ]],
         [0, 200, 255, 255],
     )?;
     rec.boxes(
@@ -251,9 +291,17 @@ fn disabled_recorder_does_nothing() {
     // Even inconsistent input is ignored: nothing is looked at.
     rec.set_time(1.0);
     rec.set_step("frame", 3);
-    rec.points("world/cloud", &[[0.0; 3]], &[[0; 4]; 5], 0.01).unwrap();
+    rec.points("world/cloud", &[[0.0; 3]], &[[0; 4]; 5], 0.01)
+        .unwrap();
     rec.mesh("world/x", &[], &[[0, 1, 2]], [0; 4]).unwrap();
-    rec.grasp("world/g", &Iso3::identity(), 0.05, &GripperGeometry::default(), [0; 4]).unwrap();
+    rec.grasp(
+        "world/g",
+        &Iso3::identity(),
+        0.05,
+        &GripperGeometry::default(),
+        [0; 4],
+    )
+    .unwrap();
     write_sample(&rec).unwrap();
     rec.finish().unwrap();
     assert!(!Recorder::default().is_enabled());
@@ -285,7 +333,14 @@ fn gripper_boxes_follow_the_pose() {
     assert!((f1.0[1] - 0.02 - g.finger_thickness / 2.0).abs() < 1e-6);
     assert!((f0.0[2] - 0.2).abs() < 1e-6);
     assert!((palm.0[2] - (0.2 + g.finger_length / 2.0 + g.palm_depth / 2.0)).abs() < 1e-6);
-    assert_eq!(f0.1, [g.finger_length / 2.0, g.finger_thickness / 2.0, g.finger_width / 2.0]);
+    assert_eq!(
+        f0.1,
+        [
+            g.finger_length / 2.0,
+            g.finger_thickness / 2.0,
+            g.finger_width / 2.0
+        ]
+    );
 }
 
 #[test]
@@ -302,8 +357,13 @@ fn colours_and_paths() {
 #[cfg(not(feature = "rerun"))]
 #[test]
 fn to_file_without_rerun_is_an_error() {
-    let err = Recorder::to_file(tmp_dir("off").join("x.rrd")).unwrap_err().to_string();
-    assert!(err.contains("without the `rerun` cargo feature") && err.contains("x.rrd"), "{err}");
+    let err = Recorder::to_file(tmp_dir("off").join("x.rrd"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("without the `rerun` cargo feature") && err.contains("x.rrd"),
+        "{err}"
+    );
 }
 
 #[cfg(feature = "rerun")]
@@ -327,11 +387,20 @@ fn bad_input_and_bad_paths_are_errors() {
     let dir = tmp_dir("bad");
     let file = dir.join("bad.rrd");
     let rec = Recorder::to_file(&file).unwrap();
-    let e = rec.points("world/cloud", &[[0.0; 3]; 3], &[[0; 4]; 2], 0.01).unwrap_err().to_string();
+    let e = rec
+        .points("world/cloud", &[[0.0; 3]; 3], &[[0; 4]; 2], 0.01)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("world/cloud") && e.contains("2 colours"), "{e}");
-    let e = rec.mesh("world/m", &[[0.0; 3]; 3], &[[0, 1, 3]], [0; 4]).unwrap_err().to_string();
+    let e = rec
+        .mesh("world/m", &[[0.0; 3]; 3], &[[0, 1, 3]], [0; 4])
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("triangle 0"), "{e}");
-    let e = rec.boxes("world/b", &[[0.0; 3]], &[], None, &[], &[]).unwrap_err().to_string();
+    let e = rec
+        .boxes("world/b", &[[0.0; 3]], &[], None, &[], &[])
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("half sizes"), "{e}");
     let mut frame = DepthFrame {
         intrinsics: Intrinsics::default(),
@@ -340,7 +409,10 @@ fn bad_input_and_bad_paths_are_errors() {
         timestamp: 0.0,
         joints: vec![],
     };
-    let e = rec.pinhole_depth("world/camera", &frame).unwrap_err().to_string();
+    let e = rec
+        .pinhole_depth("world/camera", &frame)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("10 depth values"), "{e}");
     frame.intrinsics.fx = 0.0;
     assert!(rec.pinhole_depth("world/camera", &frame).is_err());
@@ -349,7 +421,9 @@ fn bad_input_and_bad_paths_are_errors() {
     // A file where a folder cannot be made: the error names the file.
     let blocker = dir.join("not_a_dir");
     std::fs::write(&blocker, b"x").unwrap();
-    let e = Recorder::to_file(blocker.join("r.rrd")).unwrap_err().to_string();
+    let e = Recorder::to_file(blocker.join("r.rrd"))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("not_a_dir"), "{e}");
     std::fs::remove_dir_all(&dir).ok();
 }
@@ -360,7 +434,8 @@ fn bad_input_and_bad_paths_are_errors() {
 #[test]
 #[ignore]
 fn sample_recording() {
-    let file = std::env::var_os("SSGRASP_VIZ_SAMPLE").map_or_else(|| PathBuf::from("target/viz_sample.rrd"), PathBuf::from);
+    let file = std::env::var_os("SSGRASP_VIZ_SAMPLE")
+        .map_or_else(|| PathBuf::from("target/viz_sample.rrd"), PathBuf::from);
     let rec = Recorder::to_file(&file).unwrap();
     write_sample(&rec).unwrap();
     rec.finish().unwrap();
