@@ -2,10 +2,12 @@
 //! world standing in for the robot cell.
 
 pub mod camera;
+pub mod dataset;
 pub mod cli;
 pub mod error;
 pub mod grasp;
 pub mod hardware;
+pub mod learn;
 pub mod math;
 pub mod recon;
 pub mod rng;

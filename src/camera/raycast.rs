@@ -139,71 +139,11 @@ impl RenderScene {
     /// Adds `shape` at `t_world_shape` with `id` (reported per pixel; [`NO_HIT`] is reserved).
     /// Compounds are flattened (all parts get `id`); shapes without area (segments,
     /// polylines) and custom shapes are an error.
+    /// On error nothing is added.
     pub fn add(&mut self, t_world_shape: Iso3, shape: SharedShape, id: u32) -> Result<()> {
-        if id == NO_HIT {
-            return Err(Error::invalid(
-                "render shape id",
-                format!("{NO_HIT} is reserved for pixels without a return"),
-            ));
-        }
-        let m = t_world_shape.to_homogeneous();
-        if m.iter().any(|v| !v.is_finite()) {
-            return Err(Error::invalid(
-                format!("render shape {id}"),
-                "pose has a NaN or infinite entry",
-            ));
-        }
-        let kind = match shape.as_typed_shape() {
-            TypedShape::Compound(c) => {
-                for (part_pose, part) in c.shapes() {
-                    let part_pose: Iso3 = (*part_pose).into();
-                    self.add(t_world_shape * part_pose, part.clone(), id)?;
-                }
-                return Ok(());
-            }
-            TypedShape::Segment(_) => "a segment",
-            TypedShape::Polyline(_) => "a polyline",
-            TypedShape::Custom(_) => "a custom shape",
-            TypedShape::Ball(_)
-            | TypedShape::Cuboid(_)
-            | TypedShape::Capsule(_)
-            | TypedShape::Triangle(_)
-            | TypedShape::Voxels(_)
-            | TypedShape::TriMesh(_)
-            | TypedShape::HalfSpace(_)
-            | TypedShape::HeightField(_)
-            | TypedShape::ConvexPolyhedron(_)
-            | TypedShape::Cylinder(_)
-            | TypedShape::Cone(_)
-            | TypedShape::RoundCuboid(_)
-            | TypedShape::RoundTriangle(_)
-            | TypedShape::RoundCylinder(_)
-            | TypedShape::RoundCone(_)
-            | TypedShape::RoundConvexPolyhedron(_) => "",
-        };
-        if !kind.is_empty() {
-            return Err(Error::invalid(
-                format!("render shape {id}"),
-                format!(
-                    "{kind} ({:?}) cannot be ray cast into a depth image",
-                    shape.shape_type()
-                ),
-            ));
-        }
-        if shape.as_halfspace().is_none() {
-            let aabb = shape.compute_local_aabb();
-            if !(aabb.mins.is_finite() && aabb.maxs.is_finite()) {
-                return Err(Error::invalid(
-                    format!("render shape {id}"),
-                    "bounding box is not finite",
-                ));
-            }
-        }
-        self.entries.push(Entry {
-            pose: t_world_shape,
-            shape,
-            id,
-        });
+        let mut parts = Vec::new();
+        flatten(t_world_shape, shape, id, &mut parts)?;
+        self.entries.extend(parts);
         Ok(())
     }
 
@@ -320,6 +260,75 @@ impl RenderScene {
         out.sort_by(|a, b| a.z_min.total_cmp(&b.z_min));
         out
     }
+}
+
+/// Checks `shape` and appends it, or its parts if it is a compound, to `out`.
+fn flatten(t_world_shape: Iso3, shape: SharedShape, id: u32, out: &mut Vec<Entry>) -> Result<()> {
+    if id == NO_HIT {
+        return Err(Error::invalid(
+            "render shape id",
+            format!("{NO_HIT} is reserved for pixels without a return"),
+        ));
+    }
+    let m = t_world_shape.to_homogeneous();
+    if m.iter().any(|v| !v.is_finite()) {
+        return Err(Error::invalid(
+            format!("render shape {id}"),
+            "pose has a NaN or infinite entry",
+        ));
+    }
+    let kind = match shape.as_typed_shape() {
+        TypedShape::Compound(c) => {
+            for (part_pose, part) in c.shapes() {
+                let part_pose: Iso3 = (*part_pose).into();
+                flatten(t_world_shape * part_pose, part.clone(), id, out)?;
+            }
+            return Ok(());
+        }
+        TypedShape::Segment(_) => "a segment",
+        TypedShape::Polyline(_) => "a polyline",
+        TypedShape::Custom(_) => "a custom shape",
+        TypedShape::Ball(_)
+        | TypedShape::Cuboid(_)
+        | TypedShape::Capsule(_)
+        | TypedShape::Triangle(_)
+        | TypedShape::Voxels(_)
+        | TypedShape::TriMesh(_)
+        | TypedShape::HalfSpace(_)
+        | TypedShape::HeightField(_)
+        | TypedShape::ConvexPolyhedron(_)
+        | TypedShape::Cylinder(_)
+        | TypedShape::Cone(_)
+        | TypedShape::RoundCuboid(_)
+        | TypedShape::RoundTriangle(_)
+        | TypedShape::RoundCylinder(_)
+        | TypedShape::RoundCone(_)
+        | TypedShape::RoundConvexPolyhedron(_) => "",
+    };
+    if !kind.is_empty() {
+        return Err(Error::invalid(
+            format!("render shape {id}"),
+            format!(
+                "{kind} ({:?}) cannot be ray cast into a depth image",
+                shape.shape_type()
+            ),
+        ));
+    }
+    if shape.as_halfspace().is_none() {
+        let aabb = shape.compute_local_aabb();
+        if !(aabb.mins.is_finite() && aabb.maxs.is_finite()) {
+            return Err(Error::invalid(
+                format!("render shape {id}"),
+                "bounding box is not finite",
+            ));
+        }
+    }
+    out.push(Entry {
+        pose: t_world_shape,
+        shape,
+        id,
+    });
+    Ok(())
 }
 
 /// One shape prepared for a frame.

@@ -400,6 +400,7 @@ fn unsupported_shapes_and_bad_input_are_errors() {
             .is_err(),
         "a segment inside a compound"
     );
+    assert!(scene.is_empty(), "a failed add adds nothing");
     assert!(scene
         .add(Iso3::identity(), SharedShape::ball(0.1), NO_HIT)
         .is_err());

@@ -1,6 +1,11 @@
 //! Subcommands of the `ssgrasp` binary, one file each.
 
+pub mod accuracy;
+pub mod eval;
+pub mod label;
+pub mod reconstruct;
 pub mod scene;
+pub mod train;
 
 use clap::{Parser, Subcommand};
 
@@ -18,11 +23,26 @@ pub struct Cli {
 pub enum Command {
     /// Build and settle a scene, move the arm through K views and write depth captures.
     Scene(scene::SceneArgs),
+    /// Fuse captures (TSDF) into a complete cloud, segment objects, report acc_Match.
+    Reconstruct(reconstruct::ReconstructArgs),
+    /// acc_Match of a single-view cloud against a complete cloud (the paper's eq. 4).
+    Accuracy(accuracy::AccuracyArgs),
+    /// Sample grasps on a reconstruction, label them by force closure, write dataset shards.
+    Label(label::LabelArgs),
+    /// Train a grasp-quality classifier (PointNet, PointNet++, GPD) on dataset shards.
+    Train(train::TrainArgs),
+    /// Evaluate a trained classifier on dataset shards.
+    Eval(eval::EvalArgs),
 }
 
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Scene(a) => scene::run(&a),
+        Command::Reconstruct(a) => reconstruct::run(&a),
+        Command::Accuracy(a) => accuracy::run(&a),
+        Command::Label(a) => label::run(&a),
+        Command::Train(a) => train::run(&a),
+        Command::Eval(a) => eval::run(&a),
     }
 }

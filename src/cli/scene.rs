@@ -182,6 +182,7 @@ fn capture_views(
     seed: u64,
 ) -> anyhow::Result<(usize, usize)> {
     let robot = &mut cell.robot;
+    rec.set_time(robot.world.time);
     log_cell(rec, robot, &cell.placed)?;
     // Truth and meshes first (object poses after settling; the arm does not touch them).
     let mut objects = vec![];

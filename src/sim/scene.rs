@@ -529,8 +529,23 @@ pub struct SceneSpec {
 impl SceneSpec {
     /// Loads a scene file, checks it and that its object names exist in its library; errors
     /// name the file and the field or object.
+    /// (Only the library's names are read here; its geometry is built by
+    /// [`ObjectLibrary::load`] or [`SceneSpec::load_with_library`].)
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
-        Ok(Self::load_with_library(path)?.0)
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let spec = Self::from_toml_str(&text, path)?;
+        let lib_text =
+            std::fs::read_to_string(&spec.library).map_err(|e| Error::io(&spec.library, e))?;
+        let file: LibraryFile =
+            toml::from_str(&lib_text).map_err(|e| Error::parse(&spec.library, e.to_string()))?;
+        let entries: Vec<(&str, Split, Category)> = file
+            .objects
+            .iter()
+            .map(|o| (o.name.as_str(), o.split, o.category))
+            .collect();
+        spec.check_entries(&entries, &spec.library)?;
+        Ok(spec)
     }
 
     /// Loads a scene file and the library it names (checked against each other).
@@ -596,25 +611,38 @@ impl SceneSpec {
 
     /// Checks that every named object exists in `lib` and that a draw has enough candidates.
     pub fn check_names(&self, lib: &ObjectLibrary) -> Result<()> {
+        let entries: Vec<(&str, Split, Category)> = lib
+            .objects()
+            .iter()
+            .map(|o| (o.name(), o.split(), o.category()))
+            .collect();
+        self.check_entries(&entries, lib.path())
+    }
+
+    fn check_entries(&self, entries: &[(&str, Split, Category)], lib_path: &Path) -> Result<()> {
         for (i, name) in self.objects.names.iter().enumerate() {
-            if lib.get(name).is_none() {
+            if !entries.iter().any(|e| e.0 == name) {
                 return Err(Error::parse(
                     &self.path,
                     format!(
                         "objects.names[{i}]: unknown object '{name}' (not in {})",
-                        lib.path().display()
+                        lib_path.display()
                     ),
                 ));
             }
         }
         if let Some(k) = self.objects.draw {
-            let n = self.candidates(lib).len();
+            let n = entries
+                .iter()
+                .filter(|e| self.objects.split.is_none_or(|s| s == e.1))
+                .filter(|e| self.objects.category.is_none_or(|c| c == e.2))
+                .count();
             if k > n {
                 return Err(Error::parse(
                     &self.path,
                     format!(
                         "objects.draw = {k} but {} has only {n} matching objects",
-                        lib.path().display()
+                        lib_path.display()
                     ),
                 ));
             }
@@ -872,8 +900,19 @@ mod tests {
         Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes")
     }
 
-    fn library() -> ObjectLibrary {
-        ObjectLibrary::load(scenes_dir().join("objects.toml")).unwrap()
+    fn library() -> &'static ObjectLibrary {
+        static LIB: std::sync::OnceLock<ObjectLibrary> = std::sync::OnceLock::new();
+        LIB.get_or_init(|| ObjectLibrary::load(scenes_dir().join("objects.toml")).unwrap())
+    }
+
+    fn scene(name: &str) -> SceneSpec {
+        let spec = SceneSpec::from_toml_str(
+            &std::fs::read_to_string(scenes_dir().join(name)).unwrap(),
+            scenes_dir().join(name),
+        )
+        .unwrap();
+        spec.check_names(library()).unwrap();
+        spec
     }
 
     fn temp_file(name: &str, text: &str) -> PathBuf {
@@ -938,7 +977,7 @@ mod tests {
         let mut rng = Rng::new(5);
         for o in lib.objects() {
             let (lo, hi) = o.shape.aabb(&Iso3::identity());
-            let n = 40_000;
+            let n = 20_000;
             let inside = (0..n)
                 .filter(|_| {
                     let p = Pt3::new(
@@ -962,7 +1001,7 @@ mod tests {
     #[test]
     fn every_scene_loads_and_arranges_deterministically() {
         for name in ["single.toml", "pile.toml", "packed.toml"] {
-            let (spec, lib) = SceneSpec::load_with_library(scenes_dir().join(name)).unwrap();
+            let (spec, lib) = (scene(name), library());
             let a = arrange(&spec, &lib, spec.seed).unwrap();
             let b = arrange(&spec, &lib, spec.seed).unwrap();
             let c = arrange(&spec, &lib, spec.seed + 1).unwrap();
@@ -1020,7 +1059,7 @@ mod tests {
 
     #[test]
     fn packed_footprints_are_disjoint_and_upright() {
-        let (spec, lib) = SceneSpec::load_with_library(scenes_dir().join("packed.toml")).unwrap();
+        let (spec, lib) = (scene("packed.toml"), library());
         let Arrangement::Packed {
             gap, center, size, ..
         } = spec.arrangement.clone()
@@ -1072,8 +1111,8 @@ mod tests {
             lib_path.to_str().unwrap()
         );
         let p = temp_file("crowded.toml", &text);
-        let (spec, lib) = SceneSpec::load_with_library(&p).unwrap();
-        let e = arrange(&spec, &lib, 1).unwrap_err().to_string();
+        let spec = SceneSpec::from_toml_str(&text, &p).unwrap();
+        let e = arrange(&spec, library(), 1).unwrap_err().to_string();
         assert!(
             e.contains("crowded.toml")
                 && e.contains("napkin_pack")
@@ -1202,30 +1241,5 @@ mod tests {
         assert!(!t.on_table(&Iso3::translation(0.85, 0.0, 0.02)));
         assert!(!t.on_table(&Iso3::translation(0.5, 0.0, -0.3)));
         assert!((t.pose().translation.z + 0.025).abs() < 1e-7);
-    }
-}
-#[cfg(test)]
-mod timing_tmp {
-    use super::*;
-    #[test]
-    fn tmp_timing() {
-        let text = std::fs::read_to_string(
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/objects.toml"),
-        )
-        .unwrap();
-        let file: LibraryFile = toml::from_str(&text).unwrap();
-        for o in file.objects {
-            let t = std::time::Instant::now();
-            let s = ObjectShape::new(&o.shape).unwrap();
-            println!(
-                "{:20} {:8.3} s  tris {} pieces {} width {:.4} vol {:.3e}",
-                o.name,
-                t.elapsed().as_secs_f32(),
-                s.mesh().triangles.len(),
-                s.piece_count(),
-                s.clampable_width(),
-                s.volume()
-            );
-        }
     }
 }

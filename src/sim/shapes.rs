@@ -31,7 +31,7 @@ const COVER_EPS: f32 = 1e-5;
 /// Largest subdivision depth for mesh triangles that are partly covered by another piece.
 const MAX_REFINE: u32 = 8;
 /// Partly covered mesh triangles are split until their edges are shorter than this (m).
-const MIN_EDGE: f32 = 5e-4;
+const MIN_EDGE: f32 = 1e-3;
 
 /// A shape as written in the object library: a table tagged by `type`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -1,0 +1,1 @@
+//! Dataset shards (.npz + manifest.json): writer, reader, splits.

@@ -1,0 +1,1 @@
+//! Grasp-quality classifiers (PointNet, PointNet++, GPD) in burn: training, evaluation, inference.
