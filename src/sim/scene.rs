@@ -971,6 +971,50 @@ mod tests {
     }
 
     #[test]
+    fn rest_orientations_are_stable() {
+        // Resting upright, the centre of mass lies over the support polygon (the mesh points
+        // within 0.5 mm of the lowest one).
+        for o in library().objects() {
+            let com = o.shape.shared_shape().mass_properties(1.0).local_com;
+            let com = o.rest * Vec3::new(com.x, com.y, com.z);
+            let pts: Vec<Vec3> = o
+                .shape
+                .mesh()
+                .vertices
+                .iter()
+                .map(|v| o.rest * Vec3::from(*v))
+                .collect();
+            let low = pts.iter().map(|p| p.z).fold(f32::INFINITY, f32::min);
+            let contact: Vec<&Vec3> = pts.iter().filter(|p| p.z < low + 5e-4).collect();
+            for k in 0..64 {
+                let a = TAU * k as f32 / 64.0;
+                let d = Vector2::new(a.cos(), a.sin());
+                let reach = contact
+                    .iter()
+                    .map(|p| d.dot(&p.xy()))
+                    .fold(f32::NEG_INFINITY, f32::max);
+                assert!(
+                    reach >= d.dot(&com.xy()) - 1e-3,
+                    "{}: centre of mass outside the support",
+                    o.name()
+                );
+            }
+            if o.name() == "carambola" {
+                // On two ridges, not balanced on one.
+                let span = |f: fn(&Vec3) -> f32| {
+                    let v: Vec<f32> = contact.iter().map(|p| f(p)).collect();
+                    v.iter().cloned().fold(f32::NEG_INFINITY, f32::max)
+                        - v.iter().cloned().fold(f32::INFINITY, f32::min)
+                };
+                assert!(
+                    span(|p| p.x) > 0.02, // across the axis (y); along it the taper curves
+                    "carambola rests on one ridge"
+                );
+            }
+        }
+    }
+
+    #[test]
     fn meshes_enclose_the_collision_shapes() {
         // The surface mesh's volume matches a Monte Carlo estimate of the union of the pieces.
         let lib = library();
@@ -1002,9 +1046,9 @@ mod tests {
     fn every_scene_loads_and_arranges_deterministically() {
         for name in ["single.toml", "pile.toml", "packed.toml"] {
             let (spec, lib) = (scene(name), library());
-            let a = arrange(&spec, &lib, spec.seed).unwrap();
-            let b = arrange(&spec, &lib, spec.seed).unwrap();
-            let c = arrange(&spec, &lib, spec.seed + 1).unwrap();
+            let a = arrange(&spec, lib, spec.seed).unwrap();
+            let b = arrange(&spec, lib, spec.seed).unwrap();
+            let c = arrange(&spec, lib, spec.seed + 1).unwrap();
             assert!(!a.is_empty());
             assert_eq!(a.len(), b.len());
             for (x, y) in a.iter().zip(&b) {
@@ -1067,7 +1111,7 @@ mod tests {
             panic!("packed.toml is not packed")
         };
         for seed in 0..20 {
-            let objs = arrange(&spec, &lib, seed).unwrap();
+            let objs = arrange(&spec, lib, seed).unwrap();
             let circles: Vec<(Vector2<f32>, f32)> = objs
                 .iter()
                 .map(|p| {
