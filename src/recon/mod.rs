@@ -1,3 +1,9 @@
-//! Desktop-level reconstruction: view planning (TSDF fusion and segmentation follow).
+//! Desktop-level reconstruction (the paper's section 3.1): view planning, TSDF fusion of the
+//! depth frames, surface extraction, table/object segmentation and the acc_Match metric (eq. 4).
 
+pub mod cloud;
+pub mod tsdf;
 pub mod views;
+
+pub use cloud::{Aabb, PointCloud};
+pub use tsdf::{TsdfConfig, TsdfVolume};

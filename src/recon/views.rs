@@ -98,7 +98,7 @@ mod tests {
             let x = v.rotation * Vec3::x();
             assert!(x.z.abs() < 1e-4, "camera x axis should be horizontal");
             let el = ((eye - c).z / s.radius).asin().to_degrees();
-            assert!(el >= 34.9 && el <= 85.1, "elevation {el}");
+            assert!((34.9..=85.1).contains(&el), "elevation {el}");
         }
     }
 }

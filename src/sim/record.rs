@@ -5,12 +5,13 @@ use crate::camera::DepthFrame;
 use crate::error::Result;
 use crate::math::{from_gvec, from_pose};
 use crate::sim::scene::PlacedObject;
+use crate::sim::shapes::TriMeshData;
 use crate::sim::sim_robot::SimRobot;
 use crate::viz::{paths, pts, Recorder};
 use rapier3d::parry::shape::{SharedShape, TypedShape};
 
 /// A triangle mesh of a primitive collision shape (robot links and the table), in its own frame.
-pub fn primitive_mesh(shape: &SharedShape) -> Option<(Vec<[f32; 3]>, Vec<[u32; 3]>)> {
+pub fn primitive_mesh(shape: &SharedShape) -> Option<TriMeshData> {
     let (v, t) = match shape.as_typed_shape() {
         TypedShape::Cuboid(c) => c.to_trimesh(),
         TypedShape::Cylinder(c) => c.to_trimesh(24),
@@ -18,7 +19,7 @@ pub fn primitive_mesh(shape: &SharedShape) -> Option<(Vec<[f32; 3]>, Vec<[u32; 3
         TypedShape::Capsule(c) => c.to_trimesh(16, 8),
         _ => return None,
     };
-    Some((v.into_iter().map(|p| from_gvec(p).into()).collect(), t))
+    Some(TriMeshData { vertices: v.into_iter().map(|p| from_gvec(p).into()).collect(), triangles: t })
 }
 
 /// Logs the static parts (table, object and link meshes) and the current poses.
@@ -29,9 +30,9 @@ pub fn log_cell(rec: &Recorder, robot: &SimRobot, placed: &[PlacedObject]) -> Re
     let w = &robot.world;
     if let Some(t) = w.table {
         let c = &w.phys.colliders[t];
-        if let Some((v, tri)) = primitive_mesh(c.shared_shape()) {
+        if let Some(m) = primitive_mesh(c.shared_shape()) {
             rec.transform(paths::TABLE, &from_pose(c.position()))?;
-            rec.mesh(paths::TABLE, &v, &tri, [150, 120, 90, 255])?;
+            rec.mesh(paths::TABLE, &m.vertices, &m.triangles, [150, 120, 90, 255])?;
         }
     }
     for (i, o) in w.objects.iter().enumerate() {
@@ -49,12 +50,12 @@ pub fn log_cell(rec: &Recorder, robot: &SimRobot, placed: &[PlacedObject]) -> Re
         for (li, cols) in arm.link_colliders.iter().enumerate() {
             for (k, h) in cols.iter().enumerate() {
                 let c = &w.phys.colliders[*h];
-                if let (Some((v, tri)), Some(rel)) =
+                if let (Some(m), Some(rel)) =
                     (primitive_mesh(c.shared_shape()), c.position_wrt_parent())
                 {
                     let path = format!("{}/shape{k}", paths::link(li));
                     rec.transform(&path, &from_pose(rel))?;
-                    rec.mesh(&path, &v, &tri, [200, 200, 210, 255])?;
+                    rec.mesh(&path, &m.vertices, &m.triangles, [200, 200, 210, 255])?;
                 }
             }
         }

@@ -1,0 +1,119 @@
+//! Building blocks shared by the networks: seeded initialisation, Linear → BatchNorm → ReLU
+//! blocks, and their batch-norm-folded inference form.
+
+use burn::module::Param;
+use burn::nn::{BatchNorm, BatchNormConfig, Linear};
+use burn::prelude::*;
+use burn::tensor::activation::relu;
+
+use crate::rng::Rng;
+
+/// A `[d_in, d_out]` Linear layer, Kaiming-uniform (bound √(1/d_in)) from `rng`, so the same
+/// seed gives the same initial network whatever else runs in the process.
+pub fn linear(rng: &mut Rng, d_in: usize, d_out: usize, bias: bool, device: &Device) -> Linear {
+    let k = (1.0 / d_in as f32).sqrt();
+    let w: Vec<f32> = (0..d_in * d_out).map(|_| rng.range(-k, k)).collect();
+    let weight = Param::from_tensor(Tensor::<2>::from_data(
+        TensorData::new(w, [d_in, d_out]),
+        device,
+    ));
+    let bias = bias.then(|| {
+        let b: Vec<f32> = (0..d_out).map(|_| rng.range(-k, k)).collect();
+        Param::from_tensor(Tensor::<1>::from_data(TensorData::new(b, [d_out]), device))
+    });
+    Linear { weight, bias }
+}
+
+/// Uniform values in ±√(1/fan_in) of the given shape, for convolution weights.
+pub fn uniform<const D: usize>(
+    rng: &mut Rng,
+    shape: [usize; D],
+    fan_in: usize,
+    device: &Device,
+) -> Tensor<D> {
+    let k = (1.0 / fan_in as f32).sqrt();
+    let n: usize = shape.iter().product();
+    let v: Vec<f32> = (0..n).map(|_| rng.range(-k, k)).collect();
+    Tensor::from_data(TensorData::new(v, shape), device)
+}
+
+/// Linear (no bias) → BatchNorm → ReLU over rows `[M, d_in]` → `[M, d_out]`.
+#[derive(Module, Debug)]
+pub struct DenseBn {
+    /// The affine map.
+    pub linear: Linear,
+    /// Batch norm over the `d_out` channels (axis 1).
+    pub norm: BatchNorm,
+}
+
+impl DenseBn {
+    /// A block `d_in → d_out`.
+    pub fn new(rng: &mut Rng, d_in: usize, d_out: usize, device: &Device) -> Self {
+        DenseBn {
+            linear: linear(rng, d_in, d_out, false, device),
+            norm: BatchNormConfig::new(d_out).init(device),
+        }
+    }
+
+    /// `relu(bn(x W))`; batch statistics on an autodiff device in training mode.
+    pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
+        relu(self.norm.forward(self.linear.forward(x)))
+    }
+
+    /// The block without its ReLU (`bn(x W)`).
+    pub fn forward_linear(&self, x: Tensor<2>) -> Tensor<2> {
+        self.norm.forward(self.linear.forward(x))
+    }
+
+    /// The inference form with the running statistics folded into the weights.
+    pub fn folded(&self) -> Folded {
+        let n = &self.norm;
+        let var = n.running_var.value().inner();
+        let mean = n.running_mean.value().inner();
+        let gamma = n.gamma.val().inner();
+        let beta = n.beta.val().inner();
+        let scale = gamma.div(var.add_scalar(n.epsilon).sqrt());
+        let w = self.linear.weight.val().inner();
+        let [_, d_out] = w.dims();
+        let mut b = beta.sub(mean.mul(scale.clone()));
+        if let Some(bias) = &self.linear.bias {
+            b = b.add(bias.val().inner().mul(scale.clone()));
+        }
+        Folded {
+            w: w.mul(scale.reshape([1, d_out])),
+            b: b.reshape([1, d_out]),
+        }
+    }
+}
+
+/// A dense layer `y = x W + b` with batch norm folded in (inference only).
+#[derive(Clone, Debug)]
+pub struct Folded {
+    /// `[d_in, d_out]`.
+    pub w: Tensor<2>,
+    /// `[1, d_out]`.
+    pub b: Tensor<2>,
+}
+
+impl Folded {
+    /// From a plain Linear layer.
+    pub fn from_linear(l: &Linear) -> Self {
+        let w = l.weight.val().inner();
+        let [_, d_out] = w.dims();
+        let b = match &l.bias {
+            Some(b) => b.val().inner().reshape([1, d_out]),
+            None => Tensor::zeros([1, d_out], &w.device()),
+        };
+        Folded { w, b }
+    }
+
+    /// `relu(x W + b)`.
+    pub fn relu(&self, x: Tensor<2>) -> Tensor<2> {
+        relu(self.affine(x))
+    }
+
+    /// `x W + b`.
+    pub fn affine(&self, x: Tensor<2>) -> Tensor<2> {
+        x.matmul(self.w.clone()).add(self.b.clone())
+    }
+}

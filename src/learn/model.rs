@@ -1,0 +1,171 @@
+//! The classifier architectures behind one type: their configuration ([`ModelSpec`], stored in
+//! model files), the burn module ([`Net`]) and the conversion of crops into network input.
+
+use burn::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::pointnet::{PointNet, PointNetConfig};
+use crate::{Error, Result};
+
+/// Half of the gripper's 7 cm maximum opening: crops are divided by it, so the closing region
+/// spans about ±1 along the closing axis.
+pub const DEFAULT_INPUT_SCALE: f32 = 1.0 / 0.035;
+
+/// Which network.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Arch {
+    /// PointNet on the raw crop.
+    PointNet,
+}
+
+impl Arch {
+    /// The name used on the command line and in model files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Arch::PointNet => "pointnet",
+        }
+    }
+}
+
+impl std::fmt::Display for Arch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Arch {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "pointnet" => Ok(Arch::PointNet),
+            _ => Err(Error::invalid(
+                "model",
+                format!("unknown architecture {s:?} (expected pointnet)"),
+            )),
+        }
+    }
+}
+
+/// Architecture-specific configuration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ArchConfig {
+    /// PointNet widths.
+    PointNet(PointNetConfig),
+}
+
+/// Everything needed to rebuild a network: architecture, widths and input convention.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelSpec {
+    /// Architecture and widths.
+    pub arch: ArchConfig,
+    /// Points per crop the network expects.
+    pub num_points: usize,
+    /// Factor applied to grasp-frame coordinates (metres) before the network.
+    pub input_scale: f32,
+}
+
+impl ModelSpec {
+    /// A PointNet spec with the paper's crop size and default scaling.
+    pub fn pointnet(cfg: PointNetConfig) -> Self {
+        ModelSpec {
+            arch: ArchConfig::PointNet(cfg),
+            num_points: super::NUM_POINTS,
+            input_scale: DEFAULT_INPUT_SCALE,
+        }
+    }
+
+    /// The architecture.
+    pub fn arch(&self) -> Arch {
+        match self.arch {
+            ArchConfig::PointNet(_) => Arch::PointNet,
+        }
+    }
+
+    /// Rejects inconsistent widths or sizes.
+    pub fn check(&self) -> Result<()> {
+        if self.num_points == 0 || !(self.input_scale.is_finite() && self.input_scale > 0.0) {
+            return Err(Error::invalid(
+                "model spec",
+                format!(
+                    "num_points {} / input_scale {}",
+                    self.num_points, self.input_scale
+                ),
+            ));
+        }
+        match &self.arch {
+            ArchConfig::PointNet(c) => c.check(),
+        }
+    }
+
+    /// Whether the network reads surface normals.
+    pub fn needs_normals(&self) -> bool {
+        false
+    }
+}
+
+/// A network's input for one batch.
+#[derive(Clone, Debug)]
+pub enum Input {
+    /// Scaled points `[B, N, 3]`.
+    Points(Tensor<3>),
+}
+
+/// The classifier network (a burn module) of any architecture.
+#[derive(Module, Debug)]
+pub enum Net {
+    /// PointNet.
+    PointNet(PointNet),
+}
+
+impl Net {
+    /// A freshly initialised network for `spec` (weights from `seed`) on `device`.
+    pub fn new(spec: &ModelSpec, seed: u64, device: &Device) -> Self {
+        match &spec.arch {
+            ArchConfig::PointNet(c) => Net::PointNet(PointNet::new(c, seed, device)),
+        }
+    }
+
+    /// Logits `[B, 2]` (class 1 = good grasp).
+    pub fn forward(&self, input: Input) -> Tensor<2> {
+        match (self, input) {
+            (Net::PointNet(m), Input::Points(x)) => m.forward(x),
+        }
+    }
+}
+
+/// Turns `b` crops (points back to back, `spec.num_points` each, grasp frame, metres) into the
+/// network input on `device`. `normals` are used by architectures that read them.
+pub fn featurize(
+    spec: &ModelSpec,
+    points: &[[f32; 3]],
+    _normals: Option<&[[f32; 3]]>,
+    device: &Device,
+) -> Result<Input> {
+    let n = spec.num_points;
+    if points.is_empty() || points.len() % n != 0 {
+        return Err(Error::invalid(
+            "crops",
+            format!(
+                "{} points is not a whole number of {n}-point crops",
+                points.len()
+            ),
+        ));
+    }
+    let b = points.len() / n;
+    match &spec.arch {
+        ArchConfig::PointNet(_) => {
+            let s = spec.input_scale;
+            let flat: Vec<f32> = points
+                .iter()
+                .flat_map(|p| [p[0] * s, p[1] * s, p[2] * s])
+                .collect();
+            Ok(Input::Points(Tensor::from_data(
+                TensorData::new(flat, [b, n, 3]),
+                device,
+            )))
+        }
+    }
+}
