@@ -13,6 +13,7 @@ pub mod recon;
 pub mod rng;
 pub mod robot;
 pub mod sim;
+pub mod trial;
 pub mod viz;
 
 pub use error::{Error, Result};

@@ -42,3 +42,6 @@ pub trait Robot {
     /// Forward kinematics of the tool centre point for the current joints.
     fn tcp_pose(&mut self) -> Result<Iso3>;
 }
+
+pub mod safety;
+pub mod watchdog;

@@ -2,8 +2,11 @@
 //! depth frames, surface extraction, table/object segmentation and the acc_Match metric (eq. 4).
 
 pub mod cloud;
+pub mod matching;
+pub mod ply;
 pub mod tsdf;
 pub mod views;
 
 pub use cloud::{Aabb, PointCloud};
+pub use matching::{acc_match, AccMatch, CloudIndex};
 pub use tsdf::{TsdfConfig, TsdfVolume};

@@ -85,6 +85,8 @@ pub struct SimRobot {
     /// IK settings for pose moves.
     pub ik: IkOptions,
     rng: Rng,
+    /// Objects touched by any robot link since the last [`SimRobot::reset_touches`].
+    touches: std::collections::BTreeSet<u32>,
     arm_dofs: usize,
     hand_body: usize,
     finger_force: f32,
@@ -116,6 +118,7 @@ impl SimRobot {
             arm_dofs,
             hand_body,
             finger_force: 40.0,
+            touches: Default::default(),
         };
         let home = robot.model.home();
         robot.teleport(&home, robot.gripper.max_opening)?;
@@ -194,7 +197,7 @@ impl SimRobot {
                     err
                 )));
             }
-            self.world.step();
+            self.step();
         }
     }
 
@@ -204,6 +207,24 @@ impl SimRobot {
         let e = &self.config.hand_eye_error;
         let err = Iso3::new(Vec3::new(e[0], e[1], e[2]), Vec3::new(e[3], e[4], e[5]));
         Ok(self.model.camera_pose(q)? * err)
+    }
+
+    /// Advances the world one step and records which objects the robot touches (sim-only truth).
+    pub fn step(&mut self) {
+        self.world.step();
+        for id in self.objects_touching_robot() {
+            self.touches.insert(id);
+        }
+    }
+
+    /// Forgets the recorded touches.
+    pub fn reset_touches(&mut self) {
+        self.touches.clear();
+    }
+
+    /// Ids of objects any robot link touched since the last reset (checked at every step).
+    pub fn touched(&self) -> Vec<u32> {
+        self.touches.iter().copied().collect()
     }
 
     /// The simulated (true) pose of the hand link, for judging and tests.
@@ -272,7 +293,7 @@ impl Robot for SimRobot {
                 q[i] = start_q[i] + (target[i] - start_q[i]) * s;
             }
             self.set_arm_targets(&q)?;
-            self.world.step();
+            self.step();
             if self.world.time - t0 > timeout {
                 return Err(Error::Timeout(format!(
                     "joint move needs {duration:.1} s, more than the {timeout:.1} s allowed"
@@ -328,7 +349,7 @@ impl Robot for SimRobot {
             self.set_arm_targets(qk)?;
             let until = self.world.time + dt_per;
             while self.world.time < until {
-                self.world.step();
+                self.step();
             }
             if self.world.time - t0 > timeout {
                 return Err(Error::Timeout(format!(
@@ -359,7 +380,7 @@ impl Robot for SimRobot {
             .set_joint_target(n + 1, cr, Some(self.config.open_force))?;
         let t0 = self.world.time;
         while self.world.time - t0 < 1.0 {
-            self.world.step();
+            self.step();
             if (self.gripper_width()? - width).abs() < 5e-4 {
                 break;
             }
@@ -384,7 +405,7 @@ impl Robot for SimRobot {
         let mut last = self.gripper_width()?;
         let mut still = 0.0;
         while self.world.time - t0 < 1.5 {
-            self.world.step();
+            self.step();
             let w = self.gripper_width()?;
             still = if (w - last).abs() < 2e-6 {
                 still + self.world.params.dt as f64
@@ -408,7 +429,7 @@ impl Robot for SimRobot {
     fn wait(&mut self, seconds: f64) -> Result<()> {
         let t0 = self.world.time;
         while self.world.time - t0 < seconds {
-            self.world.step();
+            self.step();
         }
         Ok(())
     }

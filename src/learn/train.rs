@@ -1,0 +1,439 @@
+//! Training: Adam with warm-up + cosine learning rate, class-balanced cross-entropy, validation
+//! on held-out scenes every epoch, best model kept, resumable checkpoints.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::optim::decay::WeightDecayConfig;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::prelude::*;
+use burn::tensor::activation::log_softmax;
+use burn::tensor::Bytes;
+use serde::{Deserialize, Serialize};
+
+use super::file::{self, FileKind, Header};
+use super::infer::Classifier;
+use super::metrics::{evaluate, Metrics};
+use super::model::{featurize, ModelSpec, Net};
+use super::samples::Samples;
+use crate::rng::Rng;
+use crate::{Error, Result};
+
+/// Training hyper-parameters.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainOptions {
+    /// Passes over the training set.
+    pub epochs: usize,
+    /// Crops per step.
+    pub batch_size: usize,
+    /// Peak learning rate (after warm-up).
+    pub lr: f64,
+    /// Final learning rate of the cosine schedule.
+    pub lr_min: f64,
+    /// Linear warm-up steps.
+    pub warmup_steps: usize,
+    /// L2 weight decay of Adam.
+    pub weight_decay: f32,
+    /// Seed of the initial weights, the shuffling, dropout and augmentation.
+    pub seed: u64,
+    /// Weight the loss by inverse class frequency.
+    pub class_balance: bool,
+    /// Random mirror images y → −y and z → −z (symmetries of the parallel gripper).
+    pub augment: bool,
+}
+
+impl Default for TrainOptions {
+    fn default() -> Self {
+        TrainOptions {
+            epochs: 20,
+            batch_size: 32,
+            lr: 1e-3,
+            lr_min: 1e-5,
+            warmup_steps: 100,
+            weight_decay: 1e-5,
+            seed: 0,
+            class_balance: true,
+            augment: true,
+        }
+    }
+}
+
+impl TrainOptions {
+    /// The learning rate at global step `step` of `total`.
+    pub fn lr_at(&self, step: usize, total: usize) -> f64 {
+        let warm = self.warmup_steps.min(total / 5);
+        if step < warm {
+            return self.lr * (step + 1) as f64 / warm as f64;
+        }
+        let t = (step - warm) as f64 / (total - warm).max(1) as f64;
+        self.lr_min + (self.lr - self.lr_min) * 0.5 * (1.0 + (std::f64::consts::PI * t).cos())
+    }
+}
+
+/// What happened in one epoch.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpochStats {
+    /// 1-based epoch number.
+    pub epoch: usize,
+    /// Mean (class-weighted) training loss.
+    pub train_loss: f64,
+    /// Training accuracy during the epoch (dropout and batch statistics on).
+    pub train_accuracy: f64,
+    /// Validation cross-entropy.
+    pub val_loss: f64,
+    /// Validation accuracy (threshold 0.5).
+    pub val_accuracy: f64,
+    /// Validation ROC-AUC.
+    pub val_roc_auc: Option<f64>,
+    /// Learning rate at the end of the epoch.
+    pub lr: f64,
+    /// Wall time of the epoch including validation.
+    pub seconds: f64,
+}
+
+/// Progress reported during training.
+#[derive(Clone, Debug)]
+pub enum Progress {
+    /// After each step: running loss and accuracy of the epoch so far.
+    Step {
+        /// 1-based epoch.
+        epoch: usize,
+        /// Total epochs.
+        epochs: usize,
+        /// Steps done in this epoch.
+        step: usize,
+        /// Steps per epoch.
+        steps: usize,
+        /// Running mean loss.
+        loss: f64,
+        /// Running accuracy.
+        accuracy: f64,
+    },
+    /// After each epoch's validation.
+    Epoch(EpochStats),
+    /// Training continues from a checkpoint after this many epochs.
+    Resumed(usize),
+}
+
+/// Where training writes: the best model and the resumable last checkpoint.
+#[derive(Clone, Debug)]
+pub struct TrainFiles {
+    /// Best-so-far model (by validation accuracy).
+    pub model: PathBuf,
+    /// Last epoch's checkpoint (network + optimizer + history).
+    pub checkpoint: PathBuf,
+}
+
+impl TrainFiles {
+    /// `out` and `out` + `.ckpt`.
+    pub fn beside(out: &Path) -> Self {
+        let mut c = out.as_os_str().to_owned();
+        c.push(".ckpt");
+        TrainFiles {
+            model: out.to_path_buf(),
+            checkpoint: PathBuf::from(c),
+        }
+    }
+}
+
+/// The result of a training run.
+#[derive(Clone, Debug)]
+pub struct TrainReport {
+    /// Per-epoch statistics (including epochs of earlier runs when resumed).
+    pub history: Vec<EpochStats>,
+    /// 1-based epoch of the best validation accuracy.
+    pub best_epoch: usize,
+    /// Validation metrics of the best network.
+    pub best: Metrics,
+    /// The best network, in validation mode.
+    pub net: Net,
+    /// Seconds spent training in this run.
+    pub seconds: f64,
+}
+
+/// Checkpoint state kept in the header's info.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct CheckpointState {
+    options: TrainOptions,
+    history: Vec<EpochStats>,
+    best_epoch: usize,
+    best: Option<Metrics>,
+}
+
+/// Trains a network for `spec` on `train`, validating on `val` each epoch. With `files`, keeps
+/// the best model and a checkpoint per epoch; with `resume`, continues from that checkpoint
+/// (the spec must match; `opts.epochs` may extend the run).
+pub fn train(
+    spec: &ModelSpec,
+    train: &Samples,
+    val: &Samples,
+    opts: &TrainOptions,
+    files: Option<&TrainFiles>,
+    resume: bool,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<TrainReport> {
+    spec.check()?;
+    for (name, s) in [("training", train), ("validation", val)] {
+        if s.is_empty() {
+            return Err(Error::invalid(
+                "data",
+                format!("the {name} split is empty"),
+            ));
+        }
+        if s.num_points != spec.num_points {
+            return Err(Error::invalid(
+                "data",
+                format!(
+                    "{name} crops have {} points, the model takes {}",
+                    s.num_points, spec.num_points
+                ),
+            ));
+        }
+    }
+    if opts.batch_size < 2 {
+        return Err(Error::invalid("batch size", "batch norm needs at least 2"));
+    }
+    let train_n = train.len();
+    let counts = train.class_counts();
+    if counts[0] == 0 || counts[1] == 0 {
+        return Err(Error::invalid(
+            "data",
+            format!(
+                "the training split has {} bad and {} good crops; both classes are needed",
+                counts[0], counts[1]
+            ),
+        ));
+    }
+    let weights = if opts.class_balance {
+        [
+            train_n as f32 / (2.0 * counts[0] as f32),
+            train_n as f32 / (2.0 * counts[1] as f32),
+        ]
+    } else {
+        [1.0, 1.0]
+    };
+
+    let dev = super::cpu().autodiff();
+    dev.seed(opts.seed);
+    let adam = AdamConfig::new().with_weight_decay(
+        (opts.weight_decay > 0.0).then(|| WeightDecayConfig::new(opts.weight_decay)),
+    );
+    let mut optim: ModuleOptimizer = adam.init();
+    let mut net = Net::new(spec, opts.seed, &dev);
+    let mut state = CheckpointState {
+        options: opts.clone(),
+        history: Vec::new(),
+        best_epoch: 0,
+        best: None,
+    };
+    if resume {
+        let files = files.ok_or_else(|| Error::invalid("resume", "no checkpoint path given"))?;
+        let (n, o, s) = read_checkpoint(&files.checkpoint, spec, &dev)?;
+        net = n;
+        optim = optim
+            .from_bytes(Bytes::from_bytes_vec(o))
+            .map_err(|e| Error::parse(&files.checkpoint, format!("optimizer: {e}")))?;
+        state.history = s.history;
+        state.best_epoch = s.best_epoch;
+        state.best = s.best;
+        progress(&Progress::Resumed(state.history.len()));
+    }
+
+    let steps_per_epoch = train_n / opts.batch_size + usize::from(train_n % opts.batch_size >= 2);
+    let total_steps = steps_per_epoch * opts.epochs;
+    let start = Instant::now();
+    let root = Rng::new(opts.seed);
+    let mut best_net = None;
+    for epoch in state.history.len() + 1..=opts.epochs {
+        let t0 = Instant::now();
+        let mut rng = root.fork(epoch as u64);
+        let mut order: Vec<usize> = (0..train_n).collect();
+        rng.shuffle(&mut order);
+        let (mut loss_sum, mut weight_sum, mut correct, mut seen) = (0.0f64, 0.0f64, 0usize, 0);
+        let mut lr = opts.lr;
+        for (step, idx) in order.chunks(opts.batch_size).enumerate() {
+            if idx.len() < 2 {
+                continue;
+            }
+            lr = opts.lr_at((epoch - 1) * steps_per_epoch + step, total_steps);
+            let mut batch = train.subset(idx);
+            if opts.augment {
+                mirror(&mut batch, &mut rng);
+            }
+            let x = featurize(spec, &batch.points, batch.normals.as_deref(), &dev)?;
+            let logits = net.forward(x);
+            let (loss, wsum) = weighted_ce(logits.clone(), &batch.labels, weights, &dev);
+            let l = loss.clone().into_scalar::<f32>() as f64;
+            if !l.is_finite() {
+                return Err(Error::invalid(
+                    "training",
+                    format!("loss became {l} at epoch {epoch} step {step}; try a lower --lr"),
+                ));
+            }
+            let grads = GradientsParams::from_grads(loss.backward(), &net);
+            net = optim.step(lr, net, grads);
+            let pred = logits
+                .detach()
+                .inner()
+                .argmax(1)
+                .try_into_vec_as::<i64>()
+                .map_err(|e| Error::invalid("logits", format!("{e:?}")))?;
+            correct += pred
+                .iter()
+                .zip(&batch.labels)
+                .filter(|(p, l)| **p == **l as i64)
+                .count();
+            seen += idx.len();
+            loss_sum += l * wsum;
+            weight_sum += wsum;
+            progress(&Progress::Step {
+                epoch,
+                epochs: opts.epochs,
+                step: step + 1,
+                steps: steps_per_epoch,
+                loss: loss_sum / weight_sum,
+                accuracy: correct as f64 / seen as f64,
+            });
+        }
+        let m = validate(spec, &net, val)?;
+        let stats = EpochStats {
+            epoch,
+            train_loss: loss_sum / weight_sum.max(1e-12),
+            train_accuracy: correct as f64 / seen.max(1) as f64,
+            val_loss: m.loss,
+            val_accuracy: m.accuracy,
+            val_roc_auc: m.roc_auc,
+            lr,
+            seconds: t0.elapsed().as_secs_f64(),
+        };
+        state.history.push(stats.clone());
+        let better = state.best.as_ref().is_none_or(|b| {
+            m.accuracy > b.accuracy || (m.accuracy == b.accuracy && m.loss < b.loss)
+        });
+        if better {
+            state.best_epoch = epoch;
+            state.best = Some(m.clone());
+            let valid = net.valid();
+            if let Some(f) = files {
+                let info = serde_json::json!({
+                    "epoch": epoch,
+                    "validation": m,
+                    "options": opts,
+                });
+                file::save_model(&f.model, spec, &valid, info)?;
+            }
+            best_net = Some(valid);
+        }
+        if let Some(f) = files {
+            write_checkpoint(&f.checkpoint, spec, &net, &optim, &state)?;
+        }
+        progress(&Progress::Epoch(stats));
+    }
+    let best = state
+        .best
+        .clone()
+        .ok_or_else(|| Error::invalid("training", "no epoch was run (epochs = 0?)"))?;
+    let net = match (best_net, files) {
+        (Some(n), _) => n,
+        // Resumed after the last epoch: the best model is the file.
+        (None, Some(f)) => file::load_model(&f.model, &super::cpu())?.1,
+        (None, None) => net.valid(),
+    };
+    Ok(TrainReport {
+        history: state.history,
+        best_epoch: state.best_epoch,
+        best,
+        net,
+        seconds: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// Validation metrics of `net` on `val` (threshold 0.5).
+pub fn validate(spec: &ModelSpec, net: &Net, val: &Samples) -> Result<Metrics> {
+    let scores = Classifier::new(spec, net).score_samples(val)?;
+    Ok(evaluate(&scores, &val.labels, 0.5))
+}
+
+/// Class-weighted mean cross-entropy (weights normalised like PyTorch's) and the weight sum.
+fn weighted_ce(logits: Tensor<2>, labels: &[u8], w: [f32; 2], dev: &Device) -> (Tensor<1>, f64) {
+    let b = labels.len();
+    let mask: Vec<f32> = labels
+        .iter()
+        .flat_map(|&l| if l == 1 { [0.0, w[1]] } else { [w[0], 0.0] })
+        .collect();
+    let wsum: f32 = labels.iter().map(|&l| w[l as usize]).sum();
+    let mask = Tensor::<2>::from_data(TensorData::new(mask, [b, 2]), dev);
+    let loss = log_softmax(logits, 1).mul(mask).sum().neg().div_scalar(wsum);
+    (loss, wsum as f64)
+}
+
+/// Mirrors each crop with probability ½ in y and ½ in z (normals too).
+fn mirror(s: &mut Samples, rng: &mut Rng) {
+    let n = s.num_points;
+    for i in 0..s.len() {
+        let fy = if rng.f32() < 0.5 { -1.0 } else { 1.0 };
+        let fz = if rng.f32() < 0.5 { -1.0 } else { 1.0 };
+        for p in &mut s.points[i * n..(i + 1) * n] {
+            p[1] *= fy;
+            p[2] *= fz;
+        }
+        if let Some(nr) = s.normals.as_mut() {
+            for p in &mut nr[i * n..(i + 1) * n] {
+                p[1] *= fy;
+                p[2] *= fz;
+            }
+        }
+    }
+}
+
+fn write_checkpoint(
+    path: &Path,
+    spec: &ModelSpec,
+    net: &Net,
+    optim: &ModuleOptimizer,
+    state: &CheckpointState,
+) -> Result<()> {
+    let w = file::net_bytes(net)?;
+    let o = optim
+        .into_bytes()
+        .map_err(|e| Error::invalid("optimizer state", e.to_string()))?;
+    let header = Header {
+        kind: FileKind::Checkpoint,
+        spec: spec.clone(),
+        info: serde_json::to_value(state).map_err(|e| Error::parse(path, e.to_string()))?,
+    };
+    file::write_container(path, &header, &[&w, &o])
+}
+
+fn read_checkpoint(
+    path: &Path,
+    spec: &ModelSpec,
+    dev: &Device,
+) -> Result<(Net, Vec<u8>, CheckpointState)> {
+    let (header, mut blobs) = file::read_container(path)?;
+    if header.kind != FileKind::Checkpoint || blobs.len() != 2 {
+        return Err(Error::parse(
+            path,
+            "not a training checkpoint (a model file cannot be resumed)",
+        ));
+    }
+    if header.spec != *spec {
+        return Err(Error::parse(
+            path,
+            format!(
+                "checkpoint is of another network: it holds {} {:?}, this run asks for {} {:?}",
+                header.spec.arch(),
+                header.spec,
+                spec.arch(),
+                spec
+            ),
+        ));
+    }
+    let state: CheckpointState = serde_json::from_value(header.info)
+        .map_err(|e| Error::parse(path, format!("checkpoint state: {e}")))?;
+    let o = blobs.pop().unwrap();
+    let net = file::net_from_bytes(path, spec, blobs.pop().unwrap(), dev)?;
+    Ok((net, o, state))
+}

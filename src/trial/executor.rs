@@ -1,0 +1,103 @@
+//! Executes one grasp through the [`Robot`] trait: pre-grasp back along the approach, straight
+//! approach, close with the grip force, lift, hold. Knows nothing about simulation.
+
+use crate::error::{Error, Result};
+use crate::grasp::GripperGeometry;
+use crate::hardware::Robot;
+use crate::math::Iso3;
+use serde::{Deserialize, Serialize};
+
+/// A grasp to execute: the grasp frame in the world (x approach, y closing) and its opening.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Grasp {
+    /// `T_world_grasp`.
+    pub pose: Iso3,
+    /// Opening width the planner chose (m).
+    pub width: f32,
+}
+
+/// Parameters of an attempt.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExecConfig {
+    /// Pre-grasp distance back along the approach axis (m).
+    pub pregrasp: f32,
+    /// Extra opening beyond the planned width before approaching (m).
+    pub open_margin: f32,
+    /// Grip force (N).
+    pub grip_force: f32,
+    /// Lift height (m).
+    pub lift: f32,
+    /// Hold time after lifting (s).
+    pub hold: f64,
+    /// Approach and lift speed (m/s).
+    pub speed: f32,
+    /// Timeout of each motion (s).
+    pub timeout: f64,
+}
+
+impl Default for ExecConfig {
+    fn default() -> Self {
+        ExecConfig {
+            pregrasp: 0.10,
+            open_margin: 0.01,
+            grip_force: 20.0,
+            lift: 0.10,
+            hold: 2.0,
+            speed: 0.15,
+            timeout: 15.0,
+        }
+    }
+}
+
+/// Phases of an attempt, reported to the observer as each one ends.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Phase {
+    /// At the pre-grasp pose, gripper open.
+    PreGrasp,
+    /// At the grasp pose, before closing.
+    Approached,
+    /// Fingers closed.
+    Closed,
+    /// Lifted.
+    Lifted,
+    /// One slice of the hold (the observer is called every 0.1 s of holding).
+    Holding,
+    /// The hold finished.
+    Held,
+}
+
+/// Runs the attempt; `observe` is called at the end of each phase (and through the hold), so a
+/// judge can watch without the executor knowing about it. Returns the closed width.
+pub fn execute<R: Robot + ?Sized>(
+    robot: &mut R,
+    grasp: &Grasp,
+    gripper: &GripperGeometry,
+    cfg: &ExecConfig,
+    observe: &mut dyn FnMut(Phase, &mut R) -> Result<()>,
+) -> Result<f32> {
+    if !(grasp.width.is_finite() && grasp.width > 0.0) {
+        return Err(Error::invalid("grasp width", format!("{}", grasp.width)));
+    }
+    let open = (grasp.width + cfg.open_margin).min(gripper.max_opening);
+    robot.open_gripper(open)?;
+    let pre = gripper.retreat(&grasp.pose, cfg.pregrasp);
+    robot.move_pose(&pre, cfg.timeout)?;
+    observe(Phase::PreGrasp, robot)?;
+    robot.move_linear(&grasp.pose, cfg.speed, cfg.timeout)?;
+    observe(Phase::Approached, robot)?;
+    let width = robot.close_gripper(cfg.grip_force)?;
+    observe(Phase::Closed, robot)?;
+    let mut up = robot.tcp_pose()?;
+    up.translation.vector.z += cfg.lift;
+    robot.move_linear(&up, cfg.speed, cfg.timeout)?;
+    observe(Phase::Lifted, robot)?;
+    let slices = (cfg.hold / 0.1).round().max(1.0) as usize;
+    for _ in 0..slices {
+        robot.wait(cfg.hold / slices as f64)?;
+        observe(Phase::Holding, robot)?;
+    }
+    observe(Phase::Held, robot)?;
+    Ok(width)
+}

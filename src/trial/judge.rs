@@ -1,0 +1,153 @@
+//! The sim-only judge of the paper's criterion: the target is lifted clear of the table and
+//! stays between the fingers for the whole hold, and the robot touched no other object.
+
+use crate::error::Error;
+use crate::grasp::GripperGeometry;
+use crate::sim::sim_robot::{SimRobot, SimTruth};
+use crate::trial::executor::{execute, ExecConfig, Grasp, Phase};
+use serde::{Deserialize, Serialize};
+
+/// Why an attempt failed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Failure {
+    /// The planner found no feasible grasp (the paper's ✗).
+    NoGrasp,
+    /// No joint solution within limits for the pre-grasp, approach or lift.
+    Unreachable,
+    /// The hand hit an object before the fingers closed.
+    CollisionOnApproach,
+    /// Nothing ended up between the fingers, or it never left the table.
+    Slipped,
+    /// The object was lifted but lost during the hold.
+    DroppedInHold,
+    /// The arm or gripper touched an object other than the target.
+    TouchedOther,
+    /// A motion timed out or the simulator failed.
+    MotionError,
+}
+
+/// The judge's verdict on one attempt.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Verdict {
+    /// Success by the paper's criterion.
+    pub success: bool,
+    /// The first failure, if any.
+    pub failure: Option<Failure>,
+    /// The object grasped (between both fingers after closing), if any.
+    pub target: Option<u32>,
+    /// Other objects the robot touched during the attempt.
+    pub touched_others: Vec<u32>,
+    /// Width the fingers closed to (m).
+    pub closed_width: Option<f32>,
+    /// Free-text detail (error messages).
+    pub detail: String,
+}
+
+/// Executes `grasp` on the simulated robot and judges it. `intended` is the object the planner
+/// aimed at, when known (contacts with it on approach are then not "other objects").
+pub fn judge_attempt(
+    robot: &mut SimRobot,
+    grasp: &Grasp,
+    gripper: &GripperGeometry,
+    cfg: &ExecConfig,
+    intended: Option<u32>,
+) -> Verdict {
+    robot.reset_touches();
+    let mut target: Option<u32> = None;
+    let mut lifted = false;
+    let mut failure: Option<Failure> = None;
+    let mut approach_touch: Vec<u32> = vec![];
+    let top_z = robot.world.table_top;
+    let mut reached: Option<Phase> = None;
+    let mut observe = |phase: Phase, r: &mut SimRobot| -> crate::Result<()> {
+        reached = Some(phase);
+        match phase {
+            Phase::PreGrasp => {
+                // Touches on the way to the pre-grasp pose count as approach collisions.
+                approach_touch.extend(r.touched());
+            }
+            Phase::Approached => {
+                approach_touch.extend(r.touched().into_iter().filter(|id| Some(*id) != intended));
+                approach_touch.sort_unstable();
+                approach_touch.dedup();
+                if !approach_touch.is_empty() {
+                    failure.get_or_insert(Failure::CollisionOnApproach);
+                    return Err(Error::Hardware("collision on approach".into()));
+                }
+            }
+            Phase::Closed => {
+                let between = both_fingers(r);
+                target = between.first().copied();
+                if target.is_none() {
+                    failure.get_or_insert(Failure::Slipped);
+                    return Err(Error::Hardware("nothing between the fingers".into()));
+                }
+            }
+            Phase::Lifted => {
+                let t = target.expect("set at close");
+                let pose = r.world.object_pose(t);
+                let clear = !r.touches_table(t) && both_fingers(r).contains(&t);
+                lifted = clear && pose.is_some_and(|p| p.translation.vector.z > top_z);
+                if !lifted {
+                    failure.get_or_insert(Failure::Slipped);
+                    return Err(Error::Hardware(
+                        "object not lifted clear of the table".into(),
+                    ));
+                }
+            }
+            Phase::Holding | Phase::Held => {
+                let t = target.expect("set at close");
+                if r.touches_table(t) || !both_fingers(r).contains(&t) {
+                    failure.get_or_insert(Failure::DroppedInHold);
+                    return Err(Error::Hardware("object lost during the hold".into()));
+                }
+            }
+        }
+        Ok(())
+    };
+    let result = execute(robot, grasp, gripper, cfg, &mut observe);
+    let (closed_width, detail) = match result {
+        Ok(w) => (Some(w), String::new()),
+        Err(e) => {
+            if failure.is_none() {
+                let before_close = matches!(reached, None | Some(Phase::PreGrasp));
+                let hit = robot.touched().into_iter().any(|id| Some(id) != intended);
+                failure = Some(match e {
+                    Error::Unreachable(_) => Failure::Unreachable,
+                    _ if before_close && hit => Failure::CollisionOnApproach,
+                    _ => Failure::MotionError,
+                });
+            }
+            (None, e.to_string())
+        }
+    };
+    let keep = target.or(intended);
+    let touched_others: Vec<u32> = robot
+        .touched()
+        .into_iter()
+        .filter(|id| Some(*id) != keep)
+        .collect();
+    if failure.is_none() && !touched_others.is_empty() {
+        failure = Some(Failure::TouchedOther);
+    }
+    Verdict {
+        success: failure.is_none(),
+        failure,
+        target,
+        touched_others,
+        closed_width,
+        detail,
+    }
+}
+
+/// Objects touching both fingers now.
+fn both_fingers(r: &SimRobot) -> Vec<u32> {
+    let Some(arm) = &r.world.arm else {
+        return vec![];
+    };
+    let n = arm.link_colliders.len();
+    let a = r.world.objects_touching(&arm.link_colliders[n - 2]);
+    let b = r.world.objects_touching(&arm.link_colliders[n - 1]);
+    a.into_iter().filter(|id| b.contains(id)).collect()
+}

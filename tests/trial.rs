@@ -1,0 +1,122 @@
+//! The grasp executor and the sim-only judge, through full simulated attempts.
+
+use rapier3d::parry::shape::SharedShape;
+use ssgrasp::math::{frame_from_xy, Iso3, Vec3};
+use ssgrasp::robot::RobotModel;
+use ssgrasp::sim::sim_robot::{SimRobot, SimRobotConfig};
+use ssgrasp::sim::world::{PhysicsParams, World};
+use ssgrasp::trial::{judge_attempt, ExecConfig, Failure, Grasp};
+
+/// A top-down grasp at `p`: approach −z, closing along world y.
+fn top_down(p: Vec3, width: f32) -> Grasp {
+    Grasp {
+        pose: Iso3::from_parts(
+            p.into(),
+            frame_from_xy(&Vec3::new(0.0, 0.0, -1.0), &Vec3::new(0.0, 1.0, 0.0)),
+        ),
+        width,
+    }
+}
+
+fn robot_with(objects: &[(SharedShape, Iso3)], mu: f32) -> SimRobot {
+    let mut w = World::new(PhysicsParams::default());
+    w.add_table(0.0, [0.5, 0.0], [0.6, 0.8], 0.05, 0.5);
+    for (i, (s, p)) in objects.iter().enumerate() {
+        w.add_object(i as u32 + 1, "obj", s.clone(), p, 0.08, mu)
+            .unwrap();
+    }
+    w.settle(1.0);
+    SimRobot::new(w, RobotModel::default_arm(), SimRobotConfig::default()).unwrap()
+}
+
+/// A prism whose cross-section (in the y-z plane) is a trapezoid 5 cm wide at the bottom and
+/// 3 cm at the top, 4 cm high, 4 cm deep: its side faces lean 14° (tan = 0.25) from vertical, so
+/// a parallel grasp across them needs μ ≥ 0.25 to hold.
+fn wedge() -> SharedShape {
+    let mut pts = vec![];
+    for x in [-0.02f32, 0.02] {
+        for (y, z) in [
+            (-0.025f32, 0.0f32),
+            (0.025, 0.0),
+            (0.015, 0.04),
+            (-0.015, 0.04),
+        ] {
+            pts.push(rapier3d::math::Vector::new(x, y, z));
+        }
+    }
+    SharedShape::convex_hull(&pts).unwrap()
+}
+
+#[test]
+fn known_good_box_grasp_succeeds() {
+    let mut r = robot_with(
+        &[(
+            SharedShape::cuboid(0.02, 0.02, 0.02),
+            Iso3::translation(0.5, 0.0, 0.02),
+        )],
+        0.5,
+    );
+    let g = r.gripper;
+    let v = judge_attempt(
+        &mut r,
+        &top_down(Vec3::new(0.5, 0.0, 0.03), 0.04),
+        &g,
+        &ExecConfig::default(),
+        Some(1),
+    );
+    assert!(v.success, "{v:?}");
+    assert_eq!(v.target, Some(1));
+}
+
+#[test]
+fn grasp_needing_more_friction_than_the_sim_has_fails() {
+    let grasp = top_down(Vec3::new(0.5, 0.0, 0.025), 0.05);
+    // μ = 0.1 < tan 14° = 0.25: the wedge is squeezed out of the fingers.
+    let mut low = robot_with(&[(wedge(), Iso3::translation(0.5, 0.0, 0.0))], 0.1);
+    let g = low.gripper;
+    let v = judge_attempt(&mut low, &grasp, &g, &ExecConfig::default(), Some(1));
+    assert!(!v.success, "μ = 0.1 should not hold the wedge: {v:?}");
+    assert!(
+        matches!(
+            v.failure,
+            Some(Failure::Slipped) | Some(Failure::DroppedInHold)
+        ),
+        "{v:?}"
+    );
+    // μ = 0.6 > 0.25: the same grasp holds.
+    let mut high = robot_with(&[(wedge(), Iso3::translation(0.5, 0.0, 0.0))], 0.6);
+    let v = judge_attempt(&mut high, &grasp, &g, &ExecConfig::default(), Some(1));
+    assert!(v.success, "μ = 0.6 should hold the wedge: {v:?}");
+}
+
+#[test]
+fn judge_flags_contact_with_a_neighbour() {
+    // A second cube 6 mm beside the first along the closing axis: the +y finger lands on it.
+    let objects = [
+        (
+            SharedShape::cuboid(0.02, 0.02, 0.02),
+            Iso3::translation(0.5, 0.0, 0.02),
+        ),
+        (
+            SharedShape::cuboid(0.02, 0.02, 0.02),
+            Iso3::translation(0.5, 0.046, 0.02),
+        ),
+    ];
+    let mut r = robot_with(&objects, 0.5);
+    let g = r.gripper;
+    let v = judge_attempt(
+        &mut r,
+        &top_down(Vec3::new(0.5, 0.0, 0.03), 0.04),
+        &g,
+        &ExecConfig::default(),
+        Some(1),
+    );
+    assert!(!v.success, "{v:?}");
+    assert!(
+        matches!(
+            v.failure,
+            Some(Failure::CollisionOnApproach) | Some(Failure::TouchedOther)
+        ),
+        "{v:?}"
+    );
+}
