@@ -9,6 +9,7 @@ pub mod grasp;
 pub mod hardware;
 pub mod learn;
 pub mod math;
+pub mod plan;
 pub mod recon;
 pub mod rng;
 pub mod robot;

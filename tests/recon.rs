@@ -43,18 +43,23 @@ fn render_views(shape: SharedShape, pose: Iso3, centre: Vec3, n: usize) -> Vec<D
 }
 
 fn fuse(frames: &[DepthFrame], centre: Vec3, voxel: f32) -> (TsdfVolume, PointCloud) {
+    fuse_with(frames, centre, voxel, TsdfConfig::default())
+}
+
+fn fuse_with(frames: &[DepthFrame], centre: Vec3, voxel: f32, base: TsdfConfig) -> (TsdfVolume, PointCloud) {
     let half = 0.06;
     let mut vol = TsdfVolume::new(TsdfConfig {
         origin: (centre - Vec3::repeat(half)).into(),
         size: [2.0 * half; 3],
         voxel,
-        ..Default::default()
+        ..base
     })
     .unwrap();
     for f in frames {
         vol.integrate(f).unwrap();
     }
-    let cloud = vol.extract_points(1.0);
+    let mw: f32 = std::env::var("MW").ok().and_then(|v| v.parse().ok()).unwrap_or(1.0);
+    let cloud = vol.extract_points(mw);
     (vol, cloud)
 }
 
@@ -140,24 +145,31 @@ fn acc_match_of_a_fused_cloud_against_itself_and_a_shifted_copy() {
 }
 
 #[test]
-fn debug_box() {
-    let c = Vec3::new(0.5, -0.1, 0.04);
+fn debug_stats() {
+    let stats = |mut e: Vec<f32>| {
+        e.sort_by(f32::total_cmp);
+        let n = e.len();
+        format!("n {n} median {:.5} p95 {:.5} p99 {:.5} max {:.5} >2mm {}", e[n / 2], e[n * 95 / 100], e[n * 99 / 100], e[n - 1], e.iter().filter(|x| **x > 0.002).count())
+    };
+    let (c, r) = (Vec3::new(0.4, 0.1, 0.05), 0.03);
+    let sf = render_views(SharedShape::ball(r), Iso3::translation(c.x, c.y, c.z), c, 8);
+    let bc = Vec3::new(0.5, -0.1, 0.04);
     let h = Vec3::new(0.03, 0.02, 0.015);
-    let pose = Iso3::new(c, Vec3::new(0.3, -0.2, 0.7));
-    let frames = render_views(SharedShape::cuboid(h.x, h.y, h.z), pose, c, 10);
-    let (vol, cloud) = fuse(&frames, c, 0.002);
-    let mut bad = 0;
-    for p in &cloud.points {
-        let local = pose.inverse_transform_point(p).coords;
-        let d = box_sdf(&local, &h);
-        if d.abs() > 0.002 {
-            bad += 1;
-            if bad < 15 {
-                let f = [0,1,2].map(|a| ((p[a] - vol.config().origin[a]) / 0.002 - 0.5));
-                let (i,j,k) = (f[0].floor() as usize, f[1].floor() as usize, f[2].floor() as usize);
-                eprintln!("d {d:.4} at {local:?} vox {:?} {:?} {:?} {:?}", vol.voxel(i,j,k), vol.voxel(i+1,j,k), vol.voxel(i,j+1,k), vol.voxel(i,j,k+1));
-            }
+    let pose = Iso3::new(bc, Vec3::new(0.3, -0.2, 0.7));
+    let bf = render_views(SharedShape::cuboid(h.x, h.y, h.z), pose, bc, 10);
+    for behind in [4.0, 2.0, 1.5, 1.0] {
+        for angle in [false, true] {
+            let cfg = TsdfConfig { behind_voxels: behind, angle_weighting: angle, ..Default::default() };
+            let (_, cloud) = fuse_with(&sf, c, 0.002, cfg.clone());
+            let e: Vec<f32> = cloud.points.iter().map(|p| ((p.coords - c).norm() - r).abs()).collect();
+            let badn = cloud.points.iter().zip(&cloud.normals).filter(|(p, n)| n.dot(&(p.coords - c).normalize()) < 0.9).count();
+            let index = CloudIndex::new(&cloud.points).unwrap();
+            let dirs = fibonacci_sphere(2000);
+            let cov = dirs.iter().filter(|d| index.nearest(&Pt3::from(c + *d * r)).unwrap().1 < 0.002).count();
+            eprintln!("behind {behind} angle {angle}: sphere {} bad normals {badn} cover {cov}", stats(e));
+            let (_, cloud) = fuse_with(&bf, bc, 0.002, cfg);
+            let e: Vec<f32> = cloud.points.iter().map(|p| box_sdf(&pose.inverse_transform_point(p).coords, &h).abs()).collect();
+            eprintln!("behind {behind} angle {angle}: box {}", stats(e));
         }
     }
-    eprintln!("{bad} of {} bad", cloud.len());
 }

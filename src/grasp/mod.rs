@@ -8,6 +8,7 @@ pub mod candidates;
 pub mod closure;
 pub mod cloud;
 pub mod contacts;
+pub mod crop;
 pub mod gripper;
 pub mod surface;
 

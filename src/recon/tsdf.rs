@@ -42,7 +42,14 @@ pub struct TsdfConfig {
     pub depth_min: f32,
     /// Depth returns farther than this (m) are ignored.
     pub depth_max: f32,
-    /// Cap of the per-voxel weight (observations counted).
+    /// Voxels at most this many voxels behind an observed surface are updated (at most
+    /// `trunc_voxels`); smaller values keep occluded space beside edges from growing the
+    /// object.
+    pub behind_voxels: f32,
+    /// Weight each observation by the cosine between the pixel's ray and the surface normal
+    /// estimated from the depth image (grazing, unreliable returns count less).
+    pub angle_weighting: bool,
+    /// Cap of the per-voxel weight.
     pub max_weight: f32,
     /// Threads for integration and extraction.
     pub threads: usize,
@@ -59,6 +66,8 @@ impl Default for TsdfConfig {
             trunc_voxels: 4.0,
             depth_min: 0.05,
             depth_max: 1.0,
+            behind_voxels: 4.0,
+            angle_weighting: false,
             max_weight: 1000.0,
             threads: 2,
         }
@@ -99,6 +108,12 @@ impl TsdfConfig {
             return Err(format!(
                 "depth range [{}, {}] is empty",
                 self.depth_min, self.depth_max
+            ));
+        }
+        if !(self.behind_voxels > 0.0 && self.behind_voxels <= self.trunc_voxels) {
+            return Err(format!(
+                "behind_voxels = {} must be in (0, trunc_voxels = {}]",
+                self.behind_voxels, self.trunc_voxels
             ));
         }
         if !(self.max_weight >= 1.0) {
@@ -303,6 +318,7 @@ impl TsdfVolume {
         if pixels == 0 {
             return Ok(stats);
         }
+        let weights = pixel_weights(frame, &self.config);
         let marks = std::mem::take(&mut self.marks);
         let mut work: Vec<(usize, &mut [Voxel])> = self
             .voxels
@@ -316,6 +332,7 @@ impl TsdfVolume {
             nblocks: self.nblocks,
             proj,
             depth: &frame.depth,
+            weights: &weights,
         };
         let threads = self.config.threads.min(work.len()).max(1);
         stats.voxels_updated = if threads == 1 {
@@ -547,12 +564,76 @@ impl TsdfVolume {
 
 }
 
+/// Per-pixel observation weights: 0 where the depth is missing or out of range, else 1 or,
+/// with `angle_weighting`, the incidence cosine of the surface estimated from neighbouring
+/// pixels (at least 0.05).
+fn pixel_weights(frame: &DepthFrame, cfg: &TsdfConfig) -> Vec<f32> {
+    let k = &frame.intrinsics;
+    let (w, h) = (k.width as usize, k.height as usize);
+    let d = &frame.depth;
+    let ok = |z: f32| z >= cfg.depth_min && z <= cfg.depth_max;
+    if !cfg.angle_weighting {
+        return d.iter().map(|&z| if ok(z) { 1.0 } else { 0.0 }).collect();
+    }
+    let point = |u: usize, v: usize, z: f32| {
+        Vec3::new(
+            (u as f32 - k.cx) / k.fx * z,
+            (v as f32 - k.cy) / k.fy * z,
+            z,
+        )
+    };
+    // Neighbours across a jump of more than this (relative depth) belong to another surface.
+    let jump = 0.05;
+    let mut out = vec![0f32; d.len()];
+    for v in 0..h {
+        for u in 0..w {
+            let z = d[v * w + u];
+            if !ok(z) {
+                continue;
+            }
+            let near = |uu: usize, vv: usize| {
+                let zn = d[vv * w + uu];
+                (ok(zn) && (zn - z).abs() < jump * z).then(|| point(uu, vv, zn))
+            };
+            let c = point(u, v, z);
+            let diff = |a: Option<Vec3>, b: Option<Vec3>| match (a, b) {
+                (Some(a), Some(b)) => Some(a - b),
+                (Some(a), None) => Some(a - c),
+                (None, Some(b)) => Some(c - b),
+                (None, None) => None,
+            };
+            let du = diff(
+                (u + 1 < w).then(|| near(u + 1, v)).flatten(),
+                (u > 0).then(|| near(u - 1, v)).flatten(),
+            );
+            let dv = diff(
+                (v + 1 < h).then(|| near(u, v + 1)).flatten(),
+                (v > 0).then(|| near(u, v - 1)).flatten(),
+            );
+            out[v * w + u] = match (du, dv) {
+                (Some(a), Some(b)) => {
+                    let n = a.cross(&b);
+                    let l = n.norm() * c.norm();
+                    if l > 0.0 {
+                        (n.dot(&c).abs() / l).max(0.05)
+                    } else {
+                        0.05
+                    }
+                }
+                _ => 0.05,
+            };
+        }
+    }
+    out
+}
+
 /// What a thread needs to update blocks.
 struct BlockCtx<'a> {
     cfg: &'a TsdfConfig,
     nblocks: [usize; 3],
     proj: Projection,
     depth: &'a [f32],
+    weights: &'a [f32],
 }
 
 impl BlockCtx<'_> {
@@ -578,6 +659,7 @@ impl BlockCtx<'_> {
         let step = |axis: usize| -> [f32; 3] { [0, 1, 2].map(|row| r[row][axis] * vs) };
         let (dx, dy, dz) = (step(0), step(1), step(2));
         let trunc = cfg.trunc();
+        let behind = cfg.behind_voxels * vs;
         let inv_trunc = 1.0 / trunc;
         let (wmax, hmax) = (p.width as f32 - 0.5, p.height as f32 - 0.5);
         let mut updated = 0;
@@ -597,15 +679,15 @@ impl BlockCtx<'_> {
                         let uf = p.fx * q[0] * iz + p.cx;
                         let vf = p.fy * q[1] * iz + p.cy;
                         if uf >= -0.5 && uf < wmax && vf >= -0.5 && vf < hmax {
-                            let (u, w) = ((uf + 0.5) as usize, (vf + 0.5) as usize);
-                            let d = self.depth[w * p.width + u];
-                            if d >= cfg.depth_min && d <= cfg.depth_max {
+                            let pix = (vf + 0.5) as usize * p.width + (uf + 0.5) as usize;
+                            let (d, wo) = (self.depth[pix], self.weights[pix]);
+                            if wo > 0.0 {
                                 let sdf = d - z;
-                                if sdf >= -trunc {
+                                if sdf >= -behind {
                                     let t = (sdf * inv_trunc).min(1.0);
                                     let w0 = v.weight;
-                                    v.tsdf = (v.tsdf * w0 + t) / (w0 + 1.0);
-                                    v.weight = (w0 + 1.0).min(cfg.max_weight);
+                                    v.tsdf = (v.tsdf * w0 + t * wo) / (w0 + wo);
+                                    v.weight = (w0 + wo).min(cfg.max_weight);
                                     updated += 1;
                                 }
                             }

@@ -1,6 +1,7 @@
 //! Grasp trials: the executor (over the `Robot` trait), the sim-only judge, and experiments.
 
 pub mod executor;
+pub mod experiment;
 pub mod judge;
 
 pub use executor::{execute, ExecConfig, Grasp, Phase};

@@ -1,0 +1,52 @@
+//! Single-view grasp planning: the planner interface the trials use.
+
+use crate::camera::DepthFrame;
+use crate::error::Result;
+use crate::math::Iso3;
+use crate::robot::RobotModel;
+use serde::Serialize;
+
+/// A scored grasp candidate in the world frame.
+#[derive(Clone, Debug, Serialize)]
+pub struct RankedGrasp {
+    /// `T_world_grasp` as a row-major 4×4.
+    #[serde(rename = "T_world_grasp")]
+    pub pose_rows: [[f32; 4]; 4],
+    /// `T_world_grasp`.
+    #[serde(skip)]
+    pub pose: Iso3,
+    /// Opening width (m).
+    pub width: f32,
+    /// Classifier (or geometric) score, higher is better.
+    pub score: f32,
+    /// Whether a collision-free, within-limits arm solution exists for pre-grasp and grasp.
+    pub feasible: bool,
+}
+
+/// What a planner returns for one depth frame.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Plan {
+    /// Candidates, best first.
+    pub ranked: Vec<RankedGrasp>,
+    /// Index into `ranked` of the chosen grasp: the best feasible one (None = the paper's ✗).
+    pub chosen: Option<usize>,
+    /// Preparation time, image to chosen grasp (s).
+    pub pt_s: f64,
+    /// Time per stage (s), in order.
+    pub stages: Vec<(String, f64)>,
+}
+
+impl Plan {
+    /// The chosen grasp, if any.
+    pub fn best(&self) -> Option<&RankedGrasp> {
+        self.chosen.map(|i| &self.ranked[i])
+    }
+}
+
+/// A grasp planner working from one depth frame.
+pub trait GraspPlanner {
+    /// Name for result tables (e.g. `pointnet`, `geometric`).
+    fn name(&self) -> String;
+    /// Plans grasps on `frame`; `q_now` seeds the arm's IK for feasibility checks.
+    fn plan(&mut self, frame: &DepthFrame, model: &RobotModel, q_now: &[f32]) -> Result<Plan>;
+}

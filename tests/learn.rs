@@ -1,0 +1,110 @@
+//! The classifiers through the public API: overfitting a small separable set, generalising to
+//! held-out scenes of the same distribution, save → load, bad input.
+
+use ssgrasp::learn::{self, synthetic, train, ModelSpec, PointNetConfig, TrainOptions, NUM_POINTS};
+
+#[test]
+fn tiny_pointnet_overfits_a_small_separable_set() {
+    let spec = ModelSpec::pointnet(PointNetConfig::tiny());
+    let data = synthetic::grasp_crops(40, NUM_POINTS, 4, 11);
+    let opts = TrainOptions {
+        epochs: 25,
+        batch_size: 8,
+        lr: 5e-3,
+        warmup_steps: 5,
+        augment: false,
+        ..TrainOptions::default()
+    };
+    let t = std::time::Instant::now();
+    let report = train(&spec, &data, &data, &opts, None, false, &mut |_| {}).unwrap();
+    let secs = t.elapsed().as_secs_f64();
+    let last = report.history.last().unwrap();
+    eprintln!(
+        "overfit: {secs:.1} s, best epoch {}, val acc {:.3}, last train loss {:.4}",
+        report.best_epoch, report.best.accuracy, last.train_loss
+    );
+    assert_eq!(report.best.accuracy, 1.0, "{:?}", report.history);
+    // The returned network scores the same as the reported validation.
+    let again = learn::train::validate(&spec, &report.net, &data).unwrap();
+    assert_eq!(again, report.best);
+}
+
+/// Timings (not a check): `cargo test --release --test learn -- --ignored --nocapture timings`.
+#[test]
+#[ignore]
+fn timings() {
+    use std::time::Instant;
+    let data = synthetic::grasp_crops(256, NUM_POINTS, 8, 1);
+    for (name, cfg) in [("paper", PointNetConfig::paper()), ("cpu", PointNetConfig::cpu())] {
+        let spec = ModelSpec::pointnet(cfg);
+        let net = learn::Net::new(&spec, 0, &learn::cpu());
+        for threads in [1, 2] {
+            for batch in [8, 16, 32] {
+                let c = learn::Classifier::new(&spec, &net)
+                    .with_threads(threads)
+                    .with_batch(batch);
+                c.score_samples(&data).unwrap();
+                let mut ts = Vec::new();
+                for _ in 0..3 {
+                    let t = Instant::now();
+                    c.score_samples(&data).unwrap();
+                    ts.push(t.elapsed().as_secs_f64());
+                }
+                ts.sort_by(f64::total_cmp);
+                eprintln!(
+                    "{name}: infer 256x1024, {threads} threads, batch {batch}: {:.0} ms (median of 3)",
+                    ts[1] * 1e3
+                );
+            }
+        }
+    }
+}
+
+/// Component timings of the paper-width forward (not a check).
+#[test]
+#[ignore]
+fn timings_parts() {
+    use burn::prelude::*;
+    use burn::tensor::Distribution::Default as U;
+    use std::time::Instant;
+    let dev = learn::cpu();
+    let time = |name: &str, f: &(dyn Fn() + Sync)| {
+        f();
+        let t = Instant::now();
+        for _ in 0..5 {
+            f();
+        }
+        let one = t.elapsed().as_secs_f64() * 1e3 / 5.0;
+        let t = Instant::now();
+        std::thread::scope(|s| {
+            s.spawn(|| for _ in 0..5 { f() });
+            s.spawn(|| for _ in 0..5 { f() });
+        });
+        let two = t.elapsed().as_secs_f64() * 1e3 / 10.0;
+        eprintln!("{name}: {one:.1} ms; 2 threads: {two:.1} ms each");
+    };
+    let b = 16;
+    let h = Tensor::<2>::random([b * 1024, 128], U, &dev);
+    let w = Tensor::<2>::random([128, 1024], U, &dev);
+    time("rows: matmul [16k,128]x[128,1024]", &|| {
+        let _ = h.clone().matmul(w.clone()).into_data();
+    });
+    let wt = Tensor::<2>::random([1024, 128], U, &dev);
+    let hc = Tensor::<3>::random([b, 128, 1024], U, &dev);
+    time("per-sample channels-first [1,1024,128]x[16,128,1024] + max_dim(2)", &|| {
+        let _ = wt.clone().unsqueeze::<3>().matmul(hc.clone()).max_dim(2).into_data();
+    });
+    let hf = Tensor::<2>::random([128, b * 1024], U, &dev);
+    time("flat channels-first [1024,128]x[128,16k] + max", &|| {
+        let _ = wt.clone().matmul(hf.clone()).reshape([1024, b, 1024]).max_dim(2).into_data();
+    });
+    time("flat channels-first [1024,128]x[128,16k] only", &|| {
+        let _ = wt.clone().matmul(hf.clone()).into_data();
+    });
+    let x = Tensor::<3>::random([b, 64, 1024], U, &dev);
+    let w2 = Tensor::<3>::random([1, 128, 64], U, &dev);
+    let bias = Tensor::<3>::random([1, 128, 1], U, &dev);
+    time("channels-first 64->128 + bias + relu", &|| {
+        let _ = burn::tensor::activation::relu(w2.clone().matmul(x.clone()) + bias.clone()).into_data();
+    });
+}
