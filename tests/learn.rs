@@ -108,3 +108,103 @@ fn timings_parts() {
         let _ = burn::tensor::activation::relu(w2.clone().matmul(x.clone()) + bias.clone()).into_data();
     });
 }
+
+/// Writes `s` as a dataset directory: scenes in `test_scenes` go to the test split.
+fn write_dataset(dir: &std::path::Path, s: &learn::Samples, test_scenes: &[u32]) {
+    use ssgrasp::dataset::{ClassCounts, Manifest, Sample, Shard, ShardEntry, Split};
+    let _ = std::fs::remove_dir_all(dir);
+    std::fs::create_dir_all(dir).unwrap();
+    let mut m = Manifest::new(0, 0.25, s.num_points, true, 1000, serde_json::json!({}));
+    for split in [Split::Train, Split::Test] {
+        let mut shard = Shard::new(s.num_points, true);
+        for i in 0..s.len() {
+            if test_scenes.contains(&s.scenes[i]) != (split == Split::Test) {
+                continue;
+            }
+            shard
+                .push(&Sample {
+                    points: s.crop(i).to_vec(),
+                    normals: s.crop_normals(i).map(<[_]>::to_vec),
+                    label: s.labels[i],
+                    mu: if s.labels[i] == 1 { 0.3 } else { 1.0 },
+                    pose: ssgrasp::math::Iso3::identity(),
+                    width: 0.03,
+                    scene: s.scenes[i],
+                    view: 0,
+                })
+                .unwrap();
+        }
+        if shard.is_empty() {
+            continue;
+        }
+        let file = format!("{}_00000.npz", split.name());
+        shard.write(&dir.join(&file)).unwrap();
+        let (good, bad) = shard.class_counts();
+        m.shards.push(ShardEntry {
+            file,
+            split,
+            scene: 0,
+            samples: ClassCounts {
+                good: good as u64,
+                bad: bad as u64,
+            },
+        });
+    }
+    m.write(dir).unwrap();
+}
+
+fn ssgrasp(args: &[&str]) -> (bool, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_ssgrasp"))
+        .args(args)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    (out.status.success(), text)
+}
+
+#[test]
+fn train_eval_resume_through_the_cli() {
+    let dir = std::env::temp_dir().join(format!("ssgrasp-learn-cli-{}", std::process::id()));
+    let data = dir.join("data");
+    write_dataset(&data, &synthetic::grasp_crops(96, NUM_POINTS, 8, 4), &[0, 1]);
+    let model = dir.join("run/model.ssg");
+    let (d, m) = (data.to_str().unwrap(), model.to_str().unwrap());
+    let base = ["train", "--data", d, "--model", "pointnet", "--out", m, "--preset", "tiny"];
+    let (ok, text) = ssgrasp(&[&base[..], &["--epochs", "2", "--seed", "3", "--quiet"]].concat());
+    assert!(ok, "{text}");
+    let run = dir.join("run");
+    let metrics: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(run.join("metrics.json")).unwrap()).unwrap();
+    assert_eq!(metrics["epochs"].as_array().unwrap().len(), 2);
+    assert!(metrics["final_metrics"]["roc_auc"].as_f64().is_some());
+    assert!(metrics["final_metrics"]["confusion"]["tp"].is_u64());
+    assert!(std::fs::read(run.join("curves.png")).unwrap().starts_with(b"\x89PNG"));
+    // Resume to 3 epochs: the history continues.
+    let (ok, text) = ssgrasp(&[&base[..], &["--epochs", "3", "--seed", "3", "--resume", "--quiet"]].concat());
+    assert!(ok, "{text}");
+    assert!(text.contains("resuming after epoch 2"), "{text}");
+    let metrics: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(run.join("metrics.json")).unwrap()).unwrap();
+    assert_eq!(metrics["epochs"].as_array().unwrap().len(), 3);
+    // Resuming with other widths is refused, naming the checkpoint's network.
+    let other = ["train", "--data", d, "--model", "pointnet", "--out", m, "--preset", "cpu"];
+    let (ok, text) = ssgrasp(&[&other[..], &["--epochs", "3", "--resume", "--quiet"]].concat());
+    assert!(!ok && text.contains("checkpoint is of another network"), "{text}");
+    // Evaluation prints and writes the metrics.
+    let (ok, text) = ssgrasp(&["eval", "--data", d, "--model", m]);
+    assert!(ok, "{text}");
+    assert!(text.contains("ROC-AUC") && text.contains("confusion"), "{text}");
+    let e: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(run.join("eval_test.json")).unwrap()).unwrap();
+    assert!(e["metrics"]["accuracy"].as_f64().unwrap() >= 0.0);
+    // An empty split is a clear error.
+    let empty = dir.join("empty");
+    write_dataset(&empty, &synthetic::grasp_crops(8, NUM_POINTS, 2, 4), &[]);
+    let (ok, text) = ssgrasp(&["eval", "--data", empty.to_str().unwrap(), "--model", m]);
+    assert!(!ok && text.contains("the test split holds no samples"), "{text}");
+    // A model file that is not one.
+    std::fs::write(dir.join("junk.ssg"), b"0123456789abcdefghijklmnop").unwrap();
+    let (ok, text) = ssgrasp(&["eval", "--data", d, "--model", dir.join("junk.ssg").to_str().unwrap()]);
+    assert!(!ok && text.contains("not an ssgrasp model file"), "{text}");
+    std::fs::remove_dir_all(&dir).ok();
+}

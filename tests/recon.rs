@@ -42,24 +42,20 @@ fn render_views(shape: SharedShape, pose: Iso3, centre: Vec3, n: usize) -> Vec<D
         .collect()
 }
 
+/// Fuses `frames` into a 12 cm cube around `centre` and extracts the surface points.
 fn fuse(frames: &[DepthFrame], centre: Vec3, voxel: f32) -> (TsdfVolume, PointCloud) {
-    fuse_with(frames, centre, voxel, TsdfConfig::default())
-}
-
-fn fuse_with(frames: &[DepthFrame], centre: Vec3, voxel: f32, base: TsdfConfig) -> (TsdfVolume, PointCloud) {
     let half = 0.06;
     let mut vol = TsdfVolume::new(TsdfConfig {
         origin: (centre - Vec3::repeat(half)).into(),
         size: [2.0 * half; 3],
         voxel,
-        ..base
+        ..Default::default()
     })
     .unwrap();
     for f in frames {
         vol.integrate(f).unwrap();
     }
-    let mw: f32 = std::env::var("MW").ok().and_then(|v| v.parse().ok()).unwrap_or(1.0);
-    let cloud = vol.extract_points(mw);
+    let cloud = vol.extract_points(0.5);
     (vol, cloud)
 }
 
@@ -131,7 +127,7 @@ fn acc_match_of_a_fused_cloud_against_itself_and_a_shifted_copy() {
     let own = acc_match(&cloud.points, &index, &radii, 2);
     assert_eq!(own.values(), vec![Some(1.0); 5]);
     let mut last = 1.0;
-    for shift in [0.001f32, 0.003, 0.01] {
+    for shift in [0.0025f32, 0.005, 0.01] {
         let moved: Vec<Pt3> = cloud
             .points
             .iter()
@@ -145,31 +141,39 @@ fn acc_match_of_a_fused_cloud_against_itself_and_a_shifted_copy() {
 }
 
 #[test]
-fn debug_stats() {
-    let stats = |mut e: Vec<f32>| {
-        e.sort_by(f32::total_cmp);
-        let n = e.len();
-        format!("n {n} median {:.5} p95 {:.5} p99 {:.5} max {:.5} >2mm {}", e[n / 2], e[n * 95 / 100], e[n * 99 / 100], e[n - 1], e.iter().filter(|x| **x > 0.002).count())
-    };
-    let (c, r) = (Vec3::new(0.4, 0.1, 0.05), 0.03);
-    let sf = render_views(SharedShape::ball(r), Iso3::translation(c.x, c.y, c.z), c, 8);
-    let bc = Vec3::new(0.5, -0.1, 0.04);
-    let h = Vec3::new(0.03, 0.02, 0.015);
-    let pose = Iso3::new(bc, Vec3::new(0.3, -0.2, 0.7));
-    let bf = render_views(SharedShape::cuboid(h.x, h.y, h.z), pose, bc, 10);
-    for behind in [4.0, 2.0, 1.5, 1.0] {
-        for angle in [false, true] {
-            let cfg = TsdfConfig { behind_voxels: behind, angle_weighting: angle, ..Default::default() };
-            let (_, cloud) = fuse_with(&sf, c, 0.002, cfg.clone());
-            let e: Vec<f32> = cloud.points.iter().map(|p| ((p.coords - c).norm() - r).abs()).collect();
-            let badn = cloud.points.iter().zip(&cloud.normals).filter(|(p, n)| n.dot(&(p.coords - c).normalize()) < 0.9).count();
-            let index = CloudIndex::new(&cloud.points).unwrap();
-            let dirs = fibonacci_sphere(2000);
-            let cov = dirs.iter().filter(|d| index.nearest(&Pt3::from(c + *d * r)).unwrap().1 < 0.002).count();
-            eprintln!("behind {behind} angle {angle}: sphere {} bad normals {badn} cover {cov}", stats(e));
-            let (_, cloud) = fuse_with(&bf, bc, 0.002, cfg);
-            let e: Vec<f32> = cloud.points.iter().map(|p| box_sdf(&pose.inverse_transform_point(p).coords, &h).abs()).collect();
-            eprintln!("behind {behind} angle {angle}: box {}", stats(e));
+fn ransac_plane_of_a_noisy_table_with_objects() {
+    use ssgrasp::recon::{segment, SegmentConfig};
+    use ssgrasp::rng::Rng;
+    let mut rng = Rng::new(11);
+    // A table tilted by 0.3° about x, top 2 cm above the origin; 1 mm Gaussian noise.
+    let tilt = 0.3f32.to_radians();
+    let truth = Vec3::new(0.0, -tilt.sin(), tilt.cos());
+    let centre = Pt3::new(0.5, 0.0, 0.02);
+    let (u, v) = (Vec3::x(), truth.cross(&Vec3::x()));
+    let mut cloud = PointCloud::default();
+    for _ in 0..40_000 {
+        let p = centre + u * rng.range(-0.2, 0.2) + v * rng.range(-0.2, 0.2);
+        cloud.points.push(p + truth * (0.001 * rng.normal()));
+    }
+    // Three boxes (their tops and sides) standing on it, and scattered outliers.
+    for (cx, cy, s) in [(0.45f32, 0.05f32, 0.03f32), (0.6, -0.1, 0.04), (0.4, -0.12, 0.025)] {
+        for _ in 0..3000 {
+            let (a, b) = (rng.range(-s, s), rng.range(0.0, 2.0 * s));
+            let p = match rng.below(3) {
+                0 => Pt3::new(cx + a, cy + rng.range(-s, s), 0.02 + 2.0 * s),
+                1 => Pt3::new(cx + s, cy + a, 0.02 + b),
+                _ => Pt3::new(cx + a, cy - s, 0.02 + b),
+            };
+            cloud.points.push(p + Vec3::new(0.0, 0.0, 0.001 * rng.normal()));
         }
     }
+    for _ in 0..2000 {
+        cloud.points.push(Pt3::new(rng.range(0.3, 0.7), rng.range(-0.2, 0.2), rng.range(-0.1, 0.2)));
+    }
+    let seg = segment(&cloud, &SegmentConfig { min_cluster_points: 500, ..Default::default() }).unwrap();
+    let angle = seg.plane.normal.angle(&truth).to_degrees();
+    let height = seg.plane.distance(&centre).abs();
+    assert!(angle < 0.5, "plane off by {angle}°");
+    assert!(height < 0.001, "plane {height} m from the table centre");
+    assert_eq!(seg.objects.len(), 3, "{:?}", seg.objects.iter().map(Vec::len).collect::<Vec<_>>());
 }

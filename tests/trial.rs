@@ -120,3 +120,40 @@ fn judge_flags_contact_with_a_neighbour() {
         "{v:?}"
     );
 }
+
+#[test]
+fn short_clutter_round_runs_end_to_end() {
+    use ssgrasp::plan::single_view::{GeometricScorer, PlannerConfig, SingleViewPlanner};
+    use ssgrasp::trial::experiment::{results_markdown, run_clutter, ExperimentConfig};
+    let (base, lib) = ssgrasp::sim::cell::load_scene("pile").unwrap();
+    let mut planner = SingleViewPlanner::new(
+        PlannerConfig::default(),
+        ssgrasp::grasp::GripperGeometry::default(),
+        GeometricScorer::default(),
+    );
+    let cfg = ExperimentConfig {
+        rounds: 1,
+        clutter_objects: 3,
+        clutter_attempts: 3,
+        seed: 5,
+        ..Default::default()
+    };
+    let mut seen = 0;
+    let r = run_clutter(&base, &lib, &mut planner, &cfg, &mut |_| seen += 1).unwrap();
+    assert!(r.attempts >= 1 && r.attempts <= 3);
+    assert_eq!(seen, r.attempts);
+    assert_eq!(
+        r.successes,
+        r.log.iter().filter(|a| a.verdict.success).count()
+    );
+    assert!((0.0..=1.0).contains(&r.sr));
+    let cr = r.cr.unwrap();
+    assert!((0.0..=1.0).contains(&cr));
+    assert!(r
+        .log
+        .iter()
+        .all(|a| a.verdict.success || a.verdict.failure.is_some()));
+    assert!(r.pt_s.mean > 0.0 && r.pt_s.p95 >= r.pt_s.mean * 0.5);
+    let md = results_markdown(&r);
+    assert!(md.contains("| geometric |"), "{md}");
+}

@@ -6,6 +6,7 @@ pub mod label;
 pub mod reconstruct;
 pub mod scene;
 pub mod train;
+pub mod trial;
 
 use clap::{Parser, Subcommand};
 
@@ -33,6 +34,8 @@ pub enum Command {
     Train(train::TrainArgs),
     /// Evaluate a trained classifier on dataset shards.
     Eval(eval::EvalArgs),
+    /// Grasp experiments in simulation: single target or clutter, SR / CR / PT.
+    Trial(trial::TrialArgs),
 }
 
 /// Runs a parsed command line.
@@ -44,5 +47,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Label(a) => label::run(&a),
         Command::Train(a) => train::run(&a),
         Command::Eval(a) => eval::run(&a),
+        Command::Trial(a) => trial::run(&a),
     }
 }

@@ -5,6 +5,7 @@
 //! train/test split is by scene.
 
 use super::shard::{Sample, Shard};
+use crate::grasp::pipeline::LabelCounts;
 use crate::error::{write_atomic, Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -107,20 +108,6 @@ pub struct SceneEntry {
     /// Label agreement of the true geometry with the reconstruction (simulation only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub agreement: Option<serde_json::Value>,
-}
-
-/// Counts of labels over candidates.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct LabelCounts {
-    /// μ ≤ good threshold.
-    pub good: u64,
-    /// μ ≥ bad threshold, including those not closed at the largest μ.
-    pub bad: u64,
-    /// Of the bad: not closed at the largest μ (marked negatives).
-    pub not_closed: u64,
-    /// Between the thresholds (left out).
-    pub between: u64,
 }
 
 /// The content of `manifest.json`.

@@ -4,14 +4,15 @@
 //! (see [`shard`] for the arrays). The `.npy` / `.npz` codec is our own ([`npy`], [`npz`]):
 //! stored ZIP members, format 1.0 headers, readable by `numpy.load` as they are.
 
+pub mod build;
 pub mod manifest;
 pub mod npy;
 pub mod npz;
 pub mod shard;
 
 pub use manifest::{
-    split_for_scene, ClassCounts, DatasetWriter, LabelCounts, Manifest, SceneEntry, ShardEntry,
-    Split, MANIFEST,
+    split_for_scene, ClassCounts, DatasetWriter, Manifest, SceneEntry, ShardEntry, Split,
+    MANIFEST,
 };
 pub use shard::{Sample, Shard};
 

@@ -407,10 +407,13 @@ mod tests {
     #[test]
     fn plane_normals_and_table_height() {
         let mut r = Rng::new(1);
-        let pts: Vec<Pt3> = (0..4000)
+        let mut pts: Vec<Pt3> = (0..4000)
             .map(|_| Pt3::new(r.range(-0.2, 0.2), r.range(-0.2, 0.2), 0.0123))
-            .chain((0..500).map(|_| Pt3::new(r.range(-0.02, 0.02), r.range(-0.02, 0.02), r.range(0.02, 0.08))))
             .collect();
+        for _ in 0..500 {
+            let (x, y) = (r.range(-0.02, 0.02), r.range(-0.02, 0.02));
+            pts.push(Pt3::new(x, y, r.range(0.02, 0.08)));
+        }
         let cloud = Cloud::new(&pts, &[]).unwrap();
         let ns = estimate_normals(&cloud, 0.015, 5, &Pt3::new(0.0, 0.0, 1.0));
         let up = ns[..4000]

@@ -10,7 +10,10 @@ pub mod cloud;
 pub mod contacts;
 pub mod crop;
 pub mod gripper;
+pub mod pipeline;
+pub mod quality;
 pub mod surface;
+pub mod views;
 
 pub use candidates::{Candidate, CandidateConfig, CandidateSampler, CandidateStats};
 pub use closure::{Contact, Label, MuLadder, Thresholds};

@@ -45,3 +45,9 @@ pub trait Robot {
 
 pub mod safety;
 pub mod watchdog;
+pub mod bag;
+pub mod cdr;
+pub mod lz4;
+pub mod mcap;
+pub mod ros_msgs;
+pub mod config;

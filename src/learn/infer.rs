@@ -5,7 +5,7 @@ use std::path::Path;
 use burn::module::Module;
 use burn::prelude::*;
 
-use super::model::{featurize, Input, ModelSpec, Net};
+use super::model::{featurize, ModelSpec, Net};
 use super::pointnet::FoldedPointNet;
 use super::samples::Samples;
 use crate::{Error, Result};
@@ -26,6 +26,7 @@ pub struct Classifier {
     engine: Engine,
     threads: usize,
     batch: usize,
+    dedup: bool,
 }
 
 impl Classifier {
@@ -42,6 +43,7 @@ impl Classifier {
             engine,
             threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
             batch: 16,
+            dedup: true,
         }
     }
 
@@ -65,6 +67,13 @@ impl Classifier {
     /// Crops per forward pass inside a worker (default 16).
     pub fn with_batch(mut self, batch: usize) -> Self {
         self.batch = batch.max(1);
+        self
+    }
+
+    /// Whether PointNet scores only the distinct points of a crop (default: yes; exact, since
+    /// a repeated point adds nothing to a max pool once batch norm uses running statistics).
+    pub fn with_dedup(mut self, dedup: bool) -> Self {
+        self.dedup = dedup;
         self
     }
 
@@ -97,53 +106,105 @@ impl Classifier {
         if crops == 0 {
             return Ok(Vec::new());
         }
-        let batches: Vec<(usize, usize)> = (0..crops)
-            .step_by(self.batch)
-            .map(|s| (s, (s + self.batch).min(crops)))
-            .collect();
-        let threads = self.threads.min(batches.len());
-        let run = |range: &[(usize, usize)]| -> Result<Vec<[f32; 2]>> {
+        // Work items: (crop ids, their points). PointNet scores the distinct points of each
+        // crop (repeats from up-sampling change no per-point feature and no max), crops of
+        // similar distinct counts batched together and padded by repeating a point.
+        let jobs: Vec<Vec<usize>> = match (&self.engine, self.dedup) {
+            (Engine::Folded(_), true) => {
+                let mut order: Vec<(usize, usize)> = (0..crops)
+                    .map(|i| (distinct(&points[i * n..(i + 1) * n]).len(), i))
+                    .collect();
+                order.sort_unstable_by(|a, b| b.cmp(a));
+                order
+                    .chunks(self.batch)
+                    .map(|c| c.iter().map(|&(_, i)| i).collect())
+                    .collect()
+            }
+            _ => (0..crops)
+                .collect::<Vec<_>>()
+                .chunks(self.batch)
+                .map(<[usize]>::to_vec)
+                .collect(),
+        };
+        let next = std::sync::atomic::AtomicUsize::new(0);
+        let work = || -> Result<Vec<(usize, [f32; 2])>> {
             let dev = super::cpu();
             let mut out = Vec::new();
-            for &(a, b) in range {
-                let p = &points[a * n..b * n];
-                let nr = normals.map(|nr| &nr[a * n..b * n]);
-                out.extend(self.forward(p, nr, &dev)?);
+            loop {
+                let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                let Some(ids) = jobs.get(k) else {
+                    return Ok(out);
+                };
+                let l = self.forward(points, normals, ids, &dev)?;
+                out.extend(ids.iter().copied().zip(l));
             }
-            Ok(out)
         };
-        if threads <= 1 {
-            return run(&batches);
-        }
-        let per = batches.len().div_ceil(threads);
-        std::thread::scope(|s| {
-            let handles: Vec<_> = batches
-                .chunks(per)
-                .map(|part| {
-                    let run = &run;
-                    s.spawn(move || run(part))
-                })
-                .collect();
-            let mut out = Vec::with_capacity(crops);
-            for h in handles {
-                out.extend(h.join().expect("scoring thread panicked")?);
+        let threads = self.threads.min(jobs.len());
+        let parts: Vec<Result<Vec<(usize, [f32; 2])>>> = if threads <= 1 {
+            vec![work()]
+        } else {
+            std::thread::scope(|s| {
+                let hs: Vec<_> = (0..threads).map(|_| s.spawn(&work)).collect();
+                hs.into_iter()
+                    .map(|h| h.join().expect("scoring thread panicked"))
+                    .collect()
+            })
+        };
+        let mut out = vec![[0.0f32; 2]; crops];
+        for part in parts {
+            for (i, l) in part? {
+                out[i] = l;
             }
-            Ok(out)
-        })
+        }
+        Ok(out)
     }
 
+    /// Logits of the crops `ids`.
     fn forward(
         &self,
         points: &[[f32; 3]],
         normals: Option<&[[f32; 3]]>,
+        ids: &[usize],
         dev: &Device,
     ) -> Result<Vec<[f32; 2]>> {
-        let input = featurize(&self.spec, points, normals, dev)?;
-        let logits = match (&self.engine, input) {
-            (Engine::Folded(f), Input::Points(x)) => f.forward(x),
-            (Engine::Net(net), x) => net.forward(x),
-            #[allow(unreachable_patterns)]
-            _ => unreachable!("folded engines exist for point input only"),
+        let n = self.spec.num_points;
+        let logits = match &self.engine {
+            Engine::Folded(f) => {
+                let crops: Vec<Vec<[f32; 3]>> = ids
+                    .iter()
+                    .map(|&i| {
+                        let c = &points[i * n..(i + 1) * n];
+                        if self.dedup {
+                            distinct(c)
+                        } else {
+                            c.to_vec()
+                        }
+                    })
+                    .collect();
+                let m = crops.iter().map(Vec::len).max().unwrap_or(1);
+                let s = self.spec.input_scale;
+                let mut flat = Vec::with_capacity(ids.len() * m * 3);
+                for c in &crops {
+                    for k in 0..m {
+                        let p = c.get(k).unwrap_or(&c[0]);
+                        flat.extend_from_slice(&[p[0] * s, p[1] * s, p[2] * s]);
+                    }
+                }
+                let x = Tensor::<3>::from_data(TensorData::new(flat, [ids.len(), m, 3]), dev);
+                f.forward(x)
+            }
+            Engine::Net(net) => {
+                let mut p = Vec::with_capacity(ids.len() * n);
+                let mut nr = normals.map(|_| Vec::with_capacity(ids.len() * n));
+                for &i in ids {
+                    p.extend_from_slice(&points[i * n..(i + 1) * n]);
+                    if let (Some(dst), Some(src)) = (nr.as_mut(), normals) {
+                        dst.extend_from_slice(&src[i * n..(i + 1) * n]);
+                    }
+                }
+                let input = featurize(&self.spec, &p, nr.as_deref(), dev)?;
+                net.forward(input)
+            }
         };
         let v = logits
             .try_into_vec_as::<f32>()
@@ -178,4 +239,14 @@ impl Classifier {
 /// Softmax probability of class 1 from two logits.
 pub fn prob_good(bad: f32, good: f32) -> f32 {
     1.0 / (1.0 + (bad - good).exp())
+}
+
+/// The distinct points of a crop (bitwise equality), in first-seen order.
+pub fn distinct(points: &[[f32; 3]]) -> Vec<[f32; 3]> {
+    let key = |p: &[f32; 3]| (p[0].to_bits(), p[1].to_bits(), p[2].to_bits());
+    let mut idx: Vec<usize> = (0..points.len()).collect();
+    idx.sort_unstable_by_key(|&i| (key(&points[i]), i));
+    idx.dedup_by_key(|i| key(&points[*i]));
+    idx.sort_unstable();
+    idx.into_iter().map(|i| points[i]).collect()
 }

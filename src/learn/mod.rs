@@ -4,6 +4,7 @@
 //! [`Net`] is the network of any architecture (a burn module); [`ModelSpec`] describes it and
 //! travels in the model file ([`file`]).
 
+pub mod data;
 pub mod file;
 pub mod infer;
 pub mod layers;
@@ -11,6 +12,7 @@ pub mod metrics;
 pub mod model;
 pub mod plot;
 pub mod pointnet;
+pub mod report;
 pub mod samples;
 pub mod synthetic;
 pub mod train;

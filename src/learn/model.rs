@@ -77,6 +77,32 @@ impl ModelSpec {
         }
     }
 
+    /// The spec of `arch` at a width preset: `paper`, `cpu` or `tiny`; `tnet` adds PointNet's
+    /// input transform.
+    pub fn preset(arch: Arch, preset: &str, tnet: bool) -> Result<Self> {
+        let bad = || {
+            Error::invalid(
+                "preset",
+                format!("unknown preset {preset:?} (expected paper, cpu or tiny)"),
+            )
+        };
+        if tnet && arch != Arch::PointNet {
+            return Err(Error::invalid("--tnet", format!("only PointNet has a T-Net, not {arch}")));
+        }
+        Ok(match arch {
+            Arch::PointNet => {
+                let mut c = match preset {
+                    "paper" => PointNetConfig::paper(),
+                    "cpu" => PointNetConfig::cpu(),
+                    "tiny" => PointNetConfig::tiny(),
+                    _ => return Err(bad()),
+                };
+                c.tnet = tnet;
+                ModelSpec::pointnet(c)
+            }
+        })
+    }
+
     /// The architecture.
     pub fn arch(&self) -> Arch {
         match self.arch {

@@ -254,16 +254,20 @@ impl FoldedPointMlp {
         }
     }
 
+    /// `[B, N, 3]` → `[B, d_out]`. The per-point layers run channels-first on `[C, B·N]`
+    /// (`Wᵀ h`), so the max pool reduces contiguous rows.
     fn forward(&self, x: Tensor<3>) -> Tensor<2> {
         let [b, n, c] = x.dims();
-        let mut h = x.reshape([b * n, c]);
+        let mut h = x.reshape([b * n, c]).transpose();
         let (last, first) = self.point.split_last().expect("at least one point layer");
         for l in first {
-            h = l.relu(h);
+            h = burn::tensor::activation::relu(
+                l.w.clone().transpose().matmul(h).add(l.b.clone().transpose()),
+            );
         }
-        let z = h.matmul(last.w.clone());
-        let [_, c] = z.dims();
-        let g = z.reshape([b, n, c]).max_dim(1).reshape([b, c]);
+        let z = last.w.clone().transpose().matmul(h);
+        let [c, _] = z.dims();
+        let g = z.reshape([c, b, n]).max_dim(2).reshape([c, b]).transpose();
         let mut g = burn::tensor::activation::relu(g.add(last.b.clone()));
         for l in &self.fc {
             g = l.relu(g);

@@ -71,28 +71,47 @@ fn save_load_gives_identical_scores() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// Up-samples each crop of `s` from its first `keep` points (repeats, like the crop resampler).
+fn upsampled(s: &Samples, keep: usize) -> Samples {
+    let mut out = s.clone();
+    let n = s.num_points;
+    for i in 0..s.len() {
+        for k in keep..n {
+            out.points[i * n + k] = s.points[i * n + (k * 7919) % keep];
+        }
+    }
+    out
+}
+
 #[test]
-fn tiny_pointnet_overfits_a_small_separable_set() {
-    let spec = ModelSpec::pointnet(PointNetConfig::tiny());
-    let data = synthetic::grasp_crops(40, NUM_POINTS, 4, 11);
-    let opts = TrainOptions {
-        epochs: 25,
-        batch_size: 8,
-        lr: 5e-3,
-        warmup_steps: 5,
-        augment: false,
-        ..TrainOptions::default()
+fn folded_inference_matches_the_network_with_and_without_repeats() {
+    let dev = cpu();
+    let mut cfg = PointNetConfig::tiny();
+    cfg.tnet = true;
+    let spec = ModelSpec {
+        num_points: 128,
+        ..ModelSpec::pointnet(cfg)
     };
-    let t = std::time::Instant::now();
-    let report = train(&spec, &data, &data, &opts, None, false, &mut |_| {}).unwrap();
-    let secs = t.elapsed().as_secs_f64();
-    let last = report.history.last().unwrap();
-    eprintln!(
-        "overfit: {secs:.1} s, best epoch {}, val acc {:.3}, last train loss {:.4}",
-        report.best_epoch, report.best.accuracy, last.train_loss
-    );
-    assert_eq!(report.best.accuracy, 1.0, "{:?}", report.history);
-    // The returned network scores the same as the reported validation.
-    let again = train::validate(&spec, &report.net, &data).unwrap();
-    assert_eq!(again, report.best);
+    // Give batch norm non-trivial running statistics with a few training-mode passes.
+    let ad = dev.clone().autodiff();
+    let net = Net::new(&spec, 3, &ad);
+    let s = upsampled(&synthetic::grasp_crops(10, 128, 2, 5), 40);
+    for _ in 0..3 {
+        let _ = net.forward(featurize(&spec, &s.points, None, &ad).unwrap());
+    }
+    let net = net.valid();
+    let plain: Vec<f32> = scores(&net, &spec, &s)
+        .chunks(2)
+        .map(|c| infer::prob_good(c[0], c[1]))
+        .collect();
+    let base = Classifier::new(&spec, &net).with_dedup(false).with_threads(1);
+    let fast = Classifier::new(&spec, &net).with_batch(3).with_threads(2);
+    let a = base.score_samples(&s).unwrap();
+    let b = fast.score_samples(&s).unwrap();
+    for ((p, x), y) in plain.iter().zip(&a).zip(&b) {
+        assert!((p - x).abs() < 1e-4 && (x - y).abs() < 1e-5, "{p} {x} {y}");
+    }
+    assert_eq!(infer::distinct(s.crop(0)).len(), 40);
+    let e = base.score(&s.points[..100], None).unwrap_err().to_string();
+    assert!(e.contains("128-point crops"), "{e}");
 }

@@ -3,10 +3,15 @@
 
 pub mod cloud;
 pub mod matching;
+pub mod pipeline;
 pub mod ply;
+pub mod segment;
+pub mod truth;
 pub mod tsdf;
 pub mod views;
 
 pub use cloud::{Aabb, PointCloud};
 pub use matching::{acc_match, AccMatch, CloudIndex};
+pub use pipeline::{reconstruct, ReconstructConfig, Reconstruction};
+pub use segment::{segment, Plane, SegmentConfig, Segmentation};
 pub use tsdf::{TsdfConfig, TsdfVolume};

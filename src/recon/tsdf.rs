@@ -23,6 +23,21 @@ use serde::{Deserialize, Serialize};
 pub const BLOCK: usize = 8;
 /// Voxels per block.
 const BLOCK_VOXELS: usize = BLOCK * BLOCK * BLOCK;
+/// The 12 edges of a cell as pairs of corner numbers (corner n = x bit 0, y bit 1, z bit 2).
+const CELL_EDGES: [(usize, usize); 12] = [
+    (0, 1),
+    (2, 3),
+    (4, 5),
+    (6, 7),
+    (0, 2),
+    (1, 3),
+    (4, 6),
+    (5, 7),
+    (0, 4),
+    (1, 5),
+    (2, 6),
+    (3, 7),
+];
 /// The most voxels a volume may have (8 bytes each: 4 GiB).
 const MAX_VOXELS: usize = 1 << 29;
 
@@ -57,7 +72,8 @@ pub struct TsdfConfig {
 
 impl Default for TsdfConfig {
     /// The simulated cell's workspace: 0.4 × 0.4 × 0.2 m around (0.5, 0) on the table top
-    /// (z = 0), 2 mm voxels, truncation 4 voxels, depth 5 cm to 1 m, 2 threads.
+    /// (z = 0), 2 mm voxels, truncation 4 voxels in front and 2 behind a surface, angle
+    /// weighting, depth 5 cm to 1 m, 2 threads.
     fn default() -> Self {
         TsdfConfig {
             origin: [0.3, -0.2, -0.03],
@@ -66,8 +82,8 @@ impl Default for TsdfConfig {
             trunc_voxels: 4.0,
             depth_min: 0.05,
             depth_max: 1.0,
-            behind_voxels: 4.0,
-            angle_weighting: false,
+            behind_voxels: 2.0,
+            angle_weighting: true,
             max_weight: 1000.0,
             threads: 2,
         }
@@ -506,6 +522,116 @@ impl TsdfVolume {
             }
         }
         out
+    }
+
+    /// The zero level set as a triangle mesh (surface nets: one vertex per cell of 2×2×2
+    /// voxels whose corners change sign, at the mean of its edge crossings; one quad per voxel
+    /// edge that changes sign). Only voxels with weight ≥ `min_weight` take part; triangles
+    /// are counter-clockwise seen from outside, normals from the TSDF gradient.
+    pub fn extract_mesh(&self, min_weight: f32) -> super::ply::Mesh {
+        let min_w = min_weight.max(f32::MIN_POSITIVE);
+        let [nx, ny, nz] = self.dims;
+        let lin = |i: usize, j: usize, k: usize| i + nx * (j + ny * k);
+        let mut vert_of = vec![u32::MAX; nx * ny * nz];
+        let mut mesh = super::ply::Mesh::default();
+        let vs = self.config.voxel;
+        // Vertices: cells (i, j, k) with corners (i..=i+1, j..=j+1, k..=k+1).
+        for k in 0..nz.saturating_sub(1) {
+            for j in 0..ny.saturating_sub(1) {
+                for i in 0..nx.saturating_sub(1) {
+                    let mut c = [0f32; 8];
+                    let mut ok = true;
+                    let (mut neg, mut pos) = (false, false);
+                    for (n, val) in c.iter_mut().enumerate() {
+                        let v = self.voxels[self.index(i + (n & 1), j + ((n >> 1) & 1), k + (n >> 2))];
+                        if v.weight < min_w {
+                            ok = false;
+                            break;
+                        }
+                        *val = v.tsdf;
+                        if v.tsdf < 0.0 {
+                            neg = true;
+                        } else {
+                            pos = true;
+                        }
+                    }
+                    if !(ok && neg && pos) {
+                        continue;
+                    }
+                    let mut sum = Vec3::zeros();
+                    let mut count = 0;
+                    for (a, b) in CELL_EDGES {
+                        let (fa, fb) = (c[a], c[b]);
+                        if (fa < 0.0) != (fb < 0.0) {
+                            let t = fa / (fa - fb);
+                            let pa = Vec3::new((a & 1) as f32, ((a >> 1) & 1) as f32, (a >> 2) as f32);
+                            let pb = Vec3::new((b & 1) as f32, ((b >> 1) & 1) as f32, (b >> 2) as f32);
+                            sum += pa + (pb - pa) * t;
+                            count += 1;
+                        }
+                    }
+                    let local = sum / count as f32;
+                    let g = Vec3::new(
+                        (c[1] - c[0]) + (c[3] - c[2]) + (c[5] - c[4]) + (c[7] - c[6]),
+                        (c[2] - c[0]) + (c[3] - c[1]) + (c[6] - c[4]) + (c[7] - c[5]),
+                        (c[4] - c[0]) + (c[5] - c[1]) + (c[6] - c[2]) + (c[7] - c[3]),
+                    );
+                    let p = self.voxel_center(i, j, k) + local * vs;
+                    vert_of[lin(i, j, k)] = mesh.vertices.points.len() as u32;
+                    mesh.vertices.points.push(p);
+                    mesh.vertices
+                        .normals
+                        .push(g.try_normalize(1e-12).unwrap_or(Vec3::z()));
+                }
+            }
+        }
+        // Faces: every voxel edge with a sign change joins the four cells around it.
+        for k in 0..nz {
+            for j in 0..ny {
+                for i in 0..nx {
+                    let v0 = self.voxels[self.index(i, j, k)];
+                    if v0.weight < min_w {
+                        continue;
+                    }
+                    let c = [i, j, k];
+                    for a in 0..3 {
+                        let (b, d) = ((a + 1) % 3, (a + 2) % 3);
+                        if c[a] + 1 >= self.dims[a] || c[b] == 0 || c[d] == 0 {
+                            continue;
+                        }
+                        let mut n = c;
+                        n[a] += 1;
+                        let v1 = self.voxels[self.index(n[0], n[1], n[2])];
+                        if v1.weight < min_w || (v0.tsdf < 0.0) == (v1.tsdf < 0.0) {
+                            continue;
+                        }
+                        let mut quad = [0u32; 4];
+                        let mut ok = true;
+                        for (q, (ob, od)) in [(1, 1), (0, 1), (0, 0), (1, 0)].iter().enumerate() {
+                            let mut cell = c;
+                            cell[b] -= ob;
+                            cell[d] -= od;
+                            let vi = vert_of[lin(cell[0], cell[1], cell[2])];
+                            if vi == u32::MAX {
+                                ok = false;
+                                break;
+                            }
+                            quad[q] = vi;
+                        }
+                        if !ok {
+                            continue;
+                        }
+                        // Counter-clockwise about +axis; flip when outside is towards −axis.
+                        if v0.tsdf >= 0.0 {
+                            quad.reverse();
+                        }
+                        mesh.triangles.push([quad[0], quad[1], quad[2]]);
+                        mesh.triangles.push([quad[0], quad[2], quad[3]]);
+                    }
+                }
+            }
+        }
+        mesh
     }
 
     /// TSDF gradient at a voxel by central differences (one-sided where a neighbour is unseen).

@@ -68,20 +68,28 @@ pub fn judge_attempt(
                 approach_touch.extend(r.touched());
             }
             Phase::Approached => {
-                approach_touch.extend(r.touched().into_iter().filter(|id| Some(*id) != intended));
+                approach_touch.extend(r.touched());
                 approach_touch.sort_unstable();
                 approach_touch.dedup();
-                if !approach_touch.is_empty() {
+                // With a known target, touching anything else on the way in is a collision.
+                if intended.is_some() && approach_touch.iter().any(|id| Some(*id) != intended) {
                     failure.get_or_insert(Failure::CollisionOnApproach);
                     return Err(Error::Hardware("collision on approach".into()));
                 }
             }
             Phase::Closed => {
                 let between = both_fingers(r);
-                target = between.first().copied();
-                if target.is_none() {
+                target = intended
+                    .filter(|t| between.contains(t))
+                    .or(between.first().copied());
+                let Some(t) = target else {
                     failure.get_or_insert(Failure::Slipped);
                     return Err(Error::Hardware("nothing between the fingers".into()));
+                };
+                // Brushing the object that ends up grasped is fine; any other one is not.
+                if approach_touch.iter().any(|id| *id != t) {
+                    failure.get_or_insert(Failure::CollisionOnApproach);
+                    return Err(Error::Hardware("collision on approach".into()));
                 }
             }
             Phase::Lifted => {

@@ -1,0 +1,259 @@
+//! Robot files (`--robot sim` or `--robot FILE.toml`): which adapter drives the cell, the URDF,
+//! a hand-eye override, the safety limits and the ROS 2 topics. Unknown keys are errors that
+//! name the key and the file. See `robots/real_arm.example.toml`.
+
+use super::safety::{SafetyConfig, SafetyLimits};
+use crate::error::{Error, Result};
+use crate::math::{iso_from_rows, Iso3};
+use crate::robot::RobotModel;
+use crate::sim::sim_robot::SimRobotConfig;
+use nalgebra::{Quaternion, Translation3, UnitQuaternion};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Which adapter implements the [`super::Robot`] trait.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AdapterKind {
+    /// The simulated cell (rapier).
+    #[default]
+    Sim,
+    /// A recorded session played back (an MCAP bag): captures only, no motion.
+    Replay,
+    /// A live arm over ROS 2 (not built yet: see the README's section on real arms).
+    Ros2,
+}
+
+/// A hand-eye transform `T_hand_cam`: either `matrix` (row-major 4×4) or `translation` +
+/// `rotation_xyzw`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HandEye {
+    /// Row-major 4×4 homogeneous matrix.
+    pub matrix: Option<[[f32; 4]; 4]>,
+    /// Translation in metres (hand frame).
+    pub translation: Option<[f32; 3]>,
+    /// Rotation quaternion (x, y, z, w).
+    pub rotation_xyzw: Option<[f32; 4]>,
+}
+
+impl HandEye {
+    /// The transform, or a message naming the field at fault.
+    pub fn transform(&self) -> std::result::Result<Iso3, String> {
+        match (&self.matrix, &self.translation, &self.rotation_xyzw) {
+            (Some(m), None, None) => iso_from_rows(m).map_err(|e| format!("hand_eye.matrix: {e}")),
+            (None, Some(t), Some(q)) => {
+                if t.iter().chain(q).any(|v| !v.is_finite()) {
+                    return Err("hand_eye: translation and rotation_xyzw must be finite".into());
+                }
+                let quat = Quaternion::new(q[3], q[0], q[1], q[2]);
+                let n = quat.norm();
+                if (n - 1.0).abs() > 1e-3 {
+                    return Err(format!(
+                        "hand_eye.rotation_xyzw has norm {n}, expected a unit quaternion"
+                    ));
+                }
+                Ok(Iso3::from_parts(
+                    Translation3::new(t[0], t[1], t[2]),
+                    UnitQuaternion::from_quaternion(quat),
+                ))
+            }
+            _ => Err("hand_eye: give either `matrix`, or `translation` and `rotation_xyzw`".into()),
+        }
+    }
+}
+
+/// ROS 2 topic and action names of a live arm and its camera.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Topics {
+    /// DDS domain (default: `ROS_DOMAIN_ID`, else 0).
+    pub domain_id: Option<u16>,
+    /// `sensor_msgs/msg/JointState` of the arm.
+    pub joint_states: String,
+    /// `control_msgs/action/FollowJointTrajectory` of the arm controller.
+    pub trajectory_action: String,
+    /// `control_msgs/action/GripperCommand` of the gripper controller.
+    pub gripper_action: String,
+    /// Depth image (`sensor_msgs/msg/Image`, 16UC1 or 32FC1, registered to the optical frame).
+    pub depth: String,
+    /// `sensor_msgs/msg/CameraInfo` of the depth stream.
+    pub camera_info: String,
+    /// Dynamic transforms.
+    pub tf: String,
+    /// Static transforms.
+    pub tf_static: String,
+}
+
+impl Default for Topics {
+    fn default() -> Self {
+        Topics {
+            domain_id: None,
+            joint_states: "/joint_states".into(),
+            trajectory_action: "/arm_controller/follow_joint_trajectory".into(),
+            gripper_action: "/gripper_controller/gripper_cmd".into(),
+            depth: "/camera/depth/image_rect_raw".into(),
+            camera_info: "/camera/depth/camera_info".into(),
+            tf: "/tf".into(),
+            tf_static: "/tf_static".into(),
+        }
+    }
+}
+
+/// Playback of a recorded session.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReplayConfig {
+    /// The bag (`.mcap` file or rosbag2 directory), relative to the robot file.
+    pub bag: PathBuf,
+    /// Matching tolerance in milliseconds.
+    #[serde(default = "default_tolerance_ms")]
+    pub tolerance_ms: f64,
+}
+
+fn default_tolerance_ms() -> f64 {
+    20.0
+}
+
+/// A robot file.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotConfig {
+    /// The adapter.
+    #[serde(default)]
+    pub adapter: AdapterKind,
+    /// URDF of the arm, relative to the robot file (default: the embedded `ssgrasp_arm.urdf`).
+    #[serde(default)]
+    pub urdf: Option<PathBuf>,
+    /// Hand-eye calibration overriding the URDF's camera mount.
+    #[serde(default)]
+    pub hand_eye: Option<HandEye>,
+    /// Safety limits (left-out values come from the URDF).
+    #[serde(default)]
+    pub safety: SafetyConfig,
+    /// ROS 2 names (live adapter).
+    #[serde(default)]
+    pub topics: Topics,
+    /// Recorded session (replay adapter).
+    #[serde(default)]
+    pub replay: Option<ReplayConfig>,
+    /// Simulated robot settings (sim adapter).
+    #[serde(default)]
+    pub sim: Option<SimRobotConfig>,
+    /// The file it was read from (not in the file).
+    #[serde(skip)]
+    pub source: Option<PathBuf>,
+}
+
+impl RobotConfig {
+    /// `sim` (the default simulated cell) or the path of a robot file.
+    pub fn from_arg(arg: &str) -> Result<Self> {
+        if arg == "sim" {
+            return Ok(RobotConfig::default());
+        }
+        Self::load(arg)
+    }
+
+    /// Reads and checks a robot file; relative paths in it are made relative to its directory.
+    pub fn load(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        Self::from_toml_str(&text, path)
+    }
+
+    /// Parses robot-file text; `path` names it in errors and anchors relative paths.
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<Self> {
+        let mut c: RobotConfig =
+            toml::from_str(text).map_err(|e| Error::parse(path, e.to_string()))?;
+        let dir = path.parent().unwrap_or(Path::new(""));
+        if let Some(u) = &mut c.urdf {
+            if u.is_relative() {
+                *u = dir.join(&*u);
+            }
+        }
+        if let Some(r) = &mut c.replay {
+            if r.bag.is_relative() {
+                r.bag = dir.join(&r.bag);
+            }
+            if !(r.tolerance_ms.is_finite() && r.tolerance_ms >= 0.0) {
+                return Err(Error::parse(
+                    path,
+                    format!("replay.tolerance_ms = {} must be ≥ 0", r.tolerance_ms),
+                ));
+            }
+        }
+        if c.adapter == AdapterKind::Replay && c.replay.is_none() {
+            return Err(Error::parse(
+                path,
+                "adapter = \"replay\" needs a [replay] table with `bag`",
+            ));
+        }
+        c.source = Some(path.to_path_buf());
+        if let Some(h) = &c.hand_eye {
+            h.transform().map_err(|m| Error::parse(path, m))?;
+        }
+        let model = c.model()?;
+        c.safety_limits(&model)?;
+        Ok(c)
+    }
+
+    fn err(&self, msg: String) -> Error {
+        match &self.source {
+            Some(p) => Error::parse(p, msg),
+            None => Error::invalid("robot", msg),
+        }
+    }
+
+    /// The robot model: the file's URDF, or the embedded default arm.
+    pub fn model(&self) -> Result<RobotModel> {
+        match &self.urdf {
+            Some(u) => RobotModel::load(u),
+            None => Ok(RobotModel::default_arm()),
+        }
+    }
+
+    /// The hand-eye override, if the file sets one.
+    pub fn t_hand_cam(&self) -> Result<Option<Iso3>> {
+        self.hand_eye
+            .as_ref()
+            .map(|h| h.transform().map_err(|m| self.err(m)))
+            .transpose()
+    }
+
+    /// The safety limits for `model`; errors name the file and the `safety.` field.
+    pub fn safety_limits(&self, model: &RobotModel) -> Result<SafetyLimits> {
+        self.safety.resolve(model).map_err(|e| self.err(e.to_string()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn example_file_parses_and_bad_keys_are_named() {
+        let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("robots/real_arm.example.toml");
+        let c = RobotConfig::load(&p).unwrap();
+        assert_eq!(c.adapter, AdapterKind::Ros2);
+        assert!(c.t_hand_cam().unwrap().is_some());
+        let l = c.safety_limits(&c.model().unwrap()).unwrap();
+        assert!(l.velocity[0] < 1.48353);
+        let e = RobotConfig::from_toml_str("adapter = \"sim\"\n[safety]\nmax_velocityy = 1\n", Path::new("r.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("r.toml") && e.contains("max_velocityy"), "{e}");
+        let e = RobotConfig::from_toml_str("[safety]\nmax_grip_force = 400.0\n", Path::new("r.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("r.toml") && e.contains("safety.max_grip_force"), "{e}");
+        let e = RobotConfig::from_toml_str("adapter = \"replay\"\n", Path::new("r.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("[replay]"), "{e}");
+        let e = RobotConfig::from_toml_str("[hand_eye]\ntranslation = [0, 0, 0]\n", Path::new("r.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("rotation_xyzw"), "{e}");
+        assert_eq!(RobotConfig::from_arg("sim").unwrap().adapter, AdapterKind::Sim);
+    }
+}
