@@ -2,6 +2,7 @@
 //! world standing in for the robot cell.
 
 pub mod camera;
+pub mod collect;
 pub mod dataset;
 pub mod cli;
 pub mod error;

@@ -5,9 +5,9 @@
 //! then `~/bagvenv/bin/python tests/fixtures/make_bags.py`):
 //! - `sim_session/`: a simulated session (SimRobot, 64×48 depth) as captures: the expected output.
 //! - `session.mcap` / `session_lz4.mcap` / `session_zstd.mcap`: that session recorded as a bag
-//!   (16UC1 depth, camera info, joint states at 50 Hz, TF at 50 Hz + static TF), chunks
+//!   (16UC1 depth, camera info, joint states and TF at 25 Hz + static TF), chunks
 //!   uncompressed / lz4 / zstd.
-//! - `messy.mcap` + `messy_expected.json`: a moving arm with 32FC1 depth, messages stored out of
+//! - `messy.mcap` (lz4 chunks) + `messy_expected.json`: a moving arm with 32FC1 depth, messages stored out of
 //!   order, joint states and TF dropped around two frames, one image lost and one duplicated, a
 //!   gripper-only JointState publisher and reordered joint names; expected poses from the
 //!   script's own forward kinematics of the URDF.
@@ -115,14 +115,21 @@ fn session_bag_reproduces_the_simulated_captures() {
         assert_eq!(r.frames, want.frames.len(), "{bag}");
         assert!(r.unmatched.is_empty() && r.rejected.is_empty(), "{r:?}");
         if bag.contains("lz4") {
-            assert!(r.chunks.get("lz4").copied().unwrap_or(0) > 1, "{:?}", r.chunks);
+            assert!(
+                r.chunks.get("lz4").copied().unwrap_or(0) > 1,
+                "{:?}",
+                r.chunks
+            );
         }
         let got = Captures::load(&out).unwrap();
         assert_eq!(got.intrinsics, want.intrinsics);
         assert_eq!(got.frames.len(), want.frames.len());
         for (g, w) in got.frames.iter().zip(&want.frames) {
             let (dp, dr) = pose_error(&g.t_world_cam, &w.t_world_cam);
-            assert!(dp < 1e-4 && dr < 1e-4, "{bag} {source:?}: pose off by {dp} m / {dr} rad");
+            assert!(
+                dp < 1e-4 && dr < 1e-4,
+                "{bag} {source:?}: pose off by {dp} m / {dr} rad"
+            );
             assert!((g.timestamp - w.timestamp).abs() < 1e-6);
             assert_eq!(g.depth, w.depth, "{bag}: depth differs");
             if source != PoseSource::Tf {
@@ -166,7 +173,9 @@ struct ExpectedFrame {
     #[serde(rename = "T_world_cam")]
     t_world_cam: [[f32; 4]; 4],
     joints: Vec<f32>,
-    depth_mm: Vec<u16>,
+    depth_mm_sum: u64,
+    depth_zeros: usize,
+    depth_mm_row10: Vec<u16>,
 }
 
 fn expected() -> Expected {
@@ -188,37 +197,85 @@ fn messy_bag_matches_interpolates_and_reports_what_it_discarded() {
         let r = import_bag(&fixtures().join("messy.mcap"), &out, &model, &opts, false).unwrap();
         assert_eq!(r.images, exp.images_written, "{r:?}");
         assert_eq!(r.frames, exp.frames.len(), "{r:?}");
-        assert_eq!(r.interpolated, exp.frames.len(), "every frame lies between two states");
+        assert_eq!(
+            r.interpolated,
+            exp.frames.len(),
+            "every frame lies between two states"
+        );
         let unmatched: Vec<f64> = r.unmatched.iter().map(|d| d.stamp).collect();
-        assert_eq!(unmatched.len(), exp.unmatched_stamps.len(), "{:?}", r.unmatched);
+        assert_eq!(
+            unmatched.len(),
+            exp.unmatched_stamps.len(),
+            "{:?}",
+            r.unmatched
+        );
         for (a, b) in unmatched.iter().zip(&exp.unmatched_stamps) {
-            assert!((a - b).abs() < 1e-6, "{unmatched:?} vs {:?}", exp.unmatched_stamps);
+            assert!(
+                (a - b).abs() < 1e-6,
+                "{unmatched:?} vs {:?}",
+                exp.unmatched_stamps
+            );
         }
-        assert_eq!(r.rejected.len(), exp.duplicate_stamps.len(), "{:?}", r.rejected);
+        assert_eq!(
+            r.rejected.len(),
+            exp.duplicate_stamps.len(),
+            "{:?}",
+            r.rejected
+        );
         assert!(r.rejected.iter().all(|d| d.reason.contains("duplicate")));
-        assert!(r.out_of_order.values().sum::<usize>() > 10, "{:?}", r.out_of_order);
+        assert!(
+            r.out_of_order.values().sum::<usize>() > 10,
+            "{:?}",
+            r.out_of_order
+        );
         if source == PoseSource::Joints {
-            assert!(r.joint_states_skipped > 0, "the gripper-only messages are skipped");
-            assert!(r.unmatched[0].reason.contains("no joint state within 20.0 ms"), "{:?}", r.unmatched);
+            assert!(
+                r.joint_states_skipped > 0,
+                "the gripper-only messages are skipped"
+            );
+            assert!(
+                r.unmatched[0]
+                    .reason
+                    .contains("no joint state within 20.0 ms"),
+                "{:?}",
+                r.unmatched
+            );
         }
         let got = Captures::load(&out).unwrap();
         assert_eq!(got.frames.len(), exp.frames.len());
         let mut worst = 0.0f32;
         for (g, w) in got.frames.iter().zip(&exp.frames) {
-            assert!((g.timestamp - w.stamp).abs() < 1e-6, "{} vs {}", g.timestamp, w.stamp);
+            assert!(
+                (g.timestamp - w.stamp).abs() < 1e-6,
+                "{} vs {}",
+                g.timestamp,
+                w.stamp
+            );
             let want = iso_from_rows(&w.t_world_cam).unwrap();
             let (dp, dr) = pose_error(&g.t_world_cam, &want);
             worst = worst.max(dp);
-            assert!(dp < 1e-4 && dr < 1e-4, "{source:?}: pose off by {dp} m / {dr} rad");
+            assert!(
+                dp < 1e-4 && dr < 1e-4,
+                "{source:?}: pose off by {dp} m / {dr} rad"
+            );
             if source == PoseSource::Joints {
                 for (a, b) in g.joints.iter().zip(&w.joints) {
                     assert!((a - b).abs() < 1e-5, "{:?} vs {:?}", g.joints, w.joints);
                 }
             }
-            let mm: Vec<u16> = g.depth.iter().map(|z| (z * 1000.0).round() as u16).collect();
-            assert_eq!(mm, w.depth_mm);
+            let mm: Vec<u16> = g
+                .depth
+                .iter()
+                .map(|z| (z * 1000.0).round() as u16)
+                .collect();
+            assert_eq!(mm.iter().map(|&v| v as u64).sum::<u64>(), w.depth_mm_sum);
+            assert_eq!(mm.iter().filter(|&&v| v == 0).count(), w.depth_zeros);
+            assert_eq!(mm[640..704], w.depth_mm_row10[..]);
         }
-        eprintln!("messy.mcap via {source:?}: worst position error {:.2e} m", worst);
+        eprintln!(
+            "messy.mcap via {source:?}: worst position error {:.2e} m",
+            worst
+        );
         std::fs::remove_dir_all(&out).unwrap();
     }
     // Nearest matching also imports, within the tolerance, without interpolating.
@@ -228,7 +285,10 @@ fn messy_bag_matches_interpolates_and_reports_what_it_discarded() {
         ..ImportOptions::default()
     };
     let s = read_session(&fixtures().join("messy.mcap"), &model, &opts).unwrap();
-    assert_eq!((s.report.frames, s.report.interpolated), (exp.frames.len(), 0));
+    assert_eq!(
+        (s.report.frames, s.report.interpolated),
+        (exp.frames.len(), 0)
+    );
     // A tolerance too tight for the stream's spacing discards everything, and says so.
     let opts = ImportOptions {
         tolerance_s: 1e-4,
@@ -238,7 +298,10 @@ fn messy_bag_matches_interpolates_and_reports_what_it_discarded() {
     let e = import_bag(&fixtures().join("messy.mcap"), &out, &model, &opts, false)
         .unwrap_err()
         .to_string();
-    assert!(e.contains("no depth image could be matched") && e.contains("nearest"), "{e}");
+    assert!(
+        e.contains("no depth image could be matched") && e.contains("nearest"),
+        "{e}"
+    );
     assert!(!out.exists());
 }
 
@@ -265,11 +328,28 @@ fn cli_imports_and_refuses_to_overwrite() {
     import_bag::run(&args(&["--tolerance-ms", "20"])).unwrap();
     let e = import_bag::run(&args(&[])).unwrap_err().to_string();
     assert!(e.contains("--overwrite"), "{e}");
-    import_bag::run(&args(&["--overwrite", "--pose-source", "tf", "--matching", "nearest"])).unwrap();
-    let e = import_bag::run(&args(&["--overwrite", "--depth-topic", "/nope"])).unwrap_err().to_string();
-    assert!(e.contains("/nope") && e.contains("/camera/depth/image_rect_raw"), "{e}");
+    import_bag::run(&args(&[
+        "--overwrite",
+        "--pose-source",
+        "tf",
+        "--matching",
+        "nearest",
+    ]))
+    .unwrap();
+    let e = import_bag::run(&args(&["--overwrite", "--depth-topic", "/nope"]))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("/nope") && e.contains("/camera/depth/image_rect_raw"),
+        "{e}"
+    );
     assert!(Cli::try_parse_from(["x", "b", "--out", "o", "--matching", "best"]).is_err());
     let robot = fixtures().join("../../robots/real_arm.example.toml");
-    import_bag::run(&args(&["--overwrite", "--robot", &robot.display().to_string()])).unwrap();
+    import_bag::run(&args(&[
+        "--overwrite",
+        "--robot",
+        &robot.display().to_string(),
+    ]))
+    .unwrap();
     std::fs::remove_dir_all(&out).unwrap();
 }

@@ -227,3 +227,63 @@ fn candidates_never_penetrate_the_cloud_or_the_table() {
     let (again, _) = sampler.sample(sc.cloud.points(), sc.cloud.normals(), 150, &mut Rng::new(11));
     assert_eq!(again, cands);
 }
+
+/// Rates on one core (run: `cargo test --release --test grasp -- --ignored --nocapture`);
+/// `cargo bench --bench grasp` measures the same with criterion.
+#[test]
+#[ignore]
+fn throughput() {
+    let sc = scene(0.002);
+    let mut p = sc.cloud.points().to_vec();
+    let mut n = sc.cloud.normals().to_vec();
+    let objects = p.len();
+    for i in 0..200 {
+        for j in 0..200 {
+            p.push(Pt3::new(0.3 + 0.002 * i as f32, -0.2 + 0.002 * j as f32, 0.0));
+            n.push(Vec3::z());
+        }
+    }
+    let cloud = Cloud::new(&p, &n).unwrap();
+    let g = GripperGeometry::default();
+    let sampler = CandidateSampler::new(&cloud, g, CandidateConfig::default(), Some(0.0)).unwrap();
+    let t = std::time::Instant::now();
+    let (cands, stats) = sampler.sample(&p[..objects], &n[..objects], 3000, &mut Rng::new(1));
+    let dt = t.elapsed().as_secs_f64();
+    println!(
+        "{} points: {} samples → {} candidates in {dt:.3} s = {:.0} candidates/s ({:.0} samples/s)",
+        p.len(),
+        stats.samples,
+        cands.len(),
+        cands.len() as f64 / dt,
+        stats.samples as f64 / dt
+    );
+    let lab = Labeller::default();
+    let t = std::time::Instant::now();
+    let mut closed = 0;
+    for _ in 0..5 {
+        for c in &cands {
+            closed += lab.evaluate(&cloud, &c.pose).score.is_some() as usize;
+        }
+    }
+    let dt = t.elapsed().as_secs_f64();
+    println!(
+        "labelling: {:.0} grasps/s ({closed} closed)",
+        5.0 * cands.len() as f64 / dt
+    );
+    let view: Vec<Pt3> = p
+        .iter()
+        .zip(&n)
+        .filter(|(q, nn)| nn.dot(&(Pt3::new(0.5, -0.5, 0.5) - *q)) > 0.0)
+        .map(|(q, _)| *q)
+        .collect();
+    let view = Cloud::new(&view, &[]).unwrap();
+    let cfg = ssgrasp::grasp::crop::CropConfig::default();
+    let mut rng = Rng::new(3);
+    let t = std::time::Instant::now();
+    let mut found = 0;
+    for c in &cands {
+        found += ssgrasp::grasp::crop::crop(&view, &c.pose, &g, &cfg, &mut rng).is_some() as usize;
+    }
+    let dt = t.elapsed().as_secs_f64();
+    println!("crops: {:.0}/s ({found} of {})", cands.len() as f64 / dt, cands.len());
+}

@@ -208,3 +208,14 @@ fn train_eval_resume_through_the_cli() {
     assert!(!ok && text.contains("not an ssgrasp model file"), "{text}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Writes a synthetic dataset for manual runs:
+/// `SSG_SYNTH=DIR SSG_SYNTH_N=4000 cargo test --release --test learn -- --ignored synth_dataset`.
+#[test]
+#[ignore]
+fn synth_dataset() {
+    let dir = std::env::var("SSG_SYNTH").expect("SSG_SYNTH=DIR");
+    let n = std::env::var("SSG_SYNTH_N").map_or(4000, |v| v.parse().unwrap());
+    let s = synthetic::grasp_crops(n, NUM_POINTS, 50, 99);
+    write_dataset(std::path::Path::new(&dir), &s, &(0..10).collect::<Vec<_>>());
+}

@@ -104,7 +104,10 @@ impl Robot for Fake {
         let mut need = 0.0f32;
         for i in 0..DOF {
             if target[i] < l.lower[i] || target[i] > l.upper[i] {
-                self.violation(format!("move_joints: joint {i} target {} out of limits", target[i]));
+                self.violation(format!(
+                    "move_joints: joint {i} target {} out of limits",
+                    target[i]
+                ));
             }
             let d = (target[i] - self.q[i]).abs();
             if d > l.max_joint_step {
@@ -116,7 +119,9 @@ impl Robot for Fake {
             self.violation(format!("move_joints: needs {need} s within {timeout} s"));
         }
         // The tcp along the joint path, densely sampled (≤ 0.004 rad per joint per sample).
-        let span = (0..DOF).map(|i| (target[i] - self.q[i]).abs()).fold(0.0, f32::max);
+        let span = (0..DOF)
+            .map(|i| (target[i] - self.q[i]).abs())
+            .fold(0.0, f32::max);
         let n = ((span / 0.004).ceil() as usize).max(1);
         for k in 0..=n {
             let s = k as f32 / n as f32;
@@ -134,7 +139,9 @@ impl Robot for Fake {
 
     fn move_pose(&mut self, t: &Iso3, _timeout: f64) -> Result<()> {
         self.received += 1;
-        self.violation(format!("move_pose reached the arm ({t:?}); the layer sends joint moves"));
+        self.violation(format!(
+            "move_pose reached the arm ({t:?}); the layer sends joint moves"
+        ));
         Ok(())
     }
 
@@ -146,9 +153,10 @@ impl Robot for Fake {
         }
         let p = t.translation.vector;
         let b = self.limits.workspace;
-        if !(0..3).all(|a| p[a] >= b.min[a] && p[a] <= b.max[a]) || !self.in_box(&self.q.clone())
-        {
-            self.violation(format!("move_linear: an end of the line is outside the box ({p:?})"));
+        if !(0..3).all(|a| p[a] >= b.min[a] && p[a] <= b.max[a]) || !self.in_box(&self.q.clone()) {
+            self.violation(format!(
+                "move_linear: an end of the line is outside the box ({p:?})"
+            ));
         }
         // Walk the line as an arm would (IK every 5 mm), checking the joints on the way.
         let start = self.model.tcp_pose(&self.q).unwrap();
@@ -175,7 +183,9 @@ impl Robot for Fake {
             }
             for i in 0..DOF {
                 let l = &self.limits;
-                if q[i] < l.lower[i] || q[i] > l.upper[i] || (q[i] - self.q[i]).abs() > l.max_joint_step
+                if q[i] < l.lower[i]
+                    || q[i] > l.upper[i]
+                    || (q[i] - self.q[i]).abs() > l.max_joint_step
                 {
                     let v = q[i];
                     self.violation(format!("move_linear: joint {i} at {v} on the line"));
@@ -298,7 +308,11 @@ fn fuzz_no_out_of_limit_command_reaches_the_arm() {
     let model = RobotModel::default_arm();
     let (lo, hi) = (model.lower(), model.upper());
     let mut rng = Rng::new(8);
-    let (mut passed, mut refused, mut by_kind) = (0usize, 0usize, std::collections::BTreeMap::<String, usize>::new());
+    let (mut passed, mut refused, mut by_kind) = (
+        0usize,
+        0usize,
+        std::collections::BTreeMap::<String, usize>::new(),
+    );
     for n in 0..N {
         if n % 2000 == 0 {
             // Back home now and then (bypassing the layer, as a reset would).
@@ -313,8 +327,12 @@ fn fuzz_no_out_of_limit_command_reaches_the_arm() {
                 let mut t: Vec<f32> = match rng.below(10) {
                     0..=5 => (0..DOF).map(|i| q[i] + rng.range(-0.3, 0.3)).collect(),
                     6 => (0..DOF).map(|i| rng.range(lo[i], hi[i])).collect(),
-                    7 => (0..DOF).map(|i| q[i] + rng.range(-0.1, 0.1) * if i == 3 { 40.0 } else { 1.0 }).collect(),
-                    8 => (0..DOF).map(|i| rng.range(lo[i] - 0.5, hi[i] + 0.5)).collect(),
+                    7 => (0..DOF)
+                        .map(|i| q[i] + rng.range(-0.1, 0.1) * if i == 3 { 40.0 } else { 1.0 })
+                        .collect(),
+                    8 => (0..DOF)
+                        .map(|i| rng.range(lo[i] - 0.5, hi[i] + 0.5))
+                        .collect(),
                     _ => (0..DOF).map(|_| wild(&mut rng, -3.0, 3.0)).collect(),
                 };
                 if rng.below(50) == 0 {
@@ -324,19 +342,29 @@ fn fuzz_no_out_of_limit_command_reaches_the_arm() {
             }
             40..=49 => {
                 // FK of a nearby configuration (reachable), or a pose far away, or a broken one.
-                let near: Vec<f32> = (0..DOF).map(|i| (q[i] + rng.range(-0.4, 0.4)).clamp(lo[i], hi[i])).collect();
+                let near: Vec<f32> = (0..DOF)
+                    .map(|i| (q[i] + rng.range(-0.4, 0.4)).clamp(lo[i], hi[i]))
+                    .collect();
                 let mut pose = model.tcp_pose(&near).unwrap();
                 match rng.below(6) {
                     0 => pose.translation.vector.z = rng.range(-1.0, 0.04),
                     1 => pose.translation.vector.x = wild(&mut rng, -2.0, 2.0),
-                    2 => pose.rotation = nalgebra::UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(f32::NAN, 0.0, 0.0, 1.0)),
+                    2 => {
+                        pose.rotation = nalgebra::UnitQuaternion::new_unchecked(
+                            nalgebra::Quaternion::new(f32::NAN, 0.0, 0.0, 1.0),
+                        )
+                    }
                     _ => {}
                 }
                 ("move_pose", safe.move_pose(&pose, timeout(&mut rng)))
             }
             50..=59 => {
                 let mut pose = model.tcp_pose(&q).unwrap();
-                let d = Vec3::new(rng.range(-0.04, 0.04), rng.range(-0.04, 0.04), rng.range(-0.04, 0.04));
+                let d = Vec3::new(
+                    rng.range(-0.04, 0.04),
+                    rng.range(-0.04, 0.04),
+                    rng.range(-0.04, 0.04),
+                );
                 pose.translation.vector += if rng.below(8) == 0 { d * 30.0 } else { d };
                 if rng.below(10) == 0 {
                     pose.translation.vector.y = f32::NAN;
@@ -345,10 +373,19 @@ fn fuzz_no_out_of_limit_command_reaches_the_arm() {
                     0 => wild(&mut rng, 0.0, 5.0),
                     _ => rng.range(0.01, 0.3),
                 };
-                ("move_linear", safe.move_linear(&pose, speed, timeout(&mut rng)))
+                (
+                    "move_linear",
+                    safe.move_linear(&pose, speed, timeout(&mut rng)),
+                )
             }
-            60..=71 => ("open_gripper", safe.open_gripper(wild(&mut rng, -0.02, 0.12))),
-            72..=83 => ("close_gripper", safe.close_gripper(wild(&mut rng, -10.0, 80.0)).map(|_| ())),
+            60..=71 => (
+                "open_gripper",
+                safe.open_gripper(wild(&mut rng, -0.02, 0.12)),
+            ),
+            72..=83 => (
+                "close_gripper",
+                safe.close_gripper(wild(&mut rng, -10.0, 80.0)).map(|_| ()),
+            ),
             84..=89 => ("wait", safe.wait(wild(&mut rng, -1.0, 80.0) as f64)),
             90..=93 => ("joint_state", safe.joint_state().map(|_| ())),
             94..=96 => ("tcp_pose", safe.tcp_pose().map(|_| ())),
@@ -361,7 +398,10 @@ fn fuzz_no_out_of_limit_command_reaches_the_arm() {
                 refused += 1;
                 let reason = match e {
                     Error::Limit { joint, msg } => {
-                        assert!(!joint.is_empty() && !msg.is_empty(), "{name}: empty reason {e:?}");
+                        assert!(
+                            !joint.is_empty() && !msg.is_empty(),
+                            "{name}: empty reason {e:?}"
+                        );
                         format!("limit {}", joint.split('.').next().unwrap_or(joint))
                     }
                     Error::Unreachable(m) => {
@@ -380,7 +420,11 @@ fn fuzz_no_out_of_limit_command_reaches_the_arm() {
         }
     }
     let fake = safe.inner();
-    assert!(fake.violations.is_empty(), "out-of-limit commands reached the arm: {:#?}", fake.violations);
+    assert!(
+        fake.violations.is_empty(),
+        "out-of-limit commands reached the arm: {:#?}",
+        fake.violations
+    );
     let stats = safe.stats();
     eprintln!(
         "fuzz: {N} commands in {:.1} s: {passed} ok, {refused} refused, {} reached the arm, 0 violations\n  refusals: {by_kind:?}\n  layer stats: passed {} refused {}",
@@ -390,12 +434,31 @@ fn fuzz_no_out_of_limit_command_reaches_the_arm() {
         stats.refused
     );
     assert_eq!(passed + refused, N);
-    assert_eq!(stats.passed, fake.received, "every passed command reached the arm once");
+    assert_eq!(
+        stats.passed, fake.received,
+        "every passed command reached the arm once"
+    );
     // Not a layer that refuses everything.
-    assert!(fake.received > N / 5, "only {} commands passed", fake.received);
+    assert!(
+        fake.received > N / 5,
+        "only {} commands passed",
+        fake.received
+    );
     assert!(refused > N / 5, "only {refused} refusals");
-    for k in ["limit tcp", "limit joint1", "limit joint4", "limit grip force", "limit gripper opening", "limit timeout", "limit wait", "limit tcp speed"] {
-        assert!(by_kind.contains_key(k), "no refusal of kind {k}: {by_kind:?}");
+    for k in [
+        "limit tcp",
+        "limit joint1",
+        "limit joint4",
+        "limit grip force",
+        "limit gripper opening",
+        "limit timeout",
+        "limit wait",
+        "limit tcp speed",
+    ] {
+        assert!(
+            by_kind.contains_key(k),
+            "no refusal of kind {k}: {by_kind:?}"
+        );
     }
 }
 
@@ -413,15 +476,24 @@ fn refusals_name_the_joint_and_the_limit() {
     let mut t = home;
     t[1] = 2.5;
     let (j, m) = limit_of(safe.move_joints(&t, 10.0).unwrap_err());
-    assert!(j == "joint2" && m.contains("2.0944") && m.contains("position limits"), "{j}: {m}");
+    assert!(
+        j == "joint2" && m.contains("2.0944") && m.contains("position limits"),
+        "{j}: {m}"
+    );
     let mut t = home;
     t[0] += 1.6;
     let (j, m) = limit_of(safe.move_joints(&t, 10.0).unwrap_err());
-    assert!(j == "joint1" && m.contains("maximum step 1.5708"), "{j}: {m}");
+    assert!(
+        j == "joint1" && m.contains("maximum step 1.5708"),
+        "{j}: {m}"
+    );
     let mut t = home;
     t[3] += 1.0;
     let (j, m) = limit_of(safe.move_joints(&t, 0.5).unwrap_err());
-    assert!(j == "joint4" && m.contains("velocity limit 1.3090") && m.contains("acceleration"), "{j}: {m}");
+    assert!(
+        j == "joint4" && m.contains("velocity limit 1.3090") && m.contains("acceleration"),
+        "{j}: {m}"
+    );
     safe.move_joints(&t, 2.0).unwrap();
     let mut t = home;
     t[5] = f32::NAN;
@@ -439,7 +511,11 @@ fn refusals_name_the_joint_and_the_limit() {
     assert!(j == "tcp.z" && m.contains("minimum 0.0000"), "{j}: {m}");
     let (j, _) = limit_of(safe.move_linear(&below, 1.0, 10.0).unwrap_err());
     assert_eq!(j, "tcp speed");
-    assert_eq!(safe.inner().received, 1, "only the one good move reached the arm");
+    assert_eq!(
+        safe.inner().received,
+        1,
+        "only the one good move reached the arm"
+    );
     assert!(safe.inner().violations.is_empty());
 }
 
@@ -510,17 +586,26 @@ fn config_resolves_from_the_urdf_and_only_tightens() {
     let text = toml::to_string(&full).unwrap();
     let back: SafetyConfig = toml::from_str(&text).unwrap();
     assert_eq!(back, full);
-    let e = toml::from_str::<SafetyConfig>("max_spede = 1.0").unwrap_err().to_string();
+    let e = toml::from_str::<SafetyConfig>("max_spede = 1.0")
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("max_spede"), "{e}");
     let mut fast = full.clone();
     fast.max_velocity.as_mut().unwrap()[2] = 3.0;
     let e = fast.resolve(&model).unwrap_err().to_string();
-    assert!(e.contains("max_velocity[2]") && e.contains("joint3") && e.contains("tighten"), "{e}");
+    assert!(
+        e.contains("max_velocity[2]") && e.contains("joint3") && e.contains("tighten"),
+        "{e}"
+    );
     let strong = SafetyConfig {
         max_grip_force: Some(100.0),
         ..SafetyConfig::default()
     };
-    assert!(strong.resolve(&model).unwrap_err().to_string().contains("effort"));
+    assert!(strong
+        .resolve(&model)
+        .unwrap_err()
+        .to_string()
+        .contains("effort"));
 }
 
 fn box_robot() -> SimRobot {
@@ -559,13 +644,26 @@ fn sim_robot_behind_the_layer() {
     // Refused commands leave the simulation untouched.
     let mut bad = q0.clone();
     bad[1] = 3.0;
-    assert!(matches!(r.move_joints(&bad, 10.0), Err(Error::Limit { .. })));
+    assert!(matches!(
+        r.move_joints(&bad, 10.0),
+        Err(Error::Limit { .. })
+    ));
     assert!(matches!(r.close_gripper(80.0), Err(Error::Limit { .. })));
     let mut deep = grasp;
     deep.translation.vector.z = -0.2;
-    assert!(matches!(r.move_linear(&deep, 0.1, 10.0), Err(Error::Limit { .. })));
-    assert!(matches!(r.move_linear(&above, 3.0, 10.0), Err(Error::Limit { .. })));
-    assert_eq!(r.inner().world.time, t0, "no simulation step for refused commands");
+    assert!(matches!(
+        r.move_linear(&deep, 0.1, 10.0),
+        Err(Error::Limit { .. })
+    ));
+    assert!(matches!(
+        r.move_linear(&above, 3.0, 10.0),
+        Err(Error::Limit { .. })
+    ));
+    assert_eq!(
+        r.inner().world.time,
+        t0,
+        "no simulation step for refused commands"
+    );
     assert_eq!(r.joint_state().unwrap().positions, q0);
     let mut lift = grasp;
     lift.translation.vector.z += 0.1;

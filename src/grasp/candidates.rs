@@ -292,6 +292,14 @@ impl<'a> CandidateSampler<'a> {
             ry = ry.max((b.min.y - t_hi).abs()).max((b.max.y - t_lo).abs());
         }
         let rxy = (rx * rx + ry * ry).sqrt();
+        let hand_y = boxes
+            .iter()
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), b| (lo.min(b.min.y), hi.max(b.max.y)));
+        let hand_x = boxes
+            .iter()
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), b| (lo.min(b.min.x), hi.max(b.max.x)));
+        let x_band = (hand_x.0 - s_max, hand_x.1 - s_min);
+        let y_band = (hand_y.0 - t_hi, hand_y.1 - t_lo);
         let a = fr.axis;
         let ext = Vec3::from_fn(|i, _| rxy * (1.0 - a[i] * a[i]).max(0.0).sqrt() + hz * a[i].abs());
         let floor = self
@@ -323,12 +331,22 @@ impl<'a> CandidateSampler<'a> {
             let (sp, cp) = phi.sin_cos();
             let x = -(fr.normal * cp + fr.binormal * sp);
             let y = a.cross(&x);
+            // Only points that some placement can put inside the hand, sorted by y so each
+            // placement scans just its window.
             rel.clear();
-            rel.extend(nb.iter().map(|&[u, v, wz]| [-(cp * u + sp * v), -cp * v + sp * u, wz]));
+            rel.extend(
+                nb.iter()
+                    .map(|&[u, v, wz]| [-(cp * u + sp * v), -cp * v + sp * u, wz])
+                    .filter(|q| q[0] >= x_band.0 && q[0] <= x_band.1 && q[1] >= y_band.0 && q[1] <= y_band.1),
+            );
+            rel.sort_unstable_by(|a, b| a[1].total_cmp(&b[1]));
             let low = lowest_corner(&boxes, &x, &y, &a);
             for (j, &t) in ts.iter().enumerate() {
                 stats.hands += 1;
-                feasible[j] = self.deepest(&rel, &boxes, &region, p, &x, &y, low, t, s_min, s_max);
+                let w0 = rel.partition_point(|q| q[1] < hand_y.0 - t);
+                let w1 = rel.partition_point(|q| q[1] <= hand_y.1 - t);
+                let win = &rel[w0..w1];
+                feasible[j] = self.deepest(win, &boxes, &region, p, &x, &y, low, t, s_min, s_max);
                 if feasible[j].is_some() {
                     stats.feasible += 1;
                 }
@@ -359,7 +377,9 @@ impl<'a> CandidateSampler<'a> {
                 if s > hi_lim + 1e-6 {
                     break;
                 }
-                let between = count_between(&rel, &region, s, ts[j]);
+                let w0 = rel.partition_point(|q| q[1] < hand_y.0 - ts[j]);
+                let w1 = rel.partition_point(|q| q[1] <= hand_y.1 - ts[j]);
+                let between = count_between(&rel[w0..w1], &region, s, ts[j]);
                 if between < cfg.min_points_between as u32 {
                     continue;
                 }

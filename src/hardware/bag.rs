@@ -277,7 +277,10 @@ fn pick_topic(
 }
 
 /// Messages of `topic`, in file order, with their log times.
-fn messages<'a>(files: &'a [McapFile], topic: &'a str) -> impl Iterator<Item = (u64, &'a [u8])> + 'a {
+fn messages<'a>(
+    files: &'a [McapFile],
+    topic: &'a str,
+) -> impl Iterator<Item = (u64, &'a [u8])> + 'a {
     files.iter().flat_map(move |f| {
         f.messages.iter().filter_map(move |m| {
             let c = f.channel(m.channel_id)?;
@@ -375,7 +378,12 @@ struct TfBuffer {
 }
 
 impl TfBuffer {
-    fn add(&mut self, t: &TransformStamped, t_ns: i64, is_static: bool) -> std::result::Result<(), String> {
+    fn add(
+        &mut self,
+        t: &TransformStamped,
+        t_ns: i64,
+        is_static: bool,
+    ) -> std::result::Result<(), String> {
         let iso = iso64(t)?;
         let parent = t.header.frame_id.trim_start_matches('/').to_string();
         let child = t.child_frame_id.trim_start_matches('/').to_string();
@@ -440,7 +448,9 @@ impl TfBuffer {
             pose = edge * pose;
             cur = parent;
         }
-        Err(format!("TF chain from `{frame}` to `{world}` is longer than 64 frames (a loop?)"))
+        Err(format!(
+            "TF chain from `{frame}` to `{world}` is longer than 64 frames (a loop?)"
+        ))
     }
 }
 
@@ -554,7 +564,9 @@ pub fn read_session(path: &Path, model: &RobotModel, opts: &ImportOptions) -> Re
             .map_err(|m| bag_err(format!("{info_topic}: bad CameraInfo: {m}")))?;
         match &info {
             None => info = Some(ci),
-            Some(first) if first.k != ci.k || first.width != ci.width || first.height != ci.height => {
+            Some(first)
+                if first.k != ci.k || first.width != ci.width || first.height != ci.height =>
+            {
                 report.warnings.push(format!(
                     "{info_topic}: the calibration changes during the bag; the first one is used"
                 ));
@@ -604,7 +616,12 @@ pub fn read_session(path: &Path, model: &RobotModel, opts: &ImportOptions) -> Re
             let q = idx.and_then(|idx| {
                 let q: Option<Vec<f32>> = idx
                     .iter()
-                    .map(|&i| js.position.get(i).map(|&p| p as f32).filter(|p| p.is_finite()))
+                    .map(|&i| {
+                        js.position
+                            .get(i)
+                            .map(|&p| p as f32)
+                            .filter(|p| p.is_finite())
+                    })
                     .collect();
                 q.map(|q| std::array::from_fn(|i| q[i]))
             });
@@ -654,9 +671,9 @@ pub fn read_session(path: &Path, model: &RobotModel, opts: &ImportOptions) -> Re
         }
     }
     if undecodable > 0 {
-        report
-            .warnings
-            .push(format!("{depth_topic}: {undecodable} messages could not be decoded"));
+        report.warnings.push(format!(
+            "{depth_topic}: {undecodable} messages could not be decoded"
+        ));
     }
     sort_stamped(&mut images, &depth_topic, &mut report);
     report.images = images.len() + undecodable;
@@ -666,7 +683,12 @@ pub fn read_session(path: &Path, model: &RobotModel, opts: &ImportOptions) -> Re
         PoseSource::Auto => PoseSource::Tf,
         s => s,
     };
-    report.pose_source = if source == PoseSource::Joints { "joints" } else { "tf" }.into();
+    report.pose_source = if source == PoseSource::Joints {
+        "joints"
+    } else {
+        "tf"
+    }
+    .into();
     report.matching = match opts.matching {
         MatchMode::Interpolate => "interpolate",
         MatchMode::Nearest => "nearest",
@@ -696,9 +718,9 @@ pub fn read_session(path: &Path, model: &RobotModel, opts: &ImportOptions) -> Re
             reason,
         };
         if last_t == Some(t) {
-            report
-                .rejected
-                .push(drop("duplicate: an earlier image has the same stamp".into()));
+            report.rejected.push(drop(
+                "duplicate: an earlier image has the same stamp".into(),
+            ));
             continue;
         }
         last_t = Some(t);
@@ -879,7 +901,10 @@ mod tests {
         assert_eq!(match_time(&v, 100, 0, i), Ok(Matched::Nearest(1)));
         // Only one neighbour within the tolerance: the nearest.
         assert_eq!(match_time(&v, 230, 40, i), Ok(Matched::Nearest(2)));
-        assert_eq!(match_time(&v, 150, 60, MatchMode::Nearest), Ok(Matched::Nearest(1)));
+        assert_eq!(
+            match_time(&v, 150, 60, MatchMode::Nearest),
+            Ok(Matched::Nearest(1))
+        );
         assert_eq!(match_time(&v, 600, 100, i), Err(Some(400.0 * 1e-6)));
         assert_eq!(match_time(&v, -50, 40, i), Err(Some(50.0 * 1e-6)));
         assert_eq!(match_time(&series(&[]), 5, 40, i), Err(None));

@@ -139,7 +139,9 @@ mod tests {
     #[test]
     fn alignment_endianness_and_strings() {
         // LE: u8 1, (pad 3) u32 7, string "ab", (pad to 8) f64 1.5.
-        let mut m = vec![0, 1, 0, 0, 1, 0, 0, 0, 7, 0, 0, 0, 3, 0, 0, 0, b'a', b'b', 0];
+        let mut m = vec![
+            0, 1, 0, 0, 1, 0, 0, 0, 7, 0, 0, 0, 3, 0, 0, 0, b'a', b'b', 0,
+        ];
         m.extend_from_slice(&[0; 5]);
         m.extend_from_slice(&1.5f64.to_le_bytes());
         let mut c = Cdr::new(&m).unwrap();

@@ -222,7 +222,9 @@ impl RobotConfig {
 
     /// The safety limits for `model`; errors name the file and the `safety.` field.
     pub fn safety_limits(&self, model: &RobotModel) -> Result<SafetyLimits> {
-        self.safety.resolve(model).map_err(|e| self.err(e.to_string()))
+        self.safety
+            .resolve(model)
+            .map_err(|e| self.err(e.to_string()))
     }
 }
 
@@ -238,22 +240,35 @@ mod tests {
         assert!(c.t_hand_cam().unwrap().is_some());
         let l = c.safety_limits(&c.model().unwrap()).unwrap();
         assert!(l.velocity[0] < 1.48353);
-        let e = RobotConfig::from_toml_str("adapter = \"sim\"\n[safety]\nmax_velocityy = 1\n", Path::new("r.toml"))
-            .unwrap_err()
-            .to_string();
+        let e = RobotConfig::from_toml_str(
+            "adapter = \"sim\"\n[safety]\nmax_velocityy = 1\n",
+            Path::new("r.toml"),
+        )
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("r.toml") && e.contains("max_velocityy"), "{e}");
-        let e = RobotConfig::from_toml_str("[safety]\nmax_grip_force = 400.0\n", Path::new("r.toml"))
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("r.toml") && e.contains("safety.max_grip_force"), "{e}");
+        let e =
+            RobotConfig::from_toml_str("[safety]\nmax_grip_force = 400.0\n", Path::new("r.toml"))
+                .unwrap_err()
+                .to_string();
+        assert!(
+            e.contains("r.toml") && e.contains("safety.max_grip_force"),
+            "{e}"
+        );
         let e = RobotConfig::from_toml_str("adapter = \"replay\"\n", Path::new("r.toml"))
             .unwrap_err()
             .to_string();
         assert!(e.contains("[replay]"), "{e}");
-        let e = RobotConfig::from_toml_str("[hand_eye]\ntranslation = [0, 0, 0]\n", Path::new("r.toml"))
-            .unwrap_err()
-            .to_string();
+        let e = RobotConfig::from_toml_str(
+            "[hand_eye]\ntranslation = [0, 0, 0]\n",
+            Path::new("r.toml"),
+        )
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("rotation_xyzw"), "{e}");
-        assert_eq!(RobotConfig::from_arg("sim").unwrap().adapter, AdapterKind::Sim);
+        assert_eq!(
+            RobotConfig::from_arg("sim").unwrap().adapter,
+            AdapterKind::Sim
+        );
     }
 }

@@ -31,8 +31,12 @@ pub fn decompress_frame(input: &[u8], expected: usize) -> Result<Vec<u8>, String
         if flg >> 6 != 1 {
             return Err(format!("unsupported frame version {}", flg >> 6));
         }
-        let (block_checksum, content_size, content_checksum, dict) =
-            (flg & 0x10 != 0, flg & 0x08 != 0, flg & 0x04 != 0, flg & 0x01 != 0);
+        let (block_checksum, content_size, content_checksum, dict) = (
+            flg & 0x10 != 0,
+            flg & 0x08 != 0,
+            flg & 0x04 != 0,
+            flg & 0x01 != 0,
+        );
         if dict {
             return Err("frames with a dictionary are not supported".into());
         }

@@ -184,7 +184,10 @@ impl<'a> Reader<'a> {
             .p
             .checked_add(n)
             .filter(|&e| e <= self.b.len())
-            .ok_or_else(|| self.ctx.err(format!("field of {n} bytes runs past the record")))?;
+            .ok_or_else(|| {
+                self.ctx
+                    .err(format!("field of {n} bytes runs past the record"))
+            })?;
         let s = &self.b[self.p..end];
         self.p = end;
         Ok(s)
@@ -349,7 +352,9 @@ mod tests {
     #[test]
     fn rejects_other_files_and_flags_truncation() {
         let p = Path::new("x.mcap");
-        let e = parse_mcap(b"SQLite format 3\0....", p).unwrap_err().to_string();
+        let e = parse_mcap(b"SQLite format 3\0....", p)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("x.mcap") && e.contains("db3"), "{e}");
         // Magic, a header record, then a record cut off.
         let mut b = MAGIC.to_vec();

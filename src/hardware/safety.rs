@@ -103,10 +103,7 @@ impl WorkspaceBox {
         };
         Error::Limit {
             joint: format!("{what}.{axis}"),
-            msg: format!(
-                "{what} {axis} = {:.4} m {side} {bound:.4} m{context}",
-                p[a]
-            ),
+            msg: format!("{what} {axis} = {:.4} m {side} {bound:.4} m{context}", p[a]),
         }
     }
 }
@@ -305,7 +302,10 @@ impl SafetyConfig {
         let per_joint = |field: &str, v: &Option<Vec<f32>>| -> Result<Option<ArmQ>> {
             let Some(v) = v else { return Ok(None) };
             if v.len() != DOF {
-                return Err(bad(field, format!("{} values for {DOF} arm joints", v.len())));
+                return Err(bad(
+                    field,
+                    format!("{} values for {DOF} arm joints", v.len()),
+                ));
             }
             for (i, &x) in v.iter().enumerate() {
                 if !(x.is_finite() && x > 0.0) {
@@ -332,11 +332,15 @@ impl SafetyConfig {
         }
         let velocity: ArmQ = std::array::from_fn(|i| base_v[i] * s);
         positive("acceleration_time", self.acceleration_time as f64)?;
-        let acceleration = per_joint("max_acceleration", &self.max_acceleration)?
-            .unwrap_or(std::array::from_fn(|i| velocity[i] / self.acceleration_time));
+        let acceleration = per_joint("max_acceleration", &self.max_acceleration)?.unwrap_or(
+            std::array::from_fn(|i| velocity[i] / self.acceleration_time),
+        );
         positive("max_joint_step", self.max_joint_step as f64)?;
         if model.link(TCP_LINK).is_none() {
-            return Err(Error::invalid("robot model", format!("no `{TCP_LINK}` link")));
+            return Err(Error::invalid(
+                "robot model",
+                format!("no `{TCP_LINK}` link"),
+            ));
         }
         let reach = tcp_lever_bounds(model)[0]
             + model
@@ -604,9 +608,8 @@ impl<R: Robot> Safe<R> {
         }) = overrun
         {
             self.stats.overruns += 1;
-            let why = format!(
-                "{what} took {elapsed_s:.2} s, more than the watchdog's {limit_s:.2} s"
-            );
+            let why =
+                format!("{what} took {elapsed_s:.2} s, more than the watchdog's {limit_s:.2} s");
             self.stopped = Some(why.clone());
             return Err(Error::Timeout(format!("{why}; the safety layer stopped")));
         }
@@ -680,7 +683,11 @@ impl<R: Robot> Safe<R> {
         let ws = &self.limits.workspace;
         let tcp = |s: f32| -> Result<Vec3> {
             let p = self.model.tcp_pose(&q_at(s))?.translation.vector;
-            ws.check(&p, "tcp", &format!(" at {:.0} % of the joint path", s * 100.0))?;
+            ws.check(
+                &p,
+                "tcp",
+                &format!(" at {:.0} % of the joint path", s * 100.0),
+            )?;
             Ok(p)
         };
         let pieces = (bound(0.0, 1.0) / PATH_PIECE_M).ceil().clamp(1.0, 4096.0) as usize;
@@ -702,7 +709,10 @@ impl<R: Robot> Safe<R> {
             let pm = tcp(sm)?;
             if depth >= PATH_DEPTH {
                 let (d, a, upper) = ws.inside_distance(&pm);
-                let (axis, side) = (["x", "y", "z"][a], if upper { "maximum" } else { "minimum" });
+                let (axis, side) = (
+                    ["x", "y", "z"][a],
+                    if upper { "maximum" } else { "minimum" },
+                );
                 return Err(limit(
                     format!("tcp.{axis}"),
                     format!(
@@ -742,7 +752,11 @@ impl<R: Robot> Safe<R> {
         let ws = &l.workspace;
         ws.check(&target.translation.vector, "tcp", " at the end of the line")?;
         let start = self.model.tcp_pose(from)?;
-        ws.check(&start.translation.vector, "tcp", " at the start of the line")?;
+        ws.check(
+            &start.translation.vector,
+            "tcp",
+            " at the start of the line",
+        )?;
         let dist = (target.translation.vector - start.translation.vector).norm();
         let ang = start.rotation.angle_to(&target.rotation);
         let steps = ((dist / LINE_STEP_M).max(ang / LINE_STEP_RAD).ceil() as usize).max(1);
@@ -755,10 +769,7 @@ impl<R: Robot> Safe<R> {
         let mut path = Vec::with_capacity(steps);
         for k in 1..=steps {
             let s = k as f32 / steps as f32;
-            let p = start
-                .translation
-                .vector
-                .lerp(&target.translation.vector, s);
+            let p = start.translation.vector.lerp(&target.translation.vector, s);
             let r = start.rotation.slerp(&target.rotation, s);
             let next = self
                 .model
@@ -811,9 +822,11 @@ impl<R: Robot> Safe<R> {
     pub fn plan_pose(&self, from: &[f32], t_world_tcp: &Iso3, timeout: f64) -> Result<ArmQ> {
         check_pose(t_world_tcp, "tcp")?;
         self.check_timeout(timeout, "timeout")?;
-        self.limits
-            .workspace
-            .check(&t_world_tcp.translation.vector, "tcp", " at the target pose")?;
+        self.limits.workspace.check(
+            &t_world_tcp.translation.vector,
+            "tcp",
+            " at the target pose",
+        )?;
         let q = self.model.ik(t_world_tcp, from, &self.ik)?;
         self.check_joint_move(from, &q, timeout)?;
         Ok(q)
@@ -948,14 +961,15 @@ impl<R: Robot> Robot for Safe<R> {
     fn capture(&mut self) -> Result<DepthFrame> {
         let f = self.guarded("capture", self.limits.watchdog_s, |r| r.capture())?;
         let t = &f.t_world_cam;
-        if t
-            .translation
+        if t.translation
             .vector
             .iter()
             .chain(t.rotation.coords.iter())
             .any(|v| !v.is_finite())
         {
-            return Err(Error::Hardware("captured frame has a NaN camera pose".into()));
+            return Err(Error::Hardware(
+                "captured frame has a NaN camera pose".into(),
+            ));
         }
         Ok(f)
     }

@@ -79,7 +79,12 @@ impl Watchdog {
 
     /// Runs `f` under a wall-clock limit of `limit_s` seconds (clamped to 1 µs … one day);
     /// returns its result and, if it took longer, the overrun.
-    pub fn run<T>(&mut self, what: &str, limit_s: f64, f: impl FnOnce() -> T) -> (T, Option<Overrun>) {
+    pub fn run<T>(
+        &mut self,
+        what: &str,
+        limit_s: f64,
+        f: impl FnOnce() -> T,
+    ) -> (T, Option<Overrun>) {
         let limit_s = if limit_s.is_finite() {
             limit_s.clamp(1e-6, MAX_LIMIT_S)
         } else {

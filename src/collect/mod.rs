@@ -1,0 +1,3 @@
+//! The self-supervised collection loop: capture, fuse, label, push, repeat.
+
+pub mod push;
