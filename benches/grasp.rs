@@ -10,7 +10,9 @@
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use ssgrasp::grasp::crop::{crop, CropConfig};
 use ssgrasp::grasp::surface::{sample_box, sample_cylinder, sample_sphere};
-use ssgrasp::grasp::{Candidate, CandidateConfig, CandidateSampler, Cloud, GripperGeometry, Labeller};
+use ssgrasp::grasp::{
+    Candidate, CandidateConfig, CandidateSampler, Cloud, GripperGeometry, Labeller,
+};
 use ssgrasp::math::{Iso3, Pt3, Vec3};
 use ssgrasp::rng::Rng;
 use std::hint::black_box;
@@ -33,7 +35,10 @@ fn scene() -> (Vec<Pt3>, Vec<Vec3>, usize) {
         s,
     ));
     add(sample_cylinder(
-        &Iso3::new(Vec3::new(0.5, 0.06, 0.02), Vec3::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0)),
+        &Iso3::new(
+            Vec3::new(0.5, 0.06, 0.02),
+            Vec3::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0),
+        ),
         0.02,
         0.045,
         s,

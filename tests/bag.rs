@@ -353,3 +353,40 @@ fn cli_imports_and_refuses_to_overwrite() {
     .unwrap();
     std::fs::remove_dir_all(&out).unwrap();
 }
+
+#[test]
+fn replay_adapter_plays_the_session_behind_the_safety_layer() {
+    use ssgrasp::hardware::config::RobotConfig;
+    use ssgrasp::hardware::safety::Safe;
+    let want = Captures::load(fixtures().join("sim_session")).unwrap();
+    let dir = tmp("replay");
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("robot.toml");
+    let bag = fixtures().join("session_lz4.mcap");
+    std::fs::write(
+        &file,
+        format!(
+            "adapter = \"replay\"\n[replay]\nbag = {:?}\n",
+            bag.display().to_string()
+        ),
+    )
+    .unwrap();
+    let config = RobotConfig::load(&file).unwrap();
+    let replay = config.open_replay().unwrap();
+    assert_eq!(replay.remaining(), want.frames.len());
+    let model = config.model().unwrap();
+    let limits = config.safety_limits(&model).unwrap();
+    let mut r = Safe::with_limits(replay, model, limits);
+    assert_eq!(r.intrinsics(), want.intrinsics);
+    for w in &want.frames {
+        let f = r.capture().unwrap();
+        assert!(pose_error(&f.t_world_cam, &w.t_world_cam).0 < 1e-4);
+        assert_eq!(r.joint_state().unwrap().positions, f.joints);
+    }
+    let e = r.capture().unwrap_err().to_string();
+    assert!(e.contains("no more frames"), "{e}");
+    let q = r.joint_state().unwrap().positions;
+    let e = r.move_joints(&q, 5.0).unwrap_err().to_string();
+    assert!(e.contains("cannot move"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -47,9 +47,18 @@ fn box_across_parallel_faces_closes_at_lowest_mu() {
         assert!((q.width() - width).abs() < 1e-3, "{}", q.width());
         let [c0, c1] = q.contacts.unwrap().contacts;
         // Patch centres: on the faces, centred under the pads.
-        let (l0, l1) = (g.inverse_transform_point(&c0.point), g.inverse_transform_point(&c1.point));
-        assert!((l0.y + width * 0.5).abs() < 1e-3 && l0.z.abs() < 1.5e-3, "{l0}");
-        assert!((l1.y - width * 0.5).abs() < 1e-3 && l1.z.abs() < 1.5e-3, "{l1}");
+        let (l0, l1) = (
+            g.inverse_transform_point(&c0.point),
+            g.inverse_transform_point(&c1.point),
+        );
+        assert!(
+            (l0.y + width * 0.5).abs() < 1e-3 && l0.z.abs() < 1.5e-3,
+            "{l0}"
+        );
+        assert!(
+            (l1.y - width * 0.5).abs() < 1e-3 && l1.z.abs() < 1.5e-3,
+            "{l1}"
+        );
         assert!((c0.normal + closing).norm() < 1e-4 && (c1.normal - closing).norm() < 1e-4);
         assert!(!hand_collides(&c, &g, &lab.gripper, Some(0.0), 0.003));
     }
@@ -59,12 +68,19 @@ fn box_across_parallel_faces_closes_at_lowest_mu() {
 fn known_contact_angle_closes_at_first_ladder_value_above_tan() {
     let lab = Labeller::default();
     let mut rng = Rng::new(5);
-    for &theta_deg in &[5.0f32, 14.0, 19.0, 24.0, 29.0, 33.0, 38.0, 42.0, 46.0, 51.0, 58.0, 63.0, 68.0, 72.0] {
+    for &theta_deg in &[
+        5.0f32, 14.0, 19.0, 24.0, 29.0, 33.0, 38.0, 42.0, 46.0, 51.0, 58.0, 63.0, 68.0, 72.0,
+    ] {
         let th = theta_deg.to_radians();
         // Two flat patches 4 cm apart across the closing axis whose normals are tilted by θ
         // from the contact line, in a random world placement.
         let world = Iso3::from_parts(
-            Vec3::new(rng.range(-0.5, 0.5), rng.range(-0.5, 0.5), rng.range(0.0, 0.5)).into(),
+            Vec3::new(
+                rng.range(-0.5, 0.5),
+                rng.range(-0.5, 0.5),
+                rng.range(0.0, 0.5),
+            )
+            .into(),
             rng.rotation(),
         );
         let (mut pts, mut ns) = (vec![], vec![]);
@@ -97,7 +113,11 @@ fn sphere_off_centre_closes_at_tan_of_its_tilt() {
     let g = lab.gripper;
     let h = g.finger_width * 0.5;
     let r = 0.025;
-    let grasp = pose(Pt3::new(0.4, 0.1, 0.2), Vec3::new(0.0, 0.6, -0.8), Vec3::x());
+    let grasp = pose(
+        Pt3::new(0.4, 0.1, 0.2),
+        Vec3::new(0.0, 0.6, -0.8),
+        Vec3::x(),
+    );
     // Centred: antipodal. Off centre along z beyond the pad's half width: the pads touch the
     // sphere at their edge, where its normal is tilted by α = asin((dz − h) / r).
     let mut cases = vec![(0.0f32, Some(0.3))];
@@ -142,7 +162,13 @@ fn cylinder_across_and_along_its_axis() {
     // A cylinder longer than the opening cannot be taken along its axis: the fingers collide.
     let long = cloud(&sample_cylinder(&pose_c, 0.015, 0.04, 0.001));
     assert!(hand_collides(&long, &along, &lab.gripper, Some(0.0), 0.003));
-    assert!(!hand_collides(&long, &across, &lab.gripper, Some(0.0), 0.003));
+    assert!(!hand_collides(
+        &long,
+        &across,
+        &lab.gripper,
+        Some(0.0),
+        0.003
+    ));
 }
 
 /// A small scene: box, lying cylinder and sphere on the table top z = 0; analytic inside tests.
@@ -166,7 +192,9 @@ fn scene(spacing: f32) -> Scene {
     // Signed penetration depth into the solids (positive inside).
     let inside = move |q: &Pt3| {
         let l = box_pose.inverse_transform_point(q);
-        let db = (0.02 - l.x.abs()).min(0.03 - l.y.abs()).min(0.03 - l.z.abs());
+        let db = (0.02 - l.x.abs())
+            .min(0.03 - l.y.abs())
+            .min(0.03 - l.z.abs());
         let l = cyl_pose.inverse_transform_point(q);
         let dc = (0.02 - (l.x * l.x + l.y * l.y).sqrt()).min(0.045 - l.z.abs());
         let ds = 0.025 - (q - ball).norm();
@@ -222,9 +250,18 @@ fn candidates_never_penetrate_the_cloud_or_the_table() {
             Label::Between => {}
         }
     }
-    assert!(good > 20 && bad > 20, "good {good}, bad {bad} of {}", cands.len());
+    assert!(
+        good > 20 && bad > 20,
+        "good {good}, bad {bad} of {}",
+        cands.len()
+    );
     // Same seed, same candidates.
-    let (again, _) = sampler.sample(sc.cloud.points(), sc.cloud.normals(), 150, &mut Rng::new(11));
+    let (again, _) = sampler.sample(
+        sc.cloud.points(),
+        sc.cloud.normals(),
+        150,
+        &mut Rng::new(11),
+    );
     assert_eq!(again, cands);
 }
 
@@ -239,7 +276,11 @@ fn throughput() {
     let objects = p.len();
     for i in 0..200 {
         for j in 0..200 {
-            p.push(Pt3::new(0.3 + 0.002 * i as f32, -0.2 + 0.002 * j as f32, 0.0));
+            p.push(Pt3::new(
+                0.3 + 0.002 * i as f32,
+                -0.2 + 0.002 * j as f32,
+                0.0,
+            ));
             n.push(Vec3::z());
         }
     }
@@ -285,5 +326,9 @@ fn throughput() {
         found += ssgrasp::grasp::crop::crop(&view, &c.pose, &g, &cfg, &mut rng).is_some() as usize;
     }
     let dt = t.elapsed().as_secs_f64();
-    println!("crops: {:.0}/s ({found} of {})", cands.len() as f64 / dt, cands.len());
+    println!(
+        "crops: {:.0}/s ({found} of {})",
+        cands.len() as f64 / dt,
+        cands.len()
+    );
 }

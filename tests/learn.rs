@@ -219,3 +219,91 @@ fn synth_dataset() {
     let s = synthetic::grasp_crops(n, NUM_POINTS, 50, 99);
     write_dataset(std::path::Path::new(&dir), &s, &(0..10).collect::<Vec<_>>());
 }
+
+/// Training-step timings (not a check): `... -- --ignored --nocapture train_step_timings`.
+#[test]
+#[ignore]
+fn train_step_timings() {
+    use burn::module::Module;
+    use burn::optim::{AdamConfig, GradientsParams};
+    use std::time::Instant;
+    let data = synthetic::grasp_crops(32, NUM_POINTS, 2, 1);
+    let which = std::env::var("SSG_PRESET").unwrap_or("cpu,paper".into());
+    for name in which.split(',') {
+        let spec = ModelSpec::preset(learn::Arch::PointNet, name, false).unwrap();
+        let dev = learn::cpu().autodiff();
+        let mut net = learn::Net::new(&spec, 0, &dev);
+        let mut optim = AdamConfig::new().init();
+        let mut ts = Vec::new();
+        for _ in 0..4 {
+            let t = Instant::now();
+            let x = learn::featurize(&spec, &data.points, None, &dev).unwrap();
+            let logits = net.forward(x);
+            let t_fwd = t.elapsed().as_secs_f64();
+            let loss = burn::tensor::activation::log_softmax(logits, 1).sum().neg();
+            let g = loss.backward();
+            let t_bwd = t.elapsed().as_secs_f64();
+            let grads = GradientsParams::from_grads(g, &net);
+            net = optim.step(1e-4, net, grads);
+            ts.push((t_fwd, t_bwd, t.elapsed().as_secs_f64()));
+        }
+        ts.sort_by(|a, b| a.2.total_cmp(&b.2));
+        let (f, b, s) = ts[1];
+        eprintln!("{name}: train step batch 32: {:.0} ms (forward {:.0}, +backward {:.0})", s * 1e3, f * 1e3, b * 1e3);
+        let _ = net.valid();
+    }
+}
+
+/// Training-op timings on the autodiff device (not a check).
+#[test]
+#[ignore]
+fn train_op_timings() {
+    use burn::prelude::*;
+    use burn::tensor::Distribution::Default as U;
+    use std::time::Instant;
+    let dev = learn::cpu().autodiff();
+    let time = |name: &str, f: &dyn Fn()| {
+        f();
+        let t = Instant::now();
+        for _ in 0..3 {
+            f();
+        }
+        eprintln!("{name}: {:.1} ms", t.elapsed().as_secs_f64() * 1e3 / 3.0);
+    };
+    let m = 32 * 1024;
+    let x = Tensor::<2>::random([m, 64], U, &dev).require_grad();
+    let w = Tensor::<2>::random([64, 256], U, &dev).require_grad();
+    time("matmul [32k,64]x[64,256] fwd", &|| {
+        let _ = x.clone().matmul(w.clone()).sum().into_scalar::<f32>();
+    });
+    time("matmul fwd+bwd", &|| {
+        let _ = x.clone().matmul(w.clone()).sum().backward();
+    });
+    let bn = burn::nn::BatchNormConfig::new(256).init(&dev);
+    let y = Tensor::<2>::random([m, 256], U, &dev).require_grad();
+    time("batchnorm train [32k,256] fwd", &|| {
+        let _ = bn.forward(y.clone()).sum().into_scalar::<f32>();
+    });
+    time("batchnorm train fwd+bwd", &|| {
+        let _ = bn.forward(y.clone()).sum().backward();
+    });
+    let y3 = Tensor::<3>::random([32, 256, 1024], U, &dev).require_grad();
+    time("batchnorm train [32,256,1024] fwd+bwd", &|| {
+        let _ = bn.forward(y3.clone()).sum().backward();
+    });
+    time("relu [32k,256] fwd+bwd", &|| {
+        let _ = burn::tensor::activation::relu(y.clone()).sum().backward();
+    });
+    time("max_dim(1) [32,1024,256] fwd+bwd", &|| {
+        let _ = y.clone().reshape([32, 1024, 256]).max_dim(1).sum().backward();
+    });
+    time("max_dim(2) [32,256,1024] fwd+bwd", &|| {
+        let _ = y3.clone().max_dim(2).sum().backward();
+    });
+    time("mean_dim(0) [32k,256] fwd", &|| {
+        let _ = y.clone().mean_dim(0).sum().into_scalar::<f32>();
+    });
+    time("sum [32k,256] fwd", &|| {
+        let _ = y.clone().sum().into_scalar::<f32>();
+    });
+}

@@ -55,7 +55,7 @@ fn fuse(frames: &[DepthFrame], centre: Vec3, voxel: f32) -> (TsdfVolume, PointCl
     for f in frames {
         vol.integrate(f).unwrap();
     }
-    let cloud = vol.extract_points(0.5);
+    let cloud = vol.extract_points(ssgrasp::recon::ReconstructConfig::default().min_weight);
     (vol, cloud)
 }
 

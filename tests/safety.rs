@@ -102,14 +102,11 @@ impl Robot for Fake {
         self.check_timeout(timeout, "move_joints");
         let l = self.limits.clone();
         let mut need = 0.0f32;
-        for i in 0..DOF {
-            if target[i] < l.lower[i] || target[i] > l.upper[i] {
-                self.violation(format!(
-                    "move_joints: joint {i} target {} out of limits",
-                    target[i]
-                ));
+        for (i, &t) in target.iter().enumerate() {
+            if t < l.lower[i] || t > l.upper[i] {
+                self.violation(format!("move_joints: joint {i} target {t} out of limits"));
             }
-            let d = (target[i] - self.q[i]).abs();
+            let d = (t - self.q[i]).abs();
             if d > l.max_joint_step {
                 self.violation(format!("move_joints: joint {i} step {d}"));
             }
@@ -181,13 +178,9 @@ impl Robot for Fake {
                     return Ok(());
                 }
             }
-            for i in 0..DOF {
+            for (i, &v) in q.iter().enumerate() {
                 let l = &self.limits;
-                if q[i] < l.lower[i]
-                    || q[i] > l.upper[i]
-                    || (q[i] - self.q[i]).abs() > l.max_joint_step
-                {
-                    let v = q[i];
+                if v < l.lower[i] || v > l.upper[i] || (v - self.q[i]).abs() > l.max_joint_step {
                     self.violation(format!("move_linear: joint {i} at {v} on the line"));
                 }
             }

@@ -3,10 +3,10 @@
 
 use crate::camera::capture_io::{write_depth_png, CameraFile, FrameRecord};
 use crate::camera::DepthFrame;
-use crate::error::Error;
-use crate::hardware::Robot;
-use crate::math::{iso_to_rows, Iso3};
-use crate::recon::views::{roll, ViewSphere};
+
+use crate::collect::capture::capture_views;
+use crate::math::iso_to_rows;
+use crate::recon::views::ViewSphere;
 use crate::sim::cell::{load_scene, Cell};
 use crate::sim::record::{log_cell, log_frame, log_poses};
 use crate::sim::sim_robot::{SimRobot, SimRobotConfig, SimTruth};
@@ -109,7 +109,7 @@ pub fn run(a: &SceneArgs) -> anyhow::Result<()> {
         Some(p) => Recorder::to_file(p)?,
         None => Recorder::disabled(),
     };
-    let result = capture_views(a, &mut cell, &tmp, &mut rec, seed);
+    let result = capture_scene(a, &mut cell, &tmp, &mut rec, seed);
     let (frames, unreachable) = match result {
         Ok(v) => v,
         Err(e) => {
@@ -155,26 +155,7 @@ fn tmp_dir(final_dir: &Path) -> anyhow::Result<PathBuf> {
     Ok(tmp)
 }
 
-/// Moves to a camera pose: tries rolls about the optical axis until one is reachable.
-pub fn move_to_view(robot: &mut SimRobot, t_world_cam: &Iso3) -> crate::Result<()> {
-    let mut last = None;
-    for r in [
-        0.0f32,
-        std::f32::consts::FRAC_PI_2,
-        -std::f32::consts::FRAC_PI_2,
-        std::f32::consts::PI,
-    ] {
-        let cam = roll(t_world_cam, r);
-        let seed = robot.joint_state()?.positions;
-        match robot.model.ik_camera(&cam, &seed, &robot.ik) {
-            Ok(q) => return robot.move_joints(&q, 10.0),
-            Err(e) => last = Some(e),
-        }
-    }
-    Err(last.unwrap_or_else(|| Error::Unreachable("view".into())))
-}
-
-fn capture_views(
+fn capture_scene(
     a: &SceneArgs,
     cell: &mut Cell,
     dir: &Path,
@@ -204,29 +185,21 @@ fn capture_views(
         });
     }
     let views = ViewSphere::default().views(a.views);
-    let mut frames: Vec<DepthFrame> = vec![];
+    let model = robot.model.clone();
     let mut records = vec![];
-    let mut unreachable = 0;
-    for (i, v) in views.iter().enumerate() {
-        match move_to_view(robot, v) {
-            Ok(()) => {}
-            Err(Error::Unreachable(m)) => {
-                eprintln!("view {i}: unreachable, skipped ({m})");
-                unreachable += 1;
-                continue;
-            }
-            Err(e) => return Err(e.into()),
-        }
-        robot.wait(0.1)?;
-        let frame = robot.capture()?;
-        let file = format!("depth_{:03}.png", frames.len());
-        write_depth_png(&dir.join(&file), &frame)?;
-        records.push(FrameRecord::new(&file, &frame));
+    let mut on_frame = |robot: &mut SimRobot, frame: &DepthFrame| -> crate::Result<()> {
+        let file = format!("depth_{:03}.png", records.len());
+        write_depth_png(&dir.join(&file), frame)?;
+        records.push(FrameRecord::new(&file, frame));
         rec.set_time(frame.timestamp);
         log_poses(rec, robot)?;
-        log_frame(rec, &frame)?;
-        frames.push(frame);
+        log_frame(rec, frame)
+    };
+    let run = capture_views(robot, &model, &views, &mut on_frame)?;
+    for i in &run.unreachable {
+        eprintln!("view {i}: unreachable, skipped");
     }
+    let (frames, unreachable) = (run.frames, run.unreachable.len());
     if frames.is_empty() {
         anyhow::bail!("none of the {} planned views was reachable", views.len());
     }

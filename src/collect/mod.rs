@@ -1,3 +1,4 @@
 //! The self-supervised collection loop: capture, fuse, label, push, repeat.
 
+pub mod capture;
 pub mod push;

@@ -72,7 +72,11 @@ pub fn add_scene(
     let mut pairs = Vec::new();
     for (k, &gi) in kept.iter().enumerate() {
         let g = &labels.grasps[gi];
-        let label = g.quality.label.as_u8().expect("kept grasps are good or bad");
+        let label = g
+            .quality
+            .label
+            .as_u8()
+            .expect("kept grasps are good or bad");
         if label == 1 {
             kept_counts.good += 1;
         } else {

@@ -5,8 +5,8 @@
 //! train/test split is by scene.
 
 use super::shard::{Sample, Shard};
-use crate::grasp::pipeline::LabelCounts;
 use crate::error::{write_atomic, Error, Result};
+use crate::grasp::pipeline::LabelCounts;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -281,7 +281,10 @@ impl DatasetWriter {
     /// Starts the next scene; returns its id and split (`force` overrides the split rule).
     pub fn begin_scene(&mut self, force: Option<Split>) -> Result<(u32, Split)> {
         if self.scene.is_some() {
-            return Err(Error::invalid("dataset", "begin_scene while a scene is open"));
+            return Err(Error::invalid(
+                "dataset",
+                "begin_scene while a scene is open",
+            ));
         }
         let id = self.manifest.next_scene_id();
         let split = force.unwrap_or_else(|| split_for_scene(id, self.manifest.test_fraction));
@@ -314,7 +317,12 @@ impl DatasetWriter {
         if self.buffer.is_empty() {
             return Ok(());
         }
-        let k = self.manifest.shards.iter().filter(|s| s.split == split).count();
+        let k = self
+            .manifest
+            .shards
+            .iter()
+            .filter(|s| s.split == split)
+            .count();
         let file = format!("{}_{k:05}.npz", split.name());
         self.buffer.write(&self.dir.join(&file))?;
         let (good, bad) = self.buffer.class_counts();

@@ -11,8 +11,7 @@ pub mod npz;
 pub mod shard;
 
 pub use manifest::{
-    split_for_scene, ClassCounts, DatasetWriter, Manifest, SceneEntry, ShardEntry, Split,
-    MANIFEST,
+    split_for_scene, ClassCounts, DatasetWriter, Manifest, SceneEntry, ShardEntry, Split, MANIFEST,
 };
 pub use shard::{Sample, Shard};
 

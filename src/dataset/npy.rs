@@ -82,7 +82,10 @@ impl NpyArray {
             self.data.descr()
         );
         let unpadded = MAGIC.len() + 2 + 2 + header.len() + 1;
-        header.extend(std::iter::repeat_n(' ', unpadded.next_multiple_of(64) - unpadded));
+        header.extend(std::iter::repeat_n(
+            ' ',
+            unpadded.next_multiple_of(64) - unpadded,
+        ));
         header.push('\n');
         let mut out = Vec::with_capacity(MAGIC.len() + 4 + header.len() + self.data.len() * 4);
         out.extend_from_slice(MAGIC);
@@ -90,9 +93,13 @@ impl NpyArray {
         out.extend_from_slice(&(header.len() as u16).to_le_bytes());
         out.extend_from_slice(header.as_bytes());
         match &self.data {
-            NpyData::F32(v) => v.iter().for_each(|x| out.extend_from_slice(&x.to_le_bytes())),
+            NpyData::F32(v) => v
+                .iter()
+                .for_each(|x| out.extend_from_slice(&x.to_le_bytes())),
             NpyData::U8(v) => out.extend_from_slice(v),
-            NpyData::U32(v) => v.iter().for_each(|x| out.extend_from_slice(&x.to_le_bytes())),
+            NpyData::U32(v) => v
+                .iter()
+                .for_each(|x| out.extend_from_slice(&x.to_le_bytes())),
         }
         out
     }
@@ -126,7 +133,10 @@ impl NpyArray {
             .split(',')
             .map(str::trim)
             .filter(|s| !s.is_empty())
-            .map(|s| s.parse::<usize>().map_err(|_| format!("bad shape {shape_s}")))
+            .map(|s| {
+                s.parse::<usize>()
+                    .map_err(|_| format!("bad shape {shape_s}"))
+            })
             .collect::<Result<_, _>>()?;
         let n: usize = shape.iter().product();
         let body = &b[start + hlen..];
@@ -200,7 +210,10 @@ fn dict_value<'a>(header: &'a str, key: &str) -> Option<&'a str> {
     let pat_a = format!("'{key}'");
     let pat_b = format!("\"{key}\"");
     let at = header.find(&pat_a).or_else(|| header.find(&pat_b))?;
-    let rest = header[at + key.len() + 2..].trim_start().strip_prefix(':')?.trim_start();
+    let rest = header[at + key.len() + 2..]
+        .trim_start()
+        .strip_prefix(':')?
+        .trim_start();
     let end = if rest.starts_with('(') {
         rest.find(')')? + 1
     } else {
@@ -216,7 +229,10 @@ mod tests {
     #[test]
     fn round_trip_and_header_alignment() {
         let arrays = [
-            NpyArray::new(vec![2, 3], NpyData::F32(vec![1.0, -2.5, 3.0, f32::INFINITY, 0.0, 1e-7])),
+            NpyArray::new(
+                vec![2, 3],
+                NpyData::F32(vec![1.0, -2.5, 3.0, f32::INFINITY, 0.0, 1e-7]),
+            ),
             NpyArray::new(vec![4], NpyData::U8(vec![0, 1, 1, 0])),
             NpyArray::new(vec![0, 1024, 3], NpyData::F32(vec![])),
             NpyArray::new(vec![3], NpyData::U32(vec![7, 0, u32::MAX])),
@@ -260,7 +276,9 @@ mod tests {
         assert!(NpyArray::from_bytes(&swap(b"False", b"True ")).is_err());
         let e = NpyArray::from_bytes(&swap(b"<u4", b"<f8")).unwrap_err();
         assert!(e.contains("<f8"), "{e}");
-        assert!(NpyArray::from_bytes(&b[..b.len() - 1]).unwrap_err().contains("bytes"));
+        assert!(NpyArray::from_bytes(&b[..b.len() - 1])
+            .unwrap_err()
+            .contains("bytes"));
         assert!(NpyArray::from_bytes(b"hello world").is_err());
         assert!(NpyArray::new(vec![2, 2], NpyData::U8(vec![1])).is_err());
     }

@@ -21,7 +21,11 @@ pub fn crc32(data: &[u8]) -> u32 {
         for (i, e) in t.iter_mut().enumerate() {
             let mut c = i as u32;
             for _ in 0..8 {
-                c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
+                c = if c & 1 != 0 {
+                    0xEDB8_8320 ^ (c >> 1)
+                } else {
+                    c >> 1
+                };
             }
             *e = c;
         }
@@ -192,7 +196,10 @@ pub fn read_npz(b: &[u8]) -> Result<Vec<(String, NpyArray)>, String> {
             return Err(format!("{name}: CRC mismatch (corrupt archive)"));
         }
         let array = NpyArray::from_bytes(data).map_err(|m| format!("{name}: {m}"))?;
-        out.push((name.strip_suffix(".npy").unwrap_or(&name).to_string(), array));
+        out.push((
+            name.strip_suffix(".npy").unwrap_or(&name).to_string(),
+            array,
+        ));
     }
     Ok(out)
 }
@@ -206,7 +213,10 @@ mod tests {
     fn crc_of_known_strings() {
         assert_eq!(crc32(b""), 0);
         assert_eq!(crc32(b"123456789"), 0xCBF4_3926);
-        assert_eq!(crc32(b"The quick brown fox jumps over the lazy dog"), 0x414F_A339);
+        assert_eq!(
+            crc32(b"The quick brown fox jumps over the lazy dog"),
+            0x414F_A339
+        );
     }
 
     #[test]
@@ -216,7 +226,10 @@ mod tests {
         let bytes = write_npz(&[("points", &a), ("label", &l)]).unwrap();
         assert_eq!(bytes, write_npz(&[("points", &a), ("label", &l)]).unwrap());
         let back = read_npz(&bytes).unwrap();
-        assert_eq!(back, vec![("points".to_string(), a), ("label".to_string(), l)]);
+        assert_eq!(
+            back,
+            vec![("points".to_string(), a), ("label".to_string(), l)]
+        );
         let mut bad = bytes.clone();
         bad[120] ^= 0xff;
         assert!(read_npz(&bad).unwrap_err().contains("CRC"));
@@ -226,6 +239,8 @@ mod tests {
         let mut deflated = bytes.clone();
         let cd = u32::from_le_bytes(bytes[bytes.len() - 6..bytes.len() - 2].try_into().unwrap());
         deflated[cd as usize + 10] = 8;
-        assert!(read_npz(&deflated).unwrap_err().contains("savez_compressed"));
+        assert!(read_npz(&deflated)
+            .unwrap_err()
+            .contains("savez_compressed"));
     }
 }

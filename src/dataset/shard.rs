@@ -147,7 +147,10 @@ impl Shard {
         let (n, p) = (self.len(), self.points_per_sample);
         let arr = |shape: Vec<usize>, d: NpyData| NpyArray::new(shape, d).expect("consistent");
         let mut members = vec![
-            ("points", arr(vec![n, p, 3], NpyData::F32(self.points.clone()))),
+            (
+                "points",
+                arr(vec![n, p, 3], NpyData::F32(self.points.clone())),
+            ),
             ("label", arr(vec![n], NpyData::U8(self.label.clone()))),
             ("mu", arr(vec![n], NpyData::F32(self.mu.clone()))),
             ("pose", arr(vec![n, 4, 4], NpyData::F32(self.pose.clone()))),
@@ -175,24 +178,34 @@ impl Shard {
         };
         let points = get("points")?;
         if points.shape.len() != 3 || points.shape[2] != 3 {
-            return Err(bad(format!("points has shape {:?}, expected [N, P, 3]", points.shape)));
+            return Err(bad(format!(
+                "points has shape {:?}, expected [N, P, 3]",
+                points.shape
+            )));
         }
         let (n, p) = (points.shape[0], points.shape[1]);
         let check = |name: &str, a: &NpyArray, shape: &[usize]| -> Result<()> {
             if a.shape != shape {
-                return Err(bad(format!("{name} has shape {:?}, expected {shape:?}", a.shape)));
+                return Err(bad(format!(
+                    "{name} has shape {:?}, expected {shape:?}",
+                    a.shape
+                )));
             }
             Ok(())
         };
         let f32s = |name: &str, shape: &[usize]| -> Result<Vec<f32>> {
             let a = get(name)?;
             check(name, a, shape)?;
-            a.as_f32().map(<[f32]>::to_vec).map_err(|m| bad(format!("{name}: {m}")))
+            a.as_f32()
+                .map(<[f32]>::to_vec)
+                .map_err(|m| bad(format!("{name}: {m}")))
         };
         let u32s = |name: &str| -> Result<Vec<u32>> {
             let a = get(name)?;
             check(name, a, &[n])?;
-            a.as_u32().map(<[u32]>::to_vec).map_err(|m| bad(format!("{name}: {m}")))
+            a.as_u32()
+                .map(<[u32]>::to_vec)
+                .map_err(|m| bad(format!("{name}: {m}")))
         };
         let label_a = get("label")?;
         check("label", label_a, &[n])?;

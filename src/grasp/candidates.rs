@@ -294,10 +294,14 @@ impl<'a> CandidateSampler<'a> {
         let rxy = (rx * rx + ry * ry).sqrt();
         let hand_y = boxes
             .iter()
-            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), b| (lo.min(b.min.y), hi.max(b.max.y)));
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), b| {
+                (lo.min(b.min.y), hi.max(b.max.y))
+            });
         let hand_x = boxes
             .iter()
-            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), b| (lo.min(b.min.x), hi.max(b.max.x)));
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), b| {
+                (lo.min(b.min.x), hi.max(b.max.x))
+            });
         let x_band = (hand_x.0 - s_max, hand_x.1 - s_min);
         let y_band = (hand_y.0 - t_hi, hand_y.1 - t_lo);
         let a = fr.axis;
@@ -307,21 +311,20 @@ impl<'a> CandidateSampler<'a> {
             .map_or(f32::NEG_INFINITY, |z| z + cfg.table_clearance);
         // Neighbourhood in (u, v, w) = (d·n, d·b, d·a), d = q − p.
         let mut nb: Vec<[f32; 3]> = Vec::with_capacity(1024);
-        self.cloud
-            .visit_aabb(&(p - ext), &(p + ext), |_, q| {
-                if q.z < floor {
-                    return;
-                }
-                let d = q - p;
-                let wz = d.dot(&a);
-                if wz.abs() > hz {
-                    return;
-                }
-                let (u, v) = (d.dot(&fr.normal), d.dot(&fr.binormal));
-                if u * u + v * v <= rxy * rxy {
-                    nb.push([u, v, wz]);
-                }
-            });
+        self.cloud.visit_aabb(&(p - ext), &(p + ext), |_, q| {
+            if q.z < floor {
+                return;
+            }
+            let d = q - p;
+            let wz = d.dot(&a);
+            if wz.abs() > hz {
+                return;
+            }
+            let (u, v) = (d.dot(&fr.normal), d.dot(&fr.binormal));
+            if u * u + v * v <= rxy * rxy {
+                nb.push([u, v, wz]);
+            }
+        });
         let mut rel: Vec<[f32; 3]> = Vec::with_capacity(nb.len());
         let mut feasible: Vec<Option<(f32, u32)>> = vec![None; lat];
         let nrot = cfg.rotations;
@@ -337,7 +340,9 @@ impl<'a> CandidateSampler<'a> {
             rel.extend(
                 nb.iter()
                     .map(|&[u, v, wz]| [-(cp * u + sp * v), -cp * v + sp * u, wz])
-                    .filter(|q| q[0] >= x_band.0 && q[0] <= x_band.1 && q[1] >= y_band.0 && q[1] <= y_band.1),
+                    .filter(|q| {
+                        q[0] >= x_band.0 && q[0] <= x_band.1 && q[1] >= y_band.0 && q[1] <= y_band.1
+                    }),
             );
             rel.sort_unstable_by(|a, b| a[1].total_cmp(&b[1]));
             let low = lowest_corner(&boxes, &x, &y, &a);
@@ -370,7 +375,10 @@ impl<'a> CandidateSampler<'a> {
                 continue;
             }
             let j = best.0 + (best.1 - best.0 - 1) / 2;
-            let (s0, hi_lim) = (feasible[j].unwrap().0, self.upper_limit(p, &x, &y, low, ts[j], s_max));
+            let (s0, hi_lim) = (
+                feasible[j].unwrap().0,
+                self.upper_limit(p, &x, &y, low, ts[j], s_max),
+            );
             let rot = rotation(&x, &y, &a);
             for step in 0..cfg.approach_steps {
                 let s = s0 + step as f32 * cfg.approach_step;

@@ -286,7 +286,11 @@ mod tests {
         let labels: Vec<Label> = l.values().iter().map(|&m| th.label(Some(m))).collect();
         let good = labels.iter().filter(|&&x| x == Label::Good).count();
         let between = labels.iter().filter(|&&x| x == Label::Between).count();
-        assert_eq!((good, between), (2, 3), "0.4, 0.3 good; 0.7, 0.6, 0.5 left out");
+        assert_eq!(
+            (good, between),
+            (2, 3),
+            "0.4, 0.3 good; 0.7, 0.6, 0.5 left out"
+        );
         assert_eq!(Label::Good.as_u8(), Some(1));
         assert_eq!(Label::Bad.as_u8(), Some(0));
         assert_eq!(Label::Between.as_u8(), None);

@@ -141,10 +141,16 @@ impl Cloud {
                 format!("grid cell {cell} must be positive"),
             ));
         }
-        if let Some(i) = points.iter().position(|p| !p.coords.iter().all(|v| v.is_finite())) {
+        if let Some(i) = points
+            .iter()
+            .position(|p| !p.coords.iter().all(|v| v.is_finite()))
+        {
             return Err(Error::invalid(
                 "cloud",
-                format!("point {i} = {:?} is not finite", points[i].coords.as_slice()),
+                format!(
+                    "point {i} = {:?} is not finite",
+                    points[i].coords.as_slice()
+                ),
             ));
         }
         let mut ns = normals.to_vec();
@@ -195,7 +201,12 @@ impl Cloud {
         let (lo, hi) = (lo.coords, hi.coords);
         self.grid.visit_cells(&lo, &hi, |i, p| {
             let c = &p.coords;
-            if c.x >= lo.x && c.x <= hi.x && c.y >= lo.y && c.y <= hi.y && c.z >= lo.z && c.z <= hi.z
+            if c.x >= lo.x
+                && c.x <= hi.x
+                && c.y >= lo.y
+                && c.y <= hi.y
+                && c.z >= lo.z
+                && c.z <= hi.z
             {
                 f(i as usize, p);
             }
@@ -398,8 +409,13 @@ mod tests {
     #[test]
     fn rejects_bad_input() {
         let p = [Pt3::origin(), Pt3::new(f32::NAN, 0.0, 0.0)];
-        assert!(Cloud::new(&p, &[]).unwrap_err().to_string().contains("point 1"));
-        let e = Cloud::new(&p[..1], &[Vec3::zeros()]).unwrap_err().to_string();
+        assert!(Cloud::new(&p, &[])
+            .unwrap_err()
+            .to_string()
+            .contains("point 1"));
+        let e = Cloud::new(&p[..1], &[Vec3::zeros()])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("normal 0"), "{e}");
         assert!(Cloud::new(&p[..1], &[Vec3::x(), Vec3::y()]).is_err());
     }
@@ -416,11 +432,7 @@ mod tests {
         }
         let cloud = Cloud::new(&pts, &[]).unwrap();
         let ns = estimate_normals(&cloud, 0.015, 5, &Pt3::new(0.0, 0.0, 1.0));
-        let up = ns[..4000]
-            .iter()
-            .flatten()
-            .filter(|n| n.z > 0.999)
-            .count();
+        let up = ns[..4000].iter().flatten().filter(|n| n.z > 0.999).count();
         assert!(up > 3900, "{up}");
         let z = estimate_table_z(&pts, &[]).unwrap();
         assert!((z - 0.0123).abs() < 2e-4, "{z}");

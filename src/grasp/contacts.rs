@@ -108,10 +108,7 @@ pub fn close_fingers(
         normal: normal_at(i, facing),
     };
     Some(FingerContacts {
-        contacts: [
-            contact(c0, k0, ilo, -y_axis),
-            contact(c1, k1, ihi, y_axis),
-        ],
+        contacts: [contact(c0, k0, ilo, -y_axis), contact(c1, k1, ihi, y_axis)],
         width: hi - lo,
         points: inside.len(),
     })

@@ -135,7 +135,11 @@ mod tests {
         assert_eq!(s.len(), 1024, "no repeats when down-sampling");
         let b = resample_indices(300, 1024, &mut r);
         assert_eq!(b.len(), 1024);
-        assert_eq!(&b[..300], &(0..300).collect::<Vec<_>>()[..], "every point kept");
+        assert_eq!(
+            &b[..300],
+            &(0..300).collect::<Vec<_>>()[..],
+            "every point kept"
+        );
         assert!(b.iter().all(|&i| i < 300));
         assert!(resample_indices(0, 1024, &mut r).is_empty());
         assert_eq!(

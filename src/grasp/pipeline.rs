@@ -228,7 +228,9 @@ pub fn crop_pair(
 pub fn views_for_grasp(n_views: usize, max_views: usize, seed: u64, grasp: usize) -> Vec<usize> {
     let mut v: Vec<usize> = (0..n_views).collect();
     if n_views > max_views {
-        Rng::new(seed).fork(0x71E3_0000 + grasp as u64).shuffle(&mut v);
+        Rng::new(seed)
+            .fork(0x71E3_0000 + grasp as u64)
+            .shuffle(&mut v);
         v.truncate(max_views);
         v.sort_unstable();
     }

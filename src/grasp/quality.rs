@@ -36,7 +36,8 @@ pub fn load_truth(dir: &Path) -> Result<TruthScene> {
     let bad = |m: String| Error::parse(&path, m);
     let table_z = v["table"]["top_z"]
         .as_f64()
-        .ok_or_else(|| bad("table.top_z: missing or not a number".into()))? as f32;
+        .ok_or_else(|| bad("table.top_z: missing or not a number".into()))?
+        as f32;
     let objs = v["objects"]
         .as_array()
         .ok_or_else(|| bad("objects: missing or not a list".into()))?;
@@ -47,7 +48,8 @@ pub fn load_truth(dir: &Path) -> Result<TruthScene> {
             .ok_or_else(|| bad(format!("objects[{i}].name: missing")))?;
         let rows: [[f32; 4]; 4] = serde_json::from_value(o["T_world_object"].clone())
             .map_err(|e| bad(format!("objects[{i}].T_world_object: {e}")))?;
-        let pose = iso_from_rows(&rows).map_err(|m| bad(format!("objects[{i}].T_world_object: {m}")))?;
+        let pose =
+            iso_from_rows(&rows).map_err(|m| bad(format!("objects[{i}].T_world_object: {m}")))?;
         objects.push((name.to_string(), pose));
     }
     Ok(TruthScene { objects, table_z })
@@ -65,7 +67,10 @@ pub fn truth_cloud(
         let obj = library.get(name).ok_or_else(|| {
             Error::invalid(
                 "truth.json",
-                format!("object {name} is not in the library {}", library.path().display()),
+                format!(
+                    "object {name} is not in the library {}",
+                    library.path().display()
+                ),
             )
         })?;
         let mut rng = Rng::new(seed).fork(i as u64);

@@ -12,7 +12,9 @@ pub type SurfaceSamples = (Vec<Pt3>, Vec<Vec3>);
 
 /// About `4πr²/spacing²` points on a sphere (Fibonacci lattice), normals radial.
 pub fn sample_sphere(centre: &Pt3, radius: f32, spacing: f32) -> SurfaceSamples {
-    let n = ((4.0 * PI * radius * radius) / (spacing * spacing)).ceil().max(8.0) as usize;
+    let n = ((4.0 * PI * radius * radius) / (spacing * spacing))
+        .ceil()
+        .max(8.0) as usize;
     let golden = PI * (3.0 - 5f32.sqrt());
     let mut pts = Vec::with_capacity(n);
     let mut ns = Vec::with_capacity(n);
@@ -53,12 +55,7 @@ pub fn sample_box(pose: &Iso3, half: &Vec3, spacing: f32) -> SurfaceSamples {
 }
 
 /// The side and both caps of a cylinder (axis z of `pose`, centred) at about `spacing`.
-pub fn sample_cylinder(
-    pose: &Iso3,
-    radius: f32,
-    half_height: f32,
-    spacing: f32,
-) -> SurfaceSamples {
+pub fn sample_cylinder(pose: &Iso3, radius: f32, half_height: f32, spacing: f32) -> SurfaceSamples {
     let (mut pts, mut ns) = (Vec::new(), Vec::new());
     let mut push = |p: Vec3, n: Vec3| {
         pts.push(pose * Pt3::from(p));

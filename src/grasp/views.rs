@@ -102,7 +102,10 @@ mod tests {
             cy: 23.5,
         };
         // Camera 0.5 m above the table looking straight down (optical z = world −z).
-        let t = Iso3::new(Vec3::new(0.0, 0.0, 0.5), Vec3::new(std::f32::consts::PI, 0.0, 0.0));
+        let t = Iso3::new(
+            Vec3::new(0.0, 0.0, 0.5),
+            Vec3::new(std::f32::consts::PI, 0.0, 0.0),
+        );
         let frame = DepthFrame {
             intrinsics: k,
             depth: vec![0.5; k.pixels()],

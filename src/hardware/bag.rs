@@ -290,7 +290,7 @@ fn messages<'a>(
 }
 
 /// Counts stamps that go back in time in file order, then sorts.
-fn sort_stamped<T>(v: &mut Vec<Stamped<T>>, topic: &str, report: &mut ImportReport) {
+fn sort_stamped<T>(v: &mut [Stamped<T>], topic: &str, report: &mut ImportReport) {
     let mut latest = i64::MIN;
     let mut back = 0;
     for s in v.iter() {
@@ -358,7 +358,7 @@ fn iso64(t: &TransformStamped) -> std::result::Result<Iso64, String> {
     let [qx, qy, qz, qw] = t.rotation;
     let q = Quaternion::new(qw, qx, qy, qz);
     let n = q.norm();
-    if !(n.is_finite() && (n - 1.0).abs() < 1e-3) || ![x, y, z].iter().all(|v| v.is_finite()) {
+    if !(n.is_finite() && (n - 1.0).abs() < 1e-3 && [x, y, z].iter().all(|v| v.is_finite())) {
         return Err(format!(
             "transform {} → {} is not rigid (|q| = {n})",
             t.header.frame_id, t.child_frame_id

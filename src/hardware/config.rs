@@ -2,6 +2,8 @@
 //! a hand-eye override, the safety limits and the ROS 2 topics. Unknown keys are errors that
 //! name the key and the file. See `robots/real_arm.example.toml`.
 
+use super::bag::ImportOptions;
+use super::replay::ReplayRobot;
 use super::safety::{SafetyConfig, SafetyLimits};
 use crate::error::{Error, Result};
 use crate::math::{iso_from_rows, Iso3};
@@ -218,6 +220,20 @@ impl RobotConfig {
             .as_ref()
             .map(|h| h.transform().map_err(|m| self.err(m)))
             .transpose()
+    }
+
+    /// The replay adapter of a file with a `[replay]` table (its bag read and matched).
+    pub fn open_replay(&self) -> Result<ReplayRobot> {
+        let r = self
+            .replay
+            .as_ref()
+            .ok_or_else(|| self.err("no [replay] table with the bag to play".into()))?;
+        let opts = ImportOptions {
+            tolerance_s: r.tolerance_ms * 1e-3,
+            t_hand_cam: self.t_hand_cam()?,
+            ..ImportOptions::default()
+        };
+        ReplayRobot::open(&r.bag, self.model()?, &opts)
     }
 
     /// The safety limits for `model`; errors name the file and the `safety.` field.

@@ -51,3 +51,4 @@ pub mod lz4;
 pub mod mcap;
 pub mod ros_msgs;
 pub mod config;
+pub mod replay;

@@ -57,12 +57,7 @@ impl DenseBn {
 
     /// `relu(bn(x W))`; batch statistics on an autodiff device in training mode.
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
-        relu(self.norm.forward(self.linear.forward(x)))
-    }
-
-    /// The block without its ReLU (`bn(x W)`).
-    pub fn forward_linear(&self, x: Tensor<2>) -> Tensor<2> {
-        self.norm.forward(self.linear.forward(x))
+        relu(batch_norm(&self.norm, self.linear.forward(x)))
     }
 
     /// The inference form with the running statistics folded into the weights.
@@ -84,6 +79,41 @@ impl DenseBn {
             b: b.reshape([1, d_out]),
         }
     }
+}
+
+/// Batch norm of rows `[M, C]`. In training (autodiff device, training flag on) it normalises
+/// with the batch statistics, written out as plain tensor ops (several times faster on flex
+/// than burn's fused `batch_norm_train`, forward and backward) and updates the running
+/// statistics like burn and PyTorch (unbiased variance); otherwise it uses the running ones.
+pub fn batch_norm(bn: &BatchNorm, x: Tensor<2>) -> Tensor<2> {
+    if !(x.device().is_autodiff() && bn.training.is_enabled()) {
+        return bn.forward(x);
+    }
+    let [m, c] = x.dims();
+    let dev = x.device();
+    let mean = x.clone().mean_dim(0);
+    let xc = x.sub(mean.clone());
+    let var = xc.clone().square().mean_dim(0);
+    let scale = var
+        .clone()
+        .add_scalar(bn.epsilon)
+        .sqrt()
+        .recip()
+        .mul(bn.gamma.val().reshape([1, c]));
+    let y = xc.mul(scale).add(bn.beta.val().reshape([1, c]));
+    let mo = bn.momentum;
+    let unbiased = m as f64 / (m.max(2) - 1) as f64;
+    let rm = bn.running_mean.value_sync().to_device(&dev);
+    let rv = bn.running_var.value_sync().to_device(&dev);
+    let rm = rm
+        .mul_scalar(1.0 - mo)
+        .add(mean.detach().reshape([c]).mul_scalar(mo));
+    let rv = rv
+        .mul_scalar(1.0 - mo)
+        .add(var.detach().reshape([c]).mul_scalar(mo * unbiased));
+    bn.running_mean.update(rm.detach());
+    bn.running_var.update(rv.detach());
+    y
 }
 
 /// A dense layer `y = x W + b` with batch norm folded in (inference only).

@@ -27,6 +27,10 @@ pub struct Panel {
     pub series: Vec<Series>,
     /// Fixed y range, or `None` to fit the data.
     pub y_range: Option<(f64, f64)>,
+    /// Ticks on whole x values only (epochs).
+    pub integer_x: bool,
+    /// Legend in the lower right corner instead of the upper right.
+    pub legend_bottom: bool,
 }
 
 /// An RGB image being drawn.
@@ -176,10 +180,16 @@ fn draw_panel(cv: &mut Canvas, p: &Panel, ox: i64, w: i64, h: i64) {
         let s = fmt_tick(t, ystep);
         cv.text(left - 8 - Canvas::text_width(1, &s), y - 3, 1, &s, black);
     }
-    let xt: Vec<f64> = ticks(x0, x1, 6)
-        .into_iter()
-        .filter(|t| t.fract() == 0.0 || x1 - x0 < 6.0)
-        .collect();
+    let xt: Vec<f64> = match p.integer_x {
+        true if x1 - x0 < 6.0 => (x0.ceil() as i64..=x1.floor() as i64)
+            .map(|v| v as f64)
+            .collect(),
+        true => ticks(x0, x1, 6)
+            .into_iter()
+            .filter(|t| t.fract() == 0.0)
+            .collect(),
+        false => ticks(x0, x1, 6),
+    };
     let xstep = if xt.len() > 1 { xt[1] - xt[0] } else { 1.0 };
     for &t in &xt {
         let x = sx(t).round() as i64;
@@ -209,7 +219,10 @@ fn draw_panel(cv: &mut Canvas, p: &Panel, ox: i64, w: i64, h: i64) {
             let (x, y) = (x.round() as i64, y.round() as i64);
             cv.rect(x - 2, y - 2, x + 2, y + 2, s.color);
         }
-        let ly = top + 8 + k as i64 * 14;
+        let ly = match p.legend_bottom {
+            false => top + 8 + k as i64 * 14,
+            true => bottom - 10 - (p.series.len() - k) as i64 * 14,
+        };
         let lx = right - 10 - Canvas::text_width(1, &s.name) - 24;
         cv.rect(lx, ly + 2, lx + 16, ly + 4, s.color);
         cv.text(lx + 22, ly, 1, &s.name, black);

@@ -88,6 +88,8 @@ pub fn write_curves(path: &Path, history: &[EpochStats]) -> Result<()> {
             },
         ],
         y_range: None,
+        integer_x: true,
+        legend_bottom: false,
     };
     let lo = history
         .iter()
@@ -109,6 +111,8 @@ pub fn write_curves(path: &Path, history: &[EpochStats]) -> Result<()> {
             },
         ],
         y_range: Some(((lo * 10.0).floor() / 10.0, 1.0)),
+        integer_x: true,
+        legend_bottom: true,
     };
     plot::write_png(path, &[loss, acc], 480, 360)
 }

@@ -40,7 +40,7 @@ impl Default for ReconstructConfig {
         ReconstructConfig {
             tsdf: TsdfConfig::default(),
             segment: SegmentConfig::default(),
-            min_weight: 0.5,
+            min_weight: 0.1,
             radii: vec![0.001, 0.002, 0.003, 0.004, 0.005],
             assign_radius: 0.01,
             single_view_stride: 1,

@@ -240,6 +240,11 @@ impl TsdfVolume {
         &self.config
     }
 
+    /// Sets the number of threads for integration and extraction (at least 1).
+    pub fn set_threads(&mut self, threads: usize) {
+        self.config.threads = threads.max(1);
+    }
+
     /// Voxels along x, y, z.
     pub fn dims(&self) -> [usize; 3] {
         self.dims
