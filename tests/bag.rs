@@ -390,3 +390,37 @@ fn replay_adapter_plays_the_session_behind_the_safety_layer() {
     assert!(e.contains("cannot move"), "{e}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn rosbag2_directories_and_truncated_recordings() {
+    let model = RobotModel::default_arm();
+    let opts = ImportOptions::default();
+    // A rosbag2 directory (metadata.yaml beside the .mcap) reads like the file.
+    let dir = tmp("rosbag2");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::copy(fixtures().join("session.mcap"), dir.join("session_0.mcap")).unwrap();
+    std::fs::write(
+        dir.join("metadata.yaml"),
+        "rosbag2_bagfile_information: {}\n",
+    )
+    .unwrap();
+    let s = read_session(&dir, &model, &opts).unwrap();
+    assert_eq!(s.frames.len(), 6);
+    // An interrupted recording (no footer, the last chunk cut) gives what was complete.
+    let bytes = std::fs::read(fixtures().join("session.mcap")).unwrap();
+    let cut = dir.join("session_0.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let s = read_session(&cut, &model, &opts).unwrap();
+    assert!(s.report.truncated, "{:?}", s.report);
+    assert!(
+        (1..6).contains(&s.frames.len()),
+        "{} frames",
+        s.frames.len()
+    );
+    assert!(s.report.warnings.iter().any(|w| w.contains("footer")));
+    // Not a bag at all.
+    std::fs::write(&cut, b"SQLite format 3\0").unwrap();
+    let e = read_session(&cut, &model, &opts).unwrap_err().to_string();
+    assert!(e.contains("ros2 bag convert"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

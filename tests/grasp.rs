@@ -265,11 +265,21 @@ fn candidates_never_penetrate_the_cloud_or_the_table() {
     assert_eq!(again, cands);
 }
 
+/// CPU time of this thread in seconds (Linux `schedstat`; wall time elsewhere), so the rates
+/// below hold on a machine shared with other jobs.
+fn cpu_seconds(wall: &std::time::Instant) -> f64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|s| s.split_whitespace().next()?.parse::<f64>().ok())
+        .map_or_else(|| wall.elapsed().as_secs_f64(), |ns| ns * 1e-9)
+}
+
 /// Rates on one core (run: `cargo test --release --test grasp -- --ignored --nocapture`);
 /// `cargo bench --bench grasp` measures the same with criterion.
 #[test]
 #[ignore]
 fn throughput() {
+    let wall = std::time::Instant::now();
     let sc = scene(0.002);
     let mut p = sc.cloud.points().to_vec();
     let mut n = sc.cloud.normals().to_vec();
@@ -287,9 +297,9 @@ fn throughput() {
     let cloud = Cloud::new(&p, &n).unwrap();
     let g = GripperGeometry::default();
     let sampler = CandidateSampler::new(&cloud, g, CandidateConfig::default(), Some(0.0)).unwrap();
-    let t = std::time::Instant::now();
+    let t = cpu_seconds(&wall);
     let (cands, stats) = sampler.sample(&p[..objects], &n[..objects], 3000, &mut Rng::new(1));
-    let dt = t.elapsed().as_secs_f64();
+    let dt = cpu_seconds(&wall) - t;
     println!(
         "{} points: {} samples → {} candidates in {dt:.3} s = {:.0} candidates/s ({:.0} samples/s)",
         p.len(),
@@ -299,14 +309,14 @@ fn throughput() {
         stats.samples as f64 / dt
     );
     let lab = Labeller::default();
-    let t = std::time::Instant::now();
+    let t = cpu_seconds(&wall);
     let mut closed = 0;
     for _ in 0..5 {
         for c in &cands {
             closed += lab.evaluate(&cloud, &c.pose).score.is_some() as usize;
         }
     }
-    let dt = t.elapsed().as_secs_f64();
+    let dt = cpu_seconds(&wall) - t;
     println!(
         "labelling: {:.0} grasps/s ({closed} closed)",
         5.0 * cands.len() as f64 / dt
@@ -320,12 +330,12 @@ fn throughput() {
     let view = Cloud::new(&view, &[]).unwrap();
     let cfg = ssgrasp::grasp::crop::CropConfig::default();
     let mut rng = Rng::new(3);
-    let t = std::time::Instant::now();
+    let t = cpu_seconds(&wall);
     let mut found = 0;
     for c in &cands {
         found += ssgrasp::grasp::crop::crop(&view, &c.pose, &g, &cfg, &mut rng).is_some() as usize;
     }
-    let dt = t.elapsed().as_secs_f64();
+    let dt = cpu_seconds(&wall) - t;
     println!(
         "crops: {:.0}/s ({found} of {})",
         cands.len() as f64 / dt,

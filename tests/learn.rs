@@ -33,6 +33,7 @@ fn tiny_pointnet_overfits_a_small_separable_set() {
 #[test]
 #[ignore]
 fn timings() {
+    learn::tune_allocator();
     use std::time::Instant;
     let data = synthetic::grasp_crops(256, NUM_POINTS, 8, 1);
     for (name, cfg) in [("paper", PointNetConfig::paper()), ("cpu", PointNetConfig::cpu())] {
@@ -224,6 +225,7 @@ fn synth_dataset() {
 #[test]
 #[ignore]
 fn train_step_timings() {
+    learn::tune_allocator();
     use burn::module::Module;
     use burn::optim::{AdamConfig, GradientsParams};
     use std::time::Instant;
@@ -286,6 +288,21 @@ fn train_op_timings() {
     });
     time("batchnorm train fwd+bwd", &|| {
         let _ = bn.forward(y.clone()).sum().backward();
+    });
+    time("own batch_norm [32k,256] fwd", &|| {
+        let _ = learn::layers::batch_norm(&bn, y.clone()).sum().into_scalar::<f32>();
+    });
+    time("own batch_norm fwd+bwd", &|| {
+        let _ = learn::layers::batch_norm(&bn, y.clone()).sum().backward();
+    });
+    time("sub+square+mean fwd+bwd", &|| {
+        let _ = y.clone().sub(y.clone().mean_dim(0)).square().mean_dim(0).sum().backward();
+    });
+    time("mul row fwd+bwd", &|| {
+        let _ = y.clone().mul(y.clone().mean_dim(0)).sum().backward();
+    });
+    time("add row fwd+bwd", &|| {
+        let _ = y.clone().add(y.clone().mean_dim(0)).sum().backward();
     });
     let y3 = Tensor::<3>::random([32, 256, 1024], U, &dev).require_grad();
     time("batchnorm train [32,256,1024] fwd+bwd", &|| {

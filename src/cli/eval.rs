@@ -49,6 +49,7 @@ struct EvalReport<'a> {
 
 /// Runs `ssgrasp eval`.
 pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
+    learn::tune_allocator();
     let split = match a.split.as_str() {
         "test" => Split::Test,
         "train" => Split::Train,

@@ -64,6 +64,7 @@ pub struct TrainArgs {
 
 /// Runs `ssgrasp train`.
 pub fn run(a: &TrainArgs) -> anyhow::Result<()> {
+    learn::tune_allocator();
     let arch: Arch = a.model.parse()?;
     let spec = ModelSpec::preset(arch, &a.preset, a.tnet)?;
     let mut train = learn::data::load_split(&a.data, Split::Train)?;

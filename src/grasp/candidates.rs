@@ -326,6 +326,11 @@ impl<'a> CandidateSampler<'a> {
             }
         });
         let mut rel: Vec<[f32; 3]> = Vec::with_capacity(nb.len());
+        static NB: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+        static RL: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+        static CNT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+        NB.fetch_add(nb.len(), std::sync::atomic::Ordering::Relaxed);
+        if CNT.fetch_add(1, std::sync::atomic::Ordering::Relaxed) % 1000 == 999 { eprintln!("nb avg {} rel avg {}", NB.load(std::sync::atomic::Ordering::Relaxed)/1000, RL.load(std::sync::atomic::Ordering::Relaxed)/8000); NB.store(0, std::sync::atomic::Ordering::Relaxed); RL.store(0, std::sync::atomic::Ordering::Relaxed);}
         let mut feasible: Vec<Option<(f32, u32)>> = vec![None; lat];
         let nrot = cfg.rotations;
         for k in 0..nrot {
@@ -345,6 +350,7 @@ impl<'a> CandidateSampler<'a> {
                     }),
             );
             rel.sort_unstable_by(|a, b| a[1].total_cmp(&b[1]));
+            RL.fetch_add(rel.len(), std::sync::atomic::Ordering::Relaxed);
             let low = lowest_corner(&boxes, &x, &y, &a);
             for (j, &t) in ts.iter().enumerate() {
                 stats.hands += 1;

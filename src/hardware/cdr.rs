@@ -142,7 +142,7 @@ mod tests {
         let mut m = vec![
             0, 1, 0, 0, 1, 0, 0, 0, 7, 0, 0, 0, 3, 0, 0, 0, b'a', b'b', 0,
         ];
-        m.extend_from_slice(&[0; 5]);
+        m.push(0);
         m.extend_from_slice(&1.5f64.to_le_bytes());
         let mut c = Cdr::new(&m).unwrap();
         assert_eq!(c.u8().unwrap(), 1);

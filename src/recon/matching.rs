@@ -225,3 +225,44 @@ mod tests {
         assert_eq!(sum.values(), vec![Some(0.5)]);
     }
 }
+#[cfg(test)]
+mod speed_tmp {
+    use super::*;
+    use crate::rng::Rng;
+    use kiddo::kd_tree::KdTree;
+    use kiddo::{Donnelly, EytzingerNoPf, FlatVec, VecOfArenas, VecOfArrays};
+    macro_rules! run {
+        ($name:expr, $ty:ty, $pts:expr, $q:expr) => {{
+            let t = std::time::Instant::now();
+            let tree: $ty = <$ty>::new_from_slice($pts).unwrap();
+            let b = t.elapsed();
+            let t = std::time::Instant::now();
+            let mut s = 0f32;
+            for p in $q { s += tree.query(p).nearest_one::<SquaredEuclidean<f32>>().execute().distance; }
+            eprintln!("{}: build {:?} query {:?} {s}", $name, b, t.elapsed());
+        }};
+    }
+    #[test]
+    #[ignore]
+    fn speed() {
+        let mut rng = Rng::new(1);
+        let pts: Vec<[f32; 3]> = (0..200_000).map(|_| [rng.range(-0.2, 0.2), rng.range(-0.2, 0.2), 0.0005 * rng.normal()]).collect();
+        let q: Vec<[f32; 3]> = (0..50_000).map(|_| [rng.range(-0.2, 0.2), rng.range(-0.2, 0.2), 0.001 * rng.normal()]).collect();
+        let cube: Vec<[f32; 3]> = (0..200_000).map(|_| [rng.f32(), rng.f32(), rng.f32()]).collect();
+        let qc: Vec<[f32; 3]> = (0..50_000).map(|_| [rng.f32(), rng.f32(), rng.f32()]).collect();
+        run!("imm eytz arenas32 plane", ImmutableKdTree<f32, 3>, &pts, &q);
+        let r = nalgebra::Rotation3::rotation_between(&crate::math::Vec3::z(), &crate::math::Vec3::new(1.0, 1.0, 1.0)).unwrap();
+        let rot = |v: &Vec<[f32; 3]>| -> Vec<[f32; 3]> { v.iter().map(|p| { let x = r * crate::math::Vec3::from(*p); [x.x, x.y, x.z] }).collect() };
+        let (rp, rq) = (rot(&pts), rot(&q));
+        run!("imm eytz arenas32 rotated plane", ImmutableKdTree<f32, 3>, &rp, &rq);
+        run!("eytz flatvec32 rotated", KdTree<f32, u32, kiddo::Eytzinger, FlatVec<f32, u32, 3, 32>, 3, 32>, &rp, &rq);
+        run!("imm eytz arenas32 plane again", ImmutableKdTree<f32, 3>, &pts, &q);
+        run!("imm eytz arenas32 cube", ImmutableKdTree<f32, 3>, &cube, &qc);
+        run!("eytznopf arenas32", KdTree<f32, u32, EytzingerNoPf, VecOfArenas<f32, u32, 3, 32>, 3, 32>, &pts, &q);
+        run!("donnelly4 arenas32", KdTree<f32, u32, Donnelly<4>, VecOfArenas<f32, u32, 3, 32>, 3, 32>, &pts, &q);
+        run!("eytz flatvec32", KdTree<f32, u32, kiddo::Eytzinger, FlatVec<f32, u32, 3, 32>, 3, 32>, &pts, &q);
+        run!("eytz arrays32", KdTree<f32, u32, kiddo::Eytzinger, VecOfArrays<f32, u32, 3, 32>, 3, 32>, &pts, &q);
+        run!("eytz arenas8", KdTree<f32, u32, kiddo::Eytzinger, VecOfArenas<f32, u32, 3, 8>, 3, 8>, &pts, &q);
+        run!("eytz arrays8", KdTree<f32, u32, kiddo::Eytzinger, VecOfArrays<f32, u32, 3, 8>, 3, 8>, &pts, &q);
+    }
+}
