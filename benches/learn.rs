@@ -33,10 +33,7 @@ fn infer(c: &mut Criterion) {
         .warm_up_time(Duration::from_secs(1))
         .measurement_time(Duration::from_secs(20))
         .throughput(Throughput::Elements(256));
-    for (arch, preset) in [
-        (Arch::PointNet, "paper"),
-        (Arch::PointNet, "cpu"),
-    ] {
+    for (arch, preset) in [(Arch::PointNet, "paper"), (Arch::PointNet, "cpu")] {
         let spec = ModelSpec::preset(arch, preset, false).unwrap();
         let net = Net::new(&spec, 0, &learn::cpu());
         let all = Classifier::new(&spec, &net);
@@ -63,10 +60,7 @@ fn train_step(c: &mut Criterion) {
     g.sample_size(10)
         .warm_up_time(Duration::from_secs(1))
         .measurement_time(Duration::from_secs(20));
-    for (arch, preset) in [
-        (Arch::PointNet, "paper"),
-        (Arch::PointNet, "cpu"),
-    ] {
+    for (arch, preset) in [(Arch::PointNet, "paper"), (Arch::PointNet, "cpu")] {
         let spec = ModelSpec::preset(arch, preset, false).unwrap();
         let dev = learn::cpu().autodiff();
         let mut net = Some(Net::new(&spec, 0, &dev));

@@ -36,7 +36,10 @@ fn timings() {
     learn::tune_allocator();
     use std::time::Instant;
     let data = synthetic::grasp_crops(256, NUM_POINTS, 8, 1);
-    for (name, cfg) in [("paper", PointNetConfig::paper()), ("cpu", PointNetConfig::cpu())] {
+    for (name, cfg) in [
+        ("paper", PointNetConfig::paper()),
+        ("cpu", PointNetConfig::cpu()),
+    ] {
         let spec = ModelSpec::pointnet(cfg);
         let net = learn::Net::new(&spec, 0, &learn::cpu());
         for threads in [1, 2] {
@@ -78,8 +81,16 @@ fn timings_parts() {
         let one = t.elapsed().as_secs_f64() * 1e3 / 5.0;
         let t = Instant::now();
         std::thread::scope(|s| {
-            s.spawn(|| for _ in 0..5 { f() });
-            s.spawn(|| for _ in 0..5 { f() });
+            s.spawn(|| {
+                for _ in 0..5 {
+                    f()
+                }
+            });
+            s.spawn(|| {
+                for _ in 0..5 {
+                    f()
+                }
+            });
         });
         let two = t.elapsed().as_secs_f64() * 1e3 / 10.0;
         eprintln!("{name}: {one:.1} ms; 2 threads: {two:.1} ms each");
@@ -92,12 +103,25 @@ fn timings_parts() {
     });
     let wt = Tensor::<2>::random([1024, 128], U, &dev);
     let hc = Tensor::<3>::random([b, 128, 1024], U, &dev);
-    time("per-sample channels-first [1,1024,128]x[16,128,1024] + max_dim(2)", &|| {
-        let _ = wt.clone().unsqueeze::<3>().matmul(hc.clone()).max_dim(2).into_data();
-    });
+    time(
+        "per-sample channels-first [1,1024,128]x[16,128,1024] + max_dim(2)",
+        &|| {
+            let _ = wt
+                .clone()
+                .unsqueeze::<3>()
+                .matmul(hc.clone())
+                .max_dim(2)
+                .into_data();
+        },
+    );
     let hf = Tensor::<2>::random([128, b * 1024], U, &dev);
     time("flat channels-first [1024,128]x[128,16k] + max", &|| {
-        let _ = wt.clone().matmul(hf.clone()).reshape([1024, b, 1024]).max_dim(2).into_data();
+        let _ = wt
+            .clone()
+            .matmul(hf.clone())
+            .reshape([1024, b, 1024])
+            .max_dim(2)
+            .into_data();
     });
     time("flat channels-first [1024,128]x[128,16k] only", &|| {
         let _ = wt.clone().matmul(hf.clone()).into_data();
@@ -106,7 +130,8 @@ fn timings_parts() {
     let w2 = Tensor::<3>::random([1, 128, 64], U, &dev);
     let bias = Tensor::<3>::random([1, 128, 1], U, &dev);
     time("channels-first 64->128 + bias + relu", &|| {
-        let _ = burn::tensor::activation::relu(w2.clone().matmul(x.clone()) + bias.clone()).into_data();
+        let _ =
+            burn::tensor::activation::relu(w2.clone().matmul(x.clone()) + bias.clone()).into_data();
     });
 }
 
@@ -159,7 +184,8 @@ fn ssgrasp(args: &[&str]) -> (bool, String) {
         .args(args)
         .output()
         .unwrap();
-    let text = String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    let text =
+        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
     (out.status.success(), text)
 }
 
@@ -167,10 +193,16 @@ fn ssgrasp(args: &[&str]) -> (bool, String) {
 fn train_eval_resume_through_the_cli() {
     let dir = std::env::temp_dir().join(format!("ssgrasp-learn-cli-{}", std::process::id()));
     let data = dir.join("data");
-    write_dataset(&data, &synthetic::grasp_crops(96, NUM_POINTS, 8, 4), &[0, 1]);
+    write_dataset(
+        &data,
+        &synthetic::grasp_crops(96, NUM_POINTS, 8, 4),
+        &[0, 1],
+    );
     let model = dir.join("run/model.ssg");
     let (d, m) = (data.to_str().unwrap(), model.to_str().unwrap());
-    let base = ["train", "--data", d, "--model", "pointnet", "--out", m, "--preset", "tiny"];
+    let base = [
+        "train", "--data", d, "--model", "pointnet", "--out", m, "--preset", "tiny",
+    ];
     let (ok, text) = ssgrasp(&[&base[..], &["--epochs", "2", "--seed", "3", "--quiet"]].concat());
     assert!(ok, "{text}");
     let run = dir.join("run");
@@ -179,22 +211,38 @@ fn train_eval_resume_through_the_cli() {
     assert_eq!(metrics["epochs"].as_array().unwrap().len(), 2);
     assert!(metrics["final_metrics"]["roc_auc"].as_f64().is_some());
     assert!(metrics["final_metrics"]["confusion"]["tp"].is_u64());
-    assert!(std::fs::read(run.join("curves.png")).unwrap().starts_with(b"\x89PNG"));
+    assert!(std::fs::read(run.join("curves.png"))
+        .unwrap()
+        .starts_with(b"\x89PNG"));
     // Resume to 3 epochs: the history continues.
-    let (ok, text) = ssgrasp(&[&base[..], &["--epochs", "3", "--seed", "3", "--resume", "--quiet"]].concat());
+    let (ok, text) = ssgrasp(
+        &[
+            &base[..],
+            &["--epochs", "3", "--seed", "3", "--resume", "--quiet"],
+        ]
+        .concat(),
+    );
     assert!(ok, "{text}");
     assert!(text.contains("resuming after epoch 2"), "{text}");
     let metrics: serde_json::Value =
         serde_json::from_slice(&std::fs::read(run.join("metrics.json")).unwrap()).unwrap();
     assert_eq!(metrics["epochs"].as_array().unwrap().len(), 3);
     // Resuming with other widths is refused, naming the checkpoint's network.
-    let other = ["train", "--data", d, "--model", "pointnet", "--out", m, "--preset", "cpu"];
+    let other = [
+        "train", "--data", d, "--model", "pointnet", "--out", m, "--preset", "cpu",
+    ];
     let (ok, text) = ssgrasp(&[&other[..], &["--epochs", "3", "--resume", "--quiet"]].concat());
-    assert!(!ok && text.contains("checkpoint is of another network"), "{text}");
+    assert!(
+        !ok && text.contains("checkpoint is of another network"),
+        "{text}"
+    );
     // Evaluation prints and writes the metrics.
     let (ok, text) = ssgrasp(&["eval", "--data", d, "--model", m]);
     assert!(ok, "{text}");
-    assert!(text.contains("ROC-AUC") && text.contains("confusion"), "{text}");
+    assert!(
+        text.contains("ROC-AUC") && text.contains("confusion"),
+        "{text}"
+    );
     let e: serde_json::Value =
         serde_json::from_slice(&std::fs::read(run.join("eval_test.json")).unwrap()).unwrap();
     assert!(e["metrics"]["accuracy"].as_f64().unwrap() >= 0.0);
@@ -202,10 +250,19 @@ fn train_eval_resume_through_the_cli() {
     let empty = dir.join("empty");
     write_dataset(&empty, &synthetic::grasp_crops(8, NUM_POINTS, 2, 4), &[]);
     let (ok, text) = ssgrasp(&["eval", "--data", empty.to_str().unwrap(), "--model", m]);
-    assert!(!ok && text.contains("the test split holds no samples"), "{text}");
+    assert!(
+        !ok && text.contains("the test split holds no samples"),
+        "{text}"
+    );
     // A model file that is not one.
     std::fs::write(dir.join("junk.ssg"), b"0123456789abcdefghijklmnop").unwrap();
-    let (ok, text) = ssgrasp(&["eval", "--data", d, "--model", dir.join("junk.ssg").to_str().unwrap()]);
+    let (ok, text) = ssgrasp(&[
+        "eval",
+        "--data",
+        d,
+        "--model",
+        dir.join("junk.ssg").to_str().unwrap(),
+    ]);
     assert!(!ok && text.contains("not an ssgrasp model file"), "{text}");
     std::fs::remove_dir_all(&dir).ok();
 }
@@ -251,7 +308,12 @@ fn train_step_timings() {
         }
         ts.sort_by(|a, b| a.2.total_cmp(&b.2));
         let (f, b, s) = ts[1];
-        eprintln!("{name}: train step batch 32: {:.0} ms (forward {:.0}, +backward {:.0})", s * 1e3, f * 1e3, b * 1e3);
+        eprintln!(
+            "{name}: train step batch 32: {:.0} ms (forward {:.0}, +backward {:.0})",
+            s * 1e3,
+            f * 1e3,
+            b * 1e3
+        );
         let _ = net.valid();
     }
 }
@@ -290,13 +352,21 @@ fn train_op_timings() {
         let _ = bn.forward(y.clone()).sum().backward();
     });
     time("own batch_norm [32k,256] fwd", &|| {
-        let _ = learn::layers::batch_norm(&bn, y.clone()).sum().into_scalar::<f32>();
+        let _ = learn::layers::batch_norm(&bn, y.clone())
+            .sum()
+            .into_scalar::<f32>();
     });
     time("own batch_norm fwd+bwd", &|| {
         let _ = learn::layers::batch_norm(&bn, y.clone()).sum().backward();
     });
     time("sub+square+mean fwd+bwd", &|| {
-        let _ = y.clone().sub(y.clone().mean_dim(0)).square().mean_dim(0).sum().backward();
+        let _ = y
+            .clone()
+            .sub(y.clone().mean_dim(0))
+            .square()
+            .mean_dim(0)
+            .sum()
+            .backward();
     });
     time("mul row fwd+bwd", &|| {
         let _ = y.clone().mul(y.clone().mean_dim(0)).sum().backward();
@@ -312,7 +382,12 @@ fn train_op_timings() {
         let _ = burn::tensor::activation::relu(y.clone()).sum().backward();
     });
     time("max_dim(1) [32,1024,256] fwd+bwd", &|| {
-        let _ = y.clone().reshape([32, 1024, 256]).max_dim(1).sum().backward();
+        let _ = y
+            .clone()
+            .reshape([32, 1024, 256])
+            .max_dim(1)
+            .sum()
+            .backward();
     });
     time("max_dim(2) [32,256,1024] fwd+bwd", &|| {
         let _ = y3.clone().max_dim(2).sum().backward();

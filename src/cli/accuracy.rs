@@ -37,7 +37,10 @@ pub fn run(a: &AccuracyArgs) -> anyhow::Result<()> {
     let single = read_cloud(&a.single)?;
     let complete = read_cloud(&a.complete)?;
     if single.is_empty() {
-        anyhow::bail!("{}: the single-view cloud has no points", a.single.display());
+        anyhow::bail!(
+            "{}: the single-view cloud has no points",
+            a.single.display()
+        );
     }
     if complete.is_empty() {
         anyhow::bail!("{}: the complete cloud has no points", a.complete.display());

@@ -1,7 +1,9 @@
 //! Subcommands of the `ssgrasp` binary, one file each.
 
 pub mod accuracy;
+pub mod collect;
 pub mod eval;
+pub mod import_bag;
 pub mod label;
 pub mod reconstruct;
 pub mod scene;
@@ -30,6 +32,10 @@ pub enum Command {
     Accuracy(accuracy::AccuracyArgs),
     /// Sample grasps on a reconstruction, label them by force closure, write dataset shards.
     Label(label::LabelArgs),
+    /// Turn a recorded ROS 2 session (MCAP bag) into a capture directory.
+    ImportBag(import_bag::ImportBagArgs),
+    /// The self-supervised collection loop: capture, fuse, label, push, repeat until N samples.
+    Collect(collect::CollectArgs),
     /// Train a grasp-quality classifier (PointNet, PointNet++, GPD) on dataset shards.
     Train(train::TrainArgs),
     /// Evaluate a trained classifier on dataset shards.
@@ -45,6 +51,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Reconstruct(a) => reconstruct::run(&a),
         Command::Accuracy(a) => accuracy::run(&a),
         Command::Label(a) => label::run(&a),
+        Command::Collect(a) => collect::run(&a),
+        Command::ImportBag(a) => import_bag::run(&a),
         Command::Train(a) => train::run(&a),
         Command::Eval(a) => eval::run(&a),
         Command::Trial(a) => trial::run(&a),

@@ -63,8 +63,8 @@ impl ReconstructArgs {
     pub fn config(&self) -> anyhow::Result<ReconstructConfig> {
         let mut cfg = match &self.config {
             Some(p) => {
-                let text =
-                    std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+                let text = std::fs::read_to_string(p)
+                    .with_context(|| format!("reading {}", p.display()))?;
                 toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
             }
             None => ReconstructConfig::default(),
@@ -147,7 +147,16 @@ pub fn run(a: &ReconstructArgs) -> anyhow::Result<()> {
         return Err(e);
     }
     let seconds = t0.elapsed().as_secs_f64();
-    let report = report_json(&a.captures, &caps, &cfg, &r, truth_report.as_ref(), load_s, truth_s, seconds);
+    let report = report_json(
+        &a.captures,
+        &caps,
+        &cfg,
+        &r,
+        truth_report.as_ref(),
+        load_s,
+        truth_s,
+        seconds,
+    );
     let text = serde_json::to_string_pretty(&report)?;
     if let Err(e) = crate::error::write_atomic(&tmp.join("report.json"), text.as_bytes()) {
         let _ = std::fs::remove_dir_all(&tmp);
@@ -195,7 +204,11 @@ fn write_outputs(dir: &Path, r: &Reconstruction) -> anyhow::Result<()> {
         )?;
     }
     if let Some(m) = &r.mesh {
-        write_mesh(&dir.join("mesh.ply"), m, "ssgrasp TSDF surface (surface nets, world frame)")?;
+        write_mesh(
+            &dir.join("mesh.ply"),
+            m,
+            "ssgrasp TSDF surface (surface nets, world frame)",
+        )?;
     }
     Ok(())
 }
@@ -321,7 +334,8 @@ fn print_summary(
                 s.median * 1e3,
                 s.p95 * 1e3,
                 t.completeness_radius_m * 1e3,
-                t.completeness.map_or("n/a".into(), |c| format!("{:.1} %", c * 100.0))
+                t.completeness
+                    .map_or("n/a".into(), |c| format!("{:.1} %", c * 100.0))
             );
         }
     }

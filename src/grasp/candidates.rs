@@ -326,11 +326,6 @@ impl<'a> CandidateSampler<'a> {
             }
         });
         let mut rel: Vec<[f32; 3]> = Vec::with_capacity(nb.len());
-        static NB: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-        static RL: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-        static CNT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-        NB.fetch_add(nb.len(), std::sync::atomic::Ordering::Relaxed);
-        if CNT.fetch_add(1, std::sync::atomic::Ordering::Relaxed) % 1000 == 999 { eprintln!("nb avg {} rel avg {}", NB.load(std::sync::atomic::Ordering::Relaxed)/1000, RL.load(std::sync::atomic::Ordering::Relaxed)/8000); NB.store(0, std::sync::atomic::Ordering::Relaxed); RL.store(0, std::sync::atomic::Ordering::Relaxed);}
         let mut feasible: Vec<Option<(f32, u32)>> = vec![None; lat];
         let nrot = cfg.rotations;
         for k in 0..nrot {
@@ -339,8 +334,7 @@ impl<'a> CandidateSampler<'a> {
             let (sp, cp) = phi.sin_cos();
             let x = -(fr.normal * cp + fr.binormal * sp);
             let y = a.cross(&x);
-            // Only points that some placement can put inside the hand, sorted by y so each
-            // placement scans just its window.
+            // Only points that some placement and depth can put inside the hand.
             rel.clear();
             rel.extend(
                 nb.iter()
@@ -349,15 +343,10 @@ impl<'a> CandidateSampler<'a> {
                         q[0] >= x_band.0 && q[0] <= x_band.1 && q[1] >= y_band.0 && q[1] <= y_band.1
                     }),
             );
-            rel.sort_unstable_by(|a, b| a[1].total_cmp(&b[1]));
-            RL.fetch_add(rel.len(), std::sync::atomic::Ordering::Relaxed);
             let low = lowest_corner(&boxes, &x, &y, &a);
             for (j, &t) in ts.iter().enumerate() {
                 stats.hands += 1;
-                let w0 = rel.partition_point(|q| q[1] < hand_y.0 - t);
-                let w1 = rel.partition_point(|q| q[1] <= hand_y.1 - t);
-                let win = &rel[w0..w1];
-                feasible[j] = self.deepest(win, &boxes, &region, p, &x, &y, low, t, s_min, s_max);
+                feasible[j] = self.deepest(&rel, &boxes, &region, p, &x, &y, low, t, s_min, s_max);
                 if feasible[j].is_some() {
                     stats.feasible += 1;
                 }
@@ -391,9 +380,7 @@ impl<'a> CandidateSampler<'a> {
                 if s > hi_lim + 1e-6 {
                     break;
                 }
-                let w0 = rel.partition_point(|q| q[1] < hand_y.0 - ts[j]);
-                let w1 = rel.partition_point(|q| q[1] <= hand_y.1 - ts[j]);
-                let between = count_between(&rel[w0..w1], &region, s, ts[j]);
+                let between = count_between(&rel, &region, s, ts[j]);
                 if between < cfg.min_points_between as u32 {
                     continue;
                 }

@@ -564,6 +564,7 @@ impl<R: Robot> Safe<R> {
         self.stats.refused += 1;
         let key = match &e {
             Error::Limit { joint, .. } => joint.clone(),
+            Error::Unreachable(_) => "unreachable".into(),
             other => other.to_string(),
         };
         *self.stats.refused_by.entry(key).or_default() += 1;

@@ -71,7 +71,9 @@ pub fn read_container(path: &Path) -> Result<(Header, Vec<Vec<u8>>)> {
         } else {
             ""
         };
-        return Err(bad(format!("not an ssgrasp model file: no SSGRASPM magic{what}")));
+        return Err(bad(format!(
+            "not an ssgrasp model file: no SSGRASPM magic{what}"
+        )));
     }
     let version = u32::from_le_bytes(bytes[8..12].try_into().unwrap());
     if version != FORMAT_VERSION {
@@ -88,8 +90,8 @@ pub fn read_container(path: &Path) -> Result<(Header, Vec<Vec<u8>>)> {
         Ok(&bytes[at - n..at])
     };
     let hlen = u64::from_le_bytes(take(8, "header length")?.try_into().unwrap()) as usize;
-    let header: Header = serde_json::from_slice(take(hlen, "header")?)
-        .map_err(|e| bad(format!("header: {e}")))?;
+    let header: Header =
+        serde_json::from_slice(take(hlen, "header")?).map_err(|e| bad(format!("header: {e}")))?;
     let count = u32::from_le_bytes(take(4, "blob count")?.try_into().unwrap()) as usize;
     let mut blobs = Vec::with_capacity(count);
     for i in 0..count {
@@ -110,8 +112,14 @@ pub fn net_bytes(net: &Net) -> Result<Vec<u8>> {
 }
 
 /// A network for `spec` on `device` with the weights of `bytes` (a blob of `path`).
-pub fn net_from_bytes(path: &Path, spec: &ModelSpec, bytes: Vec<u8>, device: &Device) -> Result<Net> {
-    spec.check().map_err(|e| Error::parse(path, format!("header: {e}")))?;
+pub fn net_from_bytes(
+    path: &Path,
+    spec: &ModelSpec,
+    bytes: Vec<u8>,
+    device: &Device,
+) -> Result<Net> {
+    spec.check()
+        .map_err(|e| Error::parse(path, format!("header: {e}")))?;
     let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes))
         .map_err(|e| Error::parse(path, format!("weights: {e}")))?;
     Net::new(spec, 0, device)

@@ -108,7 +108,15 @@ mod tests {
     #[test]
     fn known_values() {
         let m = evaluate(&[0.9, 0.8, 0.3, 0.6, 0.1], &[1, 1, 1, 0, 0], 0.5);
-        assert_eq!(m.confusion, Confusion { tp: 2, fp: 1, tn: 1, fn_: 1 });
+        assert_eq!(
+            m.confusion,
+            Confusion {
+                tp: 2,
+                fp: 1,
+                tn: 1,
+                fn_: 1
+            }
+        );
         assert!((m.accuracy - 0.6).abs() < 1e-12);
         assert!((m.precision - 2.0 / 3.0).abs() < 1e-12);
         assert!((m.recall - 2.0 / 3.0).abs() < 1e-12);

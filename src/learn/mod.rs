@@ -6,21 +6,26 @@
 
 pub mod data;
 pub mod file;
+pub mod gpd;
 pub mod infer;
 pub mod layers;
 pub mod metrics;
 pub mod model;
+pub mod normals;
 pub mod plot;
 pub mod pointnet;
+pub mod pointnet2;
 pub mod report;
 pub mod samples;
 pub mod synthetic;
 pub mod train;
 
+pub use gpd::{Gpd, GpdConfig};
 pub use infer::Classifier;
 pub use metrics::{evaluate, Metrics};
 pub use model::{featurize, Arch, ArchConfig, Input, ModelSpec, Net};
 pub use pointnet::{PointNet, PointNetConfig};
+pub use pointnet2::{PointNet2, PointNet2Config};
 pub use samples::{Samples, NUM_POINTS};
 pub use train::{train, EpochStats, Progress, TrainFiles, TrainOptions, TrainReport};
 

@@ -4,7 +4,9 @@
 use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use super::gpd::{Gpd, GpdConfig, CHANNELS};
 use super::pointnet::{PointNet, PointNetConfig};
+use super::pointnet2::{PointNet2, PointNet2Config};
 use crate::{Error, Result};
 
 /// Half of the gripper's 7 cm maximum opening: crops are divided by it, so the closing region
@@ -17,6 +19,10 @@ pub const DEFAULT_INPUT_SCALE: f32 = 1.0 / 0.035;
 pub enum Arch {
     /// PointNet on the raw crop.
     PointNet,
+    /// PointNet++ (single-scale grouping, small).
+    PointNet2,
+    /// GPD's 12-channel image CNN.
+    Gpd,
 }
 
 impl Arch {
@@ -24,6 +30,8 @@ impl Arch {
     pub fn name(self) -> &'static str {
         match self {
             Arch::PointNet => "pointnet",
+            Arch::PointNet2 => "pointnet2",
+            Arch::Gpd => "gpd",
         }
     }
 }
@@ -39,9 +47,11 @@ impl std::str::FromStr for Arch {
     fn from_str(s: &str) -> Result<Self> {
         match s {
             "pointnet" => Ok(Arch::PointNet),
+            "pointnet2" | "pointnet++" => Ok(Arch::PointNet2),
+            "gpd" => Ok(Arch::Gpd),
             _ => Err(Error::invalid(
                 "model",
-                format!("unknown architecture {s:?} (expected pointnet)"),
+                format!("unknown architecture {s:?} (expected pointnet, pointnet2 or gpd)"),
             )),
         }
     }
@@ -53,6 +63,10 @@ impl std::str::FromStr for Arch {
 pub enum ArchConfig {
     /// PointNet widths.
     PointNet(PointNetConfig),
+    /// PointNet++ sizes.
+    PointNet2(PointNet2Config),
+    /// GPD image and CNN sizes.
+    Gpd(GpdConfig),
 }
 
 /// Everything needed to rebuild a network: architecture, widths and input convention.
@@ -77,6 +91,15 @@ impl ModelSpec {
         }
     }
 
+    /// A spec of `arch` with the paper's crop size and default scaling.
+    pub fn new(arch: ArchConfig) -> Self {
+        ModelSpec {
+            arch,
+            num_points: super::NUM_POINTS,
+            input_scale: DEFAULT_INPUT_SCALE,
+        }
+    }
+
     /// The spec of `arch` at a width preset: `paper`, `cpu` or `tiny`; `tnet` adds PointNet's
     /// input transform.
     pub fn preset(arch: Arch, preset: &str, tnet: bool) -> Result<Self> {
@@ -87,7 +110,10 @@ impl ModelSpec {
             )
         };
         if tnet && arch != Arch::PointNet {
-            return Err(Error::invalid("--tnet", format!("only PointNet has a T-Net, not {arch}")));
+            return Err(Error::invalid(
+                "--tnet",
+                format!("only PointNet has a T-Net, not {arch}"),
+            ));
         }
         Ok(match arch {
             Arch::PointNet => {
@@ -100,6 +126,18 @@ impl ModelSpec {
                 c.tnet = tnet;
                 ModelSpec::pointnet(c)
             }
+            Arch::PointNet2 => ModelSpec::new(ArchConfig::PointNet2(match preset {
+                "paper" => PointNet2Config::paper(),
+                "cpu" => PointNet2Config::cpu(),
+                "tiny" => PointNet2Config::tiny(),
+                _ => return Err(bad()),
+            })),
+            Arch::Gpd => ModelSpec::new(ArchConfig::Gpd(match preset {
+                "paper" => GpdConfig::paper(),
+                "cpu" => GpdConfig::cpu(),
+                "tiny" => GpdConfig::tiny(),
+                _ => return Err(bad()),
+            })),
         })
     }
 
@@ -107,6 +145,8 @@ impl ModelSpec {
     pub fn arch(&self) -> Arch {
         match self.arch {
             ArchConfig::PointNet(_) => Arch::PointNet,
+            ArchConfig::PointNet2(_) => Arch::PointNet2,
+            ArchConfig::Gpd(_) => Arch::Gpd,
         }
     }
 
@@ -123,12 +163,14 @@ impl ModelSpec {
         }
         match &self.arch {
             ArchConfig::PointNet(c) => c.check(),
+            ArchConfig::PointNet2(c) => c.check(),
+            ArchConfig::Gpd(c) => c.check(),
         }
     }
 
     /// Whether the network reads surface normals.
     pub fn needs_normals(&self) -> bool {
-        false
+        matches!(self.arch, ArchConfig::Gpd(_))
     }
 }
 
@@ -137,6 +179,10 @@ impl ModelSpec {
 pub enum Input {
     /// Scaled points `[B, N, 3]`.
     Points(Tensor<3>),
+    /// PointNet++ groups: local coordinates `[B·S·K, 3]`, centroids `[B·S, 3]`.
+    Groups(Tensor<2>, Tensor<2>),
+    /// GPD images `[B, 12, S, S]`.
+    Images(Tensor<4>),
 }
 
 /// The classifier network (a burn module) of any architecture.
@@ -144,6 +190,10 @@ pub enum Input {
 pub enum Net {
     /// PointNet.
     PointNet(PointNet),
+    /// PointNet++.
+    PointNet2(PointNet2),
+    /// GPD.
+    Gpd(Gpd),
 }
 
 impl Net {
@@ -151,6 +201,8 @@ impl Net {
     pub fn new(spec: &ModelSpec, seed: u64, device: &Device) -> Self {
         match &spec.arch {
             ArchConfig::PointNet(c) => Net::PointNet(PointNet::new(c, seed, device)),
+            ArchConfig::PointNet2(c) => Net::PointNet2(PointNet2::new(c, seed, device)),
+            ArchConfig::Gpd(c) => Net::Gpd(Gpd::new(c, seed, device)),
         }
     }
 
@@ -158,16 +210,37 @@ impl Net {
     pub fn forward(&self, input: Input) -> Tensor<2> {
         match (self, input) {
             (Net::PointNet(m), Input::Points(x)) => m.forward(x),
+            (Net::PointNet2(m), Input::Groups(l, c)) => m.forward(l, c),
+            (Net::Gpd(m), Input::Images(x)) => m.forward(x),
+            (net, input) => panic!(
+                "{} network given {} input",
+                net.arch(),
+                match input {
+                    Input::Points(_) => "point",
+                    Input::Groups(..) => "grouped",
+                    Input::Images(_) => "image",
+                }
+            ),
+        }
+    }
+
+    /// The architecture.
+    pub fn arch(&self) -> Arch {
+        match self {
+            Net::PointNet(_) => Arch::PointNet,
+            Net::PointNet2(_) => Arch::PointNet2,
+            Net::Gpd(_) => Arch::Gpd,
         }
     }
 }
 
 /// Turns `b` crops (points back to back, `spec.num_points` each, grasp frame, metres) into the
-/// network input on `device`. `normals` are used by architectures that read them.
+/// network input on `device`. `normals` are used by architectures that read them (estimated
+/// from the points when `None`).
 pub fn featurize(
     spec: &ModelSpec,
     points: &[[f32; 3]],
-    _normals: Option<&[[f32; 3]]>,
+    normals: Option<&[[f32; 3]]>,
     device: &Device,
 ) -> Result<Input> {
     let n = spec.num_points;
@@ -190,6 +263,40 @@ pub fn featurize(
                 .collect();
             Ok(Input::Points(Tensor::from_data(
                 TensorData::new(flat, [b, n, 3]),
+                device,
+            )))
+        }
+        ArchConfig::PointNet2(c) => {
+            let (local, cent) = super::pointnet2::group(c, points, n, spec.input_scale);
+            Ok(Input::Groups(
+                Tensor::from_data(
+                    TensorData::new(local, [b * c.centroids * c.group_size, 3]),
+                    device,
+                ),
+                Tensor::from_data(TensorData::new(cent, [b * c.centroids, 3]), device),
+            ))
+        }
+        ArchConfig::Gpd(c) => {
+            let est;
+            let nr = match normals {
+                Some(nr) if nr.len() == points.len() => nr,
+                Some(nr) => {
+                    return Err(Error::invalid(
+                        "crops",
+                        format!("{} normals for {} points", nr.len(), points.len()),
+                    ))
+                }
+                None => {
+                    est = points
+                        .chunks_exact(n)
+                        .flat_map(super::normals::estimate)
+                        .collect::<Vec<_>>();
+                    &est[..]
+                }
+            };
+            let img = super::gpd::images(c, points, nr, n);
+            Ok(Input::Images(Tensor::from_data(
+                TensorData::new(img, [b, CHANNELS, c.image, c.image]),
                 device,
             )))
         }

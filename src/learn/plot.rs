@@ -119,7 +119,10 @@ fn ticks(lo: f64, hi: f64, n: usize) -> Vec<f64> {
         .map(|m| m * mag)
         .find(|s| *s >= raw)
         .unwrap_or(10.0 * mag);
-    let (k0, k1) = ((lo / step - 1e-9).ceil() as i64, (hi / step + 1e-9).floor() as i64);
+    let (k0, k1) = (
+        (lo / step - 1e-9).ceil() as i64,
+        (hi / step + 1e-9).floor() as i64,
+    );
     (k0..=k1).map(|k| k as f64 * step).collect()
 }
 
@@ -203,7 +206,13 @@ fn draw_panel(cv: &mut Canvas, p: &Panel, ox: i64, w: i64, h: i64) {
     let tw = Canvas::text_width(2, &p.title);
     cv.text(ox + w / 2 - tw / 2, 12, 2, &p.title, black);
     let lw = Canvas::text_width(1, &p.x_label);
-    cv.text((left + right) / 2 - lw / 2, bottom + 26, 1, &p.x_label, black);
+    cv.text(
+        (left + right) / 2 - lw / 2,
+        bottom + 26,
+        1,
+        &p.x_label,
+        black,
+    );
     // Lines, markers and legend.
     for (k, s) in p.series.iter().enumerate() {
         let pts: Vec<(f64, f64)> = s
@@ -291,7 +300,10 @@ mod tests {
     fn ticks_are_round() {
         let t = ticks(0.0, 1.0, 5);
         assert_eq!(t.len(), 6);
-        assert!(t.iter().zip([0.0, 0.2, 0.4, 0.6, 0.8, 1.0]).all(|(a, b)| (a - b).abs() < 1e-9));
+        assert!(t
+            .iter()
+            .zip([0.0, 0.2, 0.4, 0.6, 0.8, 1.0])
+            .all(|(a, b)| (a - b).abs() < 1e-9));
         assert_eq!(ticks(1.0, 20.0, 6), vec![5.0, 10.0, 15.0, 20.0]);
     }
 }

@@ -124,7 +124,8 @@ pub struct Head {
 }
 
 impl Head {
-    fn new(
+    /// Blocks `d_in → widths…`, dropout, output `→ d_out`.
+    pub fn new(
         rng: &mut Rng,
         d_in: usize,
         widths: &[usize],
@@ -170,7 +171,14 @@ pub struct TNet {
 impl TNet {
     fn new(rng: &mut Rng, cfg: &PointNetConfig, device: &Device) -> Self {
         let feat = PointFeat::new(rng, 3, &cfg.point_mlp, device);
-        let mut head = Head::new(rng, *cfg.point_mlp.last().unwrap(), &cfg.head, 9, 0.0, device);
+        let mut head = Head::new(
+            rng,
+            *cfg.point_mlp.last().unwrap(),
+            &cfg.head,
+            9,
+            0.0,
+            device,
+        );
         let d = head.out.weight.dims()[0];
         head.out.weight = burn::module::Param::from_tensor(Tensor::zeros([d, 9], device));
         head.out.bias = Some(burn::module::Param::from_tensor(Tensor::from_data(
@@ -183,7 +191,10 @@ impl TNet {
     /// `[B, N, 3]` → the transformed points `[B, N, 3]`.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
         let [b, _, _] = x.dims();
-        let t = self.head.forward(self.feat.forward(x.clone())).reshape([b, 3, 3]);
+        let t = self
+            .head
+            .forward(self.feat.forward(x.clone()))
+            .reshape([b, 3, 3]);
         x.matmul(t)
     }
 }
@@ -262,7 +273,10 @@ impl FoldedPointMlp {
         let (last, first) = self.point.split_last().expect("at least one point layer");
         for l in first {
             h = burn::tensor::activation::relu(
-                l.w.clone().transpose().matmul(h).add(l.b.clone().transpose()),
+                l.w.clone()
+                    .transpose()
+                    .matmul(h)
+                    .add(l.b.clone().transpose()),
             );
         }
         let z = last.w.clone().transpose().matmul(h);

@@ -83,7 +83,11 @@ impl Samples {
                 format!("label of crop {i} is {}, expected 0 or 1", self.labels[i]),
             ));
         }
-        if let Some(i) = self.points.iter().position(|p| p.iter().any(|v| !v.is_finite())) {
+        if let Some(i) = self
+            .points
+            .iter()
+            .position(|p| p.iter().any(|v| !v.is_finite()))
+        {
             return Err(Error::invalid(
                 "samples",
                 format!(
@@ -209,7 +213,10 @@ mod tests {
         assert!(!b.is_empty());
         assert!(a.scenes.iter().all(|x| !b.scenes.contains(x)));
         let bad = Samples::new(16, vec![[0.0; 3]; 15], vec![1], vec![0], None);
-        assert!(bad.unwrap_err().to_string().contains("expected 1 crops × 16"));
+        assert!(bad
+            .unwrap_err()
+            .to_string()
+            .contains("expected 1 crops × 16"));
         let bad = Samples::new(1, vec![[0.0; 3]], vec![2], vec![0], None);
         assert!(bad.unwrap_err().to_string().contains("expected 0 or 1"));
     }

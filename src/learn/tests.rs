@@ -104,7 +104,9 @@ fn folded_inference_matches_the_network_with_and_without_repeats() {
         .chunks(2)
         .map(|c| infer::prob_good(c[0], c[1]))
         .collect();
-    let base = Classifier::new(&spec, &net).with_dedup(false).with_threads(1);
+    let base = Classifier::new(&spec, &net)
+        .with_dedup(false)
+        .with_threads(1);
     let fast = Classifier::new(&spec, &net).with_batch(3).with_threads(2);
     let a = base.score_samples(&s).unwrap();
     let b = fast.score_samples(&s).unwrap();
@@ -114,4 +116,39 @@ fn folded_inference_matches_the_network_with_and_without_repeats() {
     assert_eq!(infer::distinct(s.crop(0)).len(), 40);
     let e = base.score(&s.points[..100], None).unwrap_err().to_string();
     assert!(e.contains("128-point crops"), "{e}");
+}
+
+#[test]
+fn baselines_forward_save_load_and_learn() {
+    let dev = cpu();
+    let s = synthetic::grasp_crops(24, NUM_POINTS, 4, 8);
+    for arch in [Arch::PointNet2, Arch::Gpd] {
+        let spec = ModelSpec::preset(arch, "tiny", false).unwrap();
+        let net = Net::new(&spec, 1, &dev);
+        let x = featurize(&spec, &s.points[..3 * NUM_POINTS], None, &dev).unwrap();
+        assert_eq!(net.forward(x).dims(), [3, 2], "{arch}");
+        let opts = TrainOptions {
+            epochs: 12,
+            batch_size: 8,
+            lr: 3e-3,
+            warmup_steps: 3,
+            augment: false,
+            ..TrainOptions::default()
+        };
+        let t = std::time::Instant::now();
+        let r = train(&spec, &s, &s, &opts, None, false, &mut |_| {}).unwrap();
+        eprintln!(
+            "{arch}: {:.1} s, train accuracy {:.3}",
+            t.elapsed().as_secs_f64(),
+            r.best.accuracy
+        );
+        assert!(r.best.accuracy >= 0.9, "{arch}: {:?}", r.history);
+        let dir = std::env::temp_dir().join(format!("ssgrasp-learn-{arch}-{}", std::process::id()));
+        let path = dir.join("m.ssg");
+        file::save_model(&path, &spec, &r.net, serde_json::json!({})).unwrap();
+        let a = Classifier::new(&spec, &r.net).score_samples(&s).unwrap();
+        let b = Classifier::load(&path).unwrap().score_samples(&s).unwrap();
+        assert_eq!(a, b, "{arch}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }

@@ -1,6 +1,7 @@
 //! Training: Adam with warm-up + cosine learning rate, class-balanced cross-entropy, validation
 //! on held-out scenes every epoch, best model kept, resumable checkpoints.
 
+use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -177,10 +178,7 @@ pub fn train(
     spec.check()?;
     for (name, s) in [("training", train), ("validation", val)] {
         if s.is_empty() {
-            return Err(Error::invalid(
-                "data",
-                format!("the {name} split is empty"),
-            ));
+            return Err(Error::invalid("data", format!("the {name} split is empty")));
         }
         if s.num_points != spec.num_points {
             return Err(Error::invalid(
@@ -192,6 +190,11 @@ pub fn train(
             ));
         }
     }
+    let (train, val) = match spec.needs_normals() {
+        true => (super::normals::ensure(train), super::normals::ensure(val)),
+        false => (Cow::Borrowed(train), Cow::Borrowed(val)),
+    };
+    let (train, val) = (train.as_ref(), val.as_ref());
     if opts.batch_size < 2 {
         return Err(Error::invalid("batch size", "batch norm needs at least 2"));
     }
@@ -365,7 +368,11 @@ fn weighted_ce(logits: Tensor<2>, labels: &[u8], w: [f32; 2], dev: &Device) -> (
         .collect();
     let wsum: f32 = labels.iter().map(|&l| w[l as usize]).sum();
     let mask = Tensor::<2>::from_data(TensorData::new(mask, [b, 2]), dev);
-    let loss = log_softmax(logits, 1).mul(mask).sum().neg().div_scalar(wsum);
+    let loss = log_softmax(logits, 1)
+        .mul(mask)
+        .sum()
+        .neg()
+        .div_scalar(wsum);
     (loss, wsum as f64)
 }
 

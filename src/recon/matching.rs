@@ -4,12 +4,19 @@
 use crate::error::{Error, Result};
 use crate::math::Pt3;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use nalgebra::{Matrix3, Rotation3, Vector3};
 use serde::Serialize;
 
 /// A k-d tree over a cloud's points for nearest-neighbour and radius queries.
+///
+/// Points are stored rotated so that world z maps to the (1, 1, 1) diagonal: a k-d tree cycles
+/// its split axes, and tabletop clouds are dominated by a horizontal plane, which axis-aligned
+/// splits on z cannot separate (queries then visit many leaves; measured 4–9× slower). A
+/// rotation keeps every distance.
 pub struct CloudIndex {
     tree: Option<ImmutableKdTree<f32, 3>>,
     len: usize,
+    skew: Matrix3<f32>,
 }
 
 impl std::fmt::Debug for CloudIndex {
@@ -21,13 +28,20 @@ impl std::fmt::Debug for CloudIndex {
 impl CloudIndex {
     /// Builds the index (an empty cloud gives an index that finds nothing).
     pub fn new(points: &[Pt3]) -> Result<Self> {
+        let skew = *Rotation3::rotation_between(&Vector3::z(), &Vector3::new(1.0, 1.0, 1.0))
+            .expect("z and the diagonal are not opposite")
+            .matrix();
         if points.is_empty() {
-            return Ok(CloudIndex { tree: None, len: 0 });
+            return Ok(CloudIndex {
+                tree: None,
+                len: 0,
+                skew,
+            });
         }
         if points.len() > u32::MAX as usize {
             return Err(Error::invalid("k-d tree", "more than 2³² points"));
         }
-        let coords: Vec<[f32; 3]> = points.iter().map(|p| [p.x, p.y, p.z]).collect();
+        let coords: Vec<[f32; 3]> = points.iter().map(|p| skewed(&skew, p)).collect();
         if coords.iter().flatten().any(|v| !v.is_finite()) {
             return Err(Error::invalid("k-d tree", "a point has a NaN or infinite coordinate"));
         }
@@ -36,6 +50,7 @@ impl CloudIndex {
         Ok(CloudIndex {
             tree: Some(tree),
             len: points.len(),
+            skew,
         })
     }
 
@@ -53,7 +68,7 @@ impl CloudIndex {
     pub fn nearest(&self, p: &Pt3) -> Option<(usize, f32)> {
         let tree = self.tree.as_ref()?;
         let n = tree
-            .query(&[p.x, p.y, p.z])
+            .query(&skewed(&self.skew, p))
             .nearest_one::<SquaredEuclidean<f32>>()
             .execute();
         Some((n.item as usize, n.distance.sqrt()))
@@ -64,7 +79,7 @@ impl CloudIndex {
         let Some(tree) = self.tree.as_ref() else {
             return Vec::new();
         };
-        tree.query(&[p.x, p.y, p.z])
+        tree.query(&skewed(&self.skew, p))
             .within::<SquaredEuclidean<f32>>(radius * radius)
             .unsorted()
             .execute()
@@ -97,6 +112,13 @@ impl CloudIndex {
                 .collect()
         })
     }
+}
+
+/// `p` rotated by `m`, as a plain array.
+#[inline]
+fn skewed(m: &Matrix3<f32>, p: &Pt3) -> [f32; 3] {
+    let q = m * p.coords;
+    [q.x, q.y, q.z]
 }
 
 /// acc_Match over a list of radii: matched counts out of `total` single-view points.
@@ -223,46 +245,5 @@ mod tests {
         sum.add(&acc_match(&[Pt3::origin()], &index, &[0.01], 1));
         sum.add(&acc_match(&[Pt3::new(1.0, 0.0, 0.0)], &index, &[0.01], 1));
         assert_eq!(sum.values(), vec![Some(0.5)]);
-    }
-}
-#[cfg(test)]
-mod speed_tmp {
-    use super::*;
-    use crate::rng::Rng;
-    use kiddo::kd_tree::KdTree;
-    use kiddo::{Donnelly, EytzingerNoPf, FlatVec, VecOfArenas, VecOfArrays};
-    macro_rules! run {
-        ($name:expr, $ty:ty, $pts:expr, $q:expr) => {{
-            let t = std::time::Instant::now();
-            let tree: $ty = <$ty>::new_from_slice($pts).unwrap();
-            let b = t.elapsed();
-            let t = std::time::Instant::now();
-            let mut s = 0f32;
-            for p in $q { s += tree.query(p).nearest_one::<SquaredEuclidean<f32>>().execute().distance; }
-            eprintln!("{}: build {:?} query {:?} {s}", $name, b, t.elapsed());
-        }};
-    }
-    #[test]
-    #[ignore]
-    fn speed() {
-        let mut rng = Rng::new(1);
-        let pts: Vec<[f32; 3]> = (0..200_000).map(|_| [rng.range(-0.2, 0.2), rng.range(-0.2, 0.2), 0.0005 * rng.normal()]).collect();
-        let q: Vec<[f32; 3]> = (0..50_000).map(|_| [rng.range(-0.2, 0.2), rng.range(-0.2, 0.2), 0.001 * rng.normal()]).collect();
-        let cube: Vec<[f32; 3]> = (0..200_000).map(|_| [rng.f32(), rng.f32(), rng.f32()]).collect();
-        let qc: Vec<[f32; 3]> = (0..50_000).map(|_| [rng.f32(), rng.f32(), rng.f32()]).collect();
-        run!("imm eytz arenas32 plane", ImmutableKdTree<f32, 3>, &pts, &q);
-        let r = nalgebra::Rotation3::rotation_between(&crate::math::Vec3::z(), &crate::math::Vec3::new(1.0, 1.0, 1.0)).unwrap();
-        let rot = |v: &Vec<[f32; 3]>| -> Vec<[f32; 3]> { v.iter().map(|p| { let x = r * crate::math::Vec3::from(*p); [x.x, x.y, x.z] }).collect() };
-        let (rp, rq) = (rot(&pts), rot(&q));
-        run!("imm eytz arenas32 rotated plane", ImmutableKdTree<f32, 3>, &rp, &rq);
-        run!("eytz flatvec32 rotated", KdTree<f32, u32, kiddo::Eytzinger, FlatVec<f32, u32, 3, 32>, 3, 32>, &rp, &rq);
-        run!("imm eytz arenas32 plane again", ImmutableKdTree<f32, 3>, &pts, &q);
-        run!("imm eytz arenas32 cube", ImmutableKdTree<f32, 3>, &cube, &qc);
-        run!("eytznopf arenas32", KdTree<f32, u32, EytzingerNoPf, VecOfArenas<f32, u32, 3, 32>, 3, 32>, &pts, &q);
-        run!("donnelly4 arenas32", KdTree<f32, u32, Donnelly<4>, VecOfArenas<f32, u32, 3, 32>, 3, 32>, &pts, &q);
-        run!("eytz flatvec32", KdTree<f32, u32, kiddo::Eytzinger, FlatVec<f32, u32, 3, 32>, 3, 32>, &pts, &q);
-        run!("eytz arrays32", KdTree<f32, u32, kiddo::Eytzinger, VecOfArrays<f32, u32, 3, 32>, 3, 32>, &pts, &q);
-        run!("eytz arenas8", KdTree<f32, u32, kiddo::Eytzinger, VecOfArenas<f32, u32, 3, 8>, 3, 8>, &pts, &q);
-        run!("eytz arrays8", KdTree<f32, u32, kiddo::Eytzinger, VecOfArrays<f32, u32, 3, 8>, 3, 8>, &pts, &q);
     }
 }

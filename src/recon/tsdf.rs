@@ -190,6 +190,7 @@ pub struct TsdfVolume {
     nblocks: [usize; 3],
     voxels: Vec<Voxel>,
     marks: Vec<bool>,
+    weights: Vec<f32>,
     frames: usize,
 }
 
@@ -231,6 +232,7 @@ impl TsdfVolume {
             nblocks,
             voxels: vec![UNSEEN; n],
             marks: vec![false; n / BLOCK_VOXELS],
+            weights: Vec::new(),
             frames: 0,
         })
     }
@@ -339,8 +341,8 @@ impl TsdfVolume {
         if pixels == 0 {
             return Ok(stats);
         }
-        let weights = pixel_weights(frame, &self.config);
         let marks = std::mem::take(&mut self.marks);
+        let weights = std::mem::take(&mut self.weights);
         let mut work: Vec<(usize, &mut [Voxel])> = self
             .voxels
             .chunks_mut(BLOCK_VOXELS)
@@ -380,65 +382,115 @@ impl TsdfVolume {
             })
         };
         drop(work);
+        self.weights = weights;
         self.marks = marks;
         self.marks.iter_mut().for_each(|m| *m = false);
         self.frames += 1;
         Ok(stats)
     }
 
-    /// Marks every block within the truncation distance of a depth point; returns the number of
-    /// depth points that marked something.
+    /// Computes the per-pixel weights into `self.weights` and marks every block that a depth
+    /// point's truncation band (along its ray, from `trunc` in front to `behind` behind the
+    /// surface, grown by half a voxel and half a pixel) reaches; rows are split over the
+    /// threads. Returns the number of depth points whose band meets the volume.
     fn mark_blocks(&mut self, frame: &DepthFrame) -> usize {
+        let k = frame.intrinsics;
+        let (w, h) = (k.width as usize, k.height as usize);
+        self.weights.clear();
+        self.weights.resize(w * h, 0.0);
+        let threads = self.config.threads.clamp(1, h);
+        let rows = h.div_ceil(threads);
+        let nmarks = self.marks.len();
+        let mut weights = std::mem::take(&mut self.weights);
+        let this = &*self;
+        let results: Vec<(usize, Vec<bool>)> = std::thread::scope(|s| {
+            let hs: Vec<_> = weights
+                .chunks_mut(rows * w)
+                .enumerate()
+                .map(|(t, out)| {
+                    s.spawn(move || {
+                        let mut marks = vec![false; nmarks];
+                        let v0 = t * rows;
+                        pixel_weights(frame, &this.config, v0, out);
+                        let n = this.mark_rows(frame, v0, out, &mut marks);
+                        (n, marks)
+                    })
+                })
+                .collect();
+            hs.into_iter()
+                .map(|h| h.join().expect("TSDF marking thread panicked"))
+                .collect()
+        });
+        self.weights = weights;
+        let mut pixels = 0;
+        for (n, m) in results {
+            pixels += n;
+            for (a, b) in self.marks.iter_mut().zip(m) {
+                *a |= b;
+            }
+        }
+        pixels
+    }
+
+    /// Marks the blocks of the pixels of rows `v0 ..` whose weight (in `weights`, those rows
+    /// only) is positive.
+    fn mark_rows(&self, frame: &DepthFrame, v0: usize, weights: &[f32], marks: &mut [bool]) -> usize {
         let k = &frame.intrinsics;
         let cfg = &self.config;
+        let w = k.width as usize;
         let bs = cfg.voxel * BLOCK as f32;
-        let reach = cfg.trunc() / bs;
+        let (near, far) = (cfg.trunc(), cfg.behind_voxels * cfg.voxel);
         let rot = frame.t_world_cam.rotation.to_rotation_matrix();
         let m = rot.matrix();
         let (c0, c1, c2) = (m.column(0), m.column(1), m.column(2));
-        let t = frame.t_world_cam.translation.vector;
-        let o = Vec3::from(cfg.origin);
-        // Everything in block units relative to the origin.
-        let t_b = (t - o) / bs;
+        // Everything in block units relative to the volume's origin.
+        let t_b = (frame.t_world_cam.translation.vector - Vec3::from(cfg.origin)) / bs;
         let nb = self.nblocks.map(|n| n as f32);
-        let w = k.width as usize;
+        let pad_px = 0.75 / k.fx.min(k.fy) / bs;
+        let pad_vox = 0.5 * cfg.voxel / bs;
         let mut pixels = 0;
-        let mut last = [usize::MAX; 6];
-        for v in 0..k.height as usize {
+        let mut last = (u64::MAX, u64::MAX);
+        for (r, wrow) in weights.chunks(w).enumerate() {
+            let v = v0 + r;
             let b = (v as f32 - k.cy) / k.fy;
             let row = c2 + c1 * b;
-            for u in 0..w {
-                let z = frame.depth[v * w + u];
-                if !(z >= cfg.depth_min && z <= cfg.depth_max) {
+            for (u, &wt) in wrow.iter().enumerate() {
+                if wt <= 0.0 {
                     continue;
                 }
+                let z = frame.depth[v * w + u];
                 let a = (u as f32 - k.cx) / k.fx;
-                let p = (row + c0 * a) * (z / bs) + t_b;
-                let mut range = [0usize; 6];
+                let dir = (row + c0 * a) / bs;
+                let (pn, pf) = (dir * (z - near) + t_b, dir * (z + far) + t_b);
+                let pad = pad_vox + pad_px * (z + far);
+                let mut lo = [0u16; 3];
+                let mut hi = [0u16; 3];
                 let mut inside = true;
                 for d in 0..3 {
-                    let lo = (p[d] - reach).floor().max(0.0);
-                    let hi = (p[d] + reach).floor().min(nb[d] - 1.0);
-                    if lo > hi {
+                    let (x0, x1) = if pn[d] < pf[d] { (pn[d], pf[d]) } else { (pf[d], pn[d]) };
+                    let (x0, x1) = (x0 - pad, x1 + pad);
+                    if x1 < 0.0 || x0 >= nb[d] {
                         inside = false;
                         break;
                     }
-                    range[2 * d] = lo as usize;
-                    range[2 * d + 1] = hi as usize;
+                    lo[d] = x0.max(0.0) as u16;
+                    hi[d] = (x1 as u16).min(nb[d] as u16 - 1);
                 }
                 if !inside {
                     continue;
                 }
                 pixels += 1;
-                if range == last {
+                let key = |c: [u16; 3]| (c[0] as u64) | (c[1] as u64) << 16 | (c[2] as u64) << 32;
+                let now = (key(lo), key(hi));
+                if now == last {
                     continue;
                 }
-                last = range;
-                for bz in range[4]..=range[5] {
-                    for by in range[2]..=range[3] {
-                        let row = self.nblocks[0] * (by + self.nblocks[1] * bz);
-                        for bx in range[0]..=range[1] {
-                            self.marks[row + bx] = true;
+                last = now;
+                for bz in lo[2] as usize..=hi[2] as usize {
+                    for by in lo[1] as usize..=hi[1] as usize {
+                        let base = self.nblocks[0] * (by + self.nblocks[1] * bz);
+                        for bx in lo[0] as usize..=hi[0] as usize {
+                            marks[base + bx] = true;
                         }
                     }
                 }
@@ -695,67 +747,72 @@ impl TsdfVolume {
 
 }
 
-/// Per-pixel observation weights: 0 where the depth is missing or out of range, else 1 or,
-/// with `angle_weighting`, the incidence cosine of the surface estimated from neighbouring
-/// pixels (at least 0.05).
-fn pixel_weights(frame: &DepthFrame, cfg: &TsdfConfig) -> Vec<f32> {
+/// Per-pixel observation weights of rows `v0 ..` into `out` (those rows only): 0 where the
+/// depth is missing or out of range, else 1 or, with `angle_weighting`, the incidence cosine of
+/// the surface estimated from the neighbouring pixels (at least 0.05).
+fn pixel_weights(frame: &DepthFrame, cfg: &TsdfConfig, v0: usize, out: &mut [f32]) {
     let k = &frame.intrinsics;
     let (w, h) = (k.width as usize, k.height as usize);
     let d = &frame.depth;
-    let ok = |z: f32| z >= cfg.depth_min && z <= cfg.depth_max;
+    let (dmin, dmax) = (cfg.depth_min, cfg.depth_max);
+    let ok = |z: f32| z >= dmin && z <= dmax;
     if !cfg.angle_weighting {
-        return d.iter().map(|&z| if ok(z) { 1.0 } else { 0.0 }).collect();
+        for (o, &z) in out.iter_mut().zip(&d[v0 * w..]) {
+            *o = if ok(z) { 1.0 } else { 0.0 };
+        }
+        return;
     }
-    let point = |u: usize, v: usize, z: f32| {
-        Vec3::new(
-            (u as f32 - k.cx) / k.fx * z,
-            (v as f32 - k.cy) / k.fy * z,
-            z,
-        )
-    };
     // Neighbours across a jump of more than this (relative depth) belong to another surface.
-    let jump = 0.05;
-    let mut out = vec![0f32; d.len()];
-    for v in 0..h {
+    const JUMP: f32 = 0.05;
+    const FLOOR: f32 = 0.05;
+    let (ifx, ify) = (1.0 / k.fx, 1.0 / k.fy);
+    let point = |u: usize, v: usize, z: f32| {
+        Vec3::new((u as f32 - k.cx) * ifx * z, (v as f32 - k.cy) * ify * z, z)
+    };
+    for (r, orow) in out.chunks_mut(w).enumerate() {
+        let v = v0 + r;
+        let row = &d[v * w..(v + 1) * w];
+        let up = (v > 0).then(|| &d[(v - 1) * w..v * w]);
+        let down = (v + 1 < h).then(|| &d[(v + 1) * w..(v + 2) * w]);
         for u in 0..w {
-            let z = d[v * w + u];
+            let z = row[u];
             if !ok(z) {
+                orow[u] = 0.0;
                 continue;
             }
-            let near = |uu: usize, vv: usize| {
-                let zn = d[vv * w + uu];
-                (ok(zn) && (zn - z).abs() < jump * z).then(|| point(uu, vv, zn))
-            };
+            let near = |zn: f32| ok(zn) && (zn - z).abs() < JUMP * z;
             let c = point(u, v, z);
-            let diff = |a: Option<Vec3>, b: Option<Vec3>| match (a, b) {
-                (Some(a), Some(b)) => Some(a - b),
-                (Some(a), None) => Some(a - c),
-                (None, Some(b)) => Some(c - b),
-                (None, None) => None,
+            let (zl, zr) = (
+                if u > 0 { row[u - 1] } else { 0.0 },
+                if u + 1 < w { row[u + 1] } else { 0.0 },
+            );
+            let du = match (near(zr), near(zl)) {
+                (true, true) => Some(point(u + 1, v, zr) - point(u - 1, v, zl)),
+                (true, false) => Some(point(u + 1, v, zr) - c),
+                (false, true) => Some(c - point(u - 1, v, zl)),
+                _ => None,
             };
-            let du = diff(
-                (u + 1 < w).then(|| near(u + 1, v)).flatten(),
-                (u > 0).then(|| near(u - 1, v)).flatten(),
-            );
-            let dv = diff(
-                (v + 1 < h).then(|| near(u, v + 1)).flatten(),
-                (v > 0).then(|| near(u, v - 1)).flatten(),
-            );
-            out[v * w + u] = match (du, dv) {
+            let (zu, zd) = (up.map_or(0.0, |r| r[u]), down.map_or(0.0, |r| r[u]));
+            let dv = match (near(zd), near(zu)) {
+                (true, true) => Some(point(u, v + 1, zd) - point(u, v - 1, zu)),
+                (true, false) => Some(point(u, v + 1, zd) - c),
+                (false, true) => Some(c - point(u, v - 1, zu)),
+                _ => None,
+            };
+            orow[u] = match (du, dv) {
                 (Some(a), Some(b)) => {
                     let n = a.cross(&b);
-                    let l = n.norm() * c.norm();
-                    if l > 0.0 {
-                        (n.dot(&c).abs() / l).max(0.05)
+                    let l2 = n.norm_squared() * c.norm_squared();
+                    if l2 > 0.0 {
+                        (n.dot(&c).abs() / l2.sqrt()).max(FLOOR)
                     } else {
-                        0.05
+                        FLOOR
                     }
                 }
-                _ => 0.05,
+                _ => FLOOR,
             };
         }
     }
-    out
 }
 
 /// What a thread needs to update blocks.

@@ -1,0 +1,114 @@
+//! `ssgrasp collect`: the self-supervised collection loop into dataset shards.
+
+use crate::collect::run::{collect, CollectConfig};
+use crate::grasp::pipeline::LabelConfig;
+use crate::sim::cell::load_scene;
+use anyhow::Context;
+use clap::Args;
+use std::path::PathBuf;
+
+/// Arguments of `ssgrasp collect`.
+#[derive(Debug, Args)]
+pub struct CollectArgs {
+    /// Scene file (or built-in name) for the initial arrangements.
+    #[arg(long, default_value = "pile")]
+    pub scene: String,
+    /// Stop once the dataset holds at least this many samples.
+    #[arg(long, default_value_t = 2000)]
+    pub samples: u64,
+    /// Output dataset directory (shards + manifest.json + collect_report.json).
+    #[arg(long, default_value = "out/dataset")]
+    pub out: PathBuf,
+    /// Seed of everything.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Views per arrangement.
+    #[arg(long, default_value_t = 12)]
+    pub views: usize,
+    /// Pushes per episode before the scene is reset from the file.
+    #[arg(long, default_value_t = 3)]
+    pub pushes: usize,
+    /// Grasps labelled per arrangement (balanced good / bad).
+    #[arg(long, default_value_t = 40)]
+    pub grasps: usize,
+    /// Single views cropped per grasp (the paper: up to 50).
+    #[arg(long, default_value_t = 6)]
+    pub max_views: usize,
+    /// This process's part `I/N` of the arrangements (parallel jobs).
+    #[arg(long, default_value = "0/1")]
+    pub shard: String,
+    /// Continue a killed run in --out.
+    #[arg(long)]
+    pub resume: bool,
+}
+
+/// Runs `ssgrasp collect`.
+pub fn run(a: &CollectArgs) -> anyhow::Result<()> {
+    let (spec, lib) = load_scene(&a.scene)?;
+    let shard = parse_shard(&a.shard)?;
+    if a.out.join("manifest.json").exists() && !a.resume {
+        anyhow::bail!(
+            "{}: already holds a dataset; pass --resume to continue it",
+            a.out.display()
+        );
+    }
+    let cfg = CollectConfig {
+        samples: a.samples,
+        seed: a.seed,
+        views: a.views,
+        pushes: a.pushes,
+        shard,
+        recon: Default::default(),
+        label: LabelConfig {
+            grasps: a.grasps,
+            max_views: a.max_views,
+            ..Default::default()
+        },
+        push: Default::default(),
+        robot: Default::default(),
+        max_arrangements: 1000,
+    };
+    let t0 = std::time::Instant::now();
+    let report = collect(&spec, &lib, &a.out, &cfg, a.resume, &mut |r| {
+        let rate = r.samples as f64 / t0.elapsed().as_secs_f64().max(1e-9);
+        let eta = (a.samples.saturating_sub(r.samples)) as f64 / rate.max(1e-9);
+        eprintln!(
+            "[{:>6}/{} samples] arrangements {} pushes {}/{} changed, {:.0} samples/min, ETA {:.0} s",
+            r.samples,
+            a.samples,
+            r.arrangements,
+            r.pushes_changed,
+            r.pushes_changed + r.pushes_unchanged,
+            rate * 60.0,
+            eta
+        );
+    })?;
+    let path = a.out.join("collect_report.json");
+    crate::error::write_atomic(&path, serde_json::to_string_pretty(&report)?.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))?;
+    eprintln!(
+        "{} samples in {} ({} arrangements this run)",
+        report.samples,
+        a.out.display(),
+        report.arrangements
+    );
+    Ok(())
+}
+
+fn parse_shard(s: &str) -> anyhow::Result<(u64, u64)> {
+    let (i, n) = s
+        .split_once('/')
+        .with_context(|| format!("--shard {s}: expected I/N, e.g. 0/4"))?;
+    let (i, n): (u64, u64) = (
+        i.trim()
+            .parse()
+            .with_context(|| format!("--shard {s}: bad I"))?,
+        n.trim()
+            .parse()
+            .with_context(|| format!("--shard {s}: bad N"))?,
+    );
+    if n == 0 || i >= n {
+        anyhow::bail!("--shard {s}: need 0 ≤ I < N");
+    }
+    Ok((i, n))
+}
