@@ -342,3 +342,71 @@ fn throughput() {
         cands.len()
     );
 }
+
+#[test]
+fn crop_of_a_moved_scene_is_the_same_in_the_grasp_frame() {
+    use ssgrasp::grasp::crop::{crop, CropConfig};
+    let sc = scene(0.002);
+    let g = GripperGeometry::default();
+    let sampler =
+        CandidateSampler::new(&sc.cloud, g, CandidateConfig::default(), Some(0.0)).unwrap();
+    let (cands, _) = sampler.sample(sc.cloud.points(), sc.cloud.normals(), 20, &mut Rng::new(4));
+    let moved_by = Iso3::new(Vec3::new(0.3, -1.2, 0.7), Vec3::new(0.4, -1.1, 2.0));
+    let pts: Vec<Pt3> = sc.cloud.points().iter().map(|p| moved_by * p).collect();
+    let ns: Vec<Vec3> = sc
+        .cloud
+        .normals()
+        .iter()
+        .map(|n| moved_by.rotation * n)
+        .collect();
+    let moved = Cloud::new(&pts, &ns).unwrap();
+    let (mut compared, mut few) = (0, 0);
+    for (k, c) in cands.iter().enumerate() {
+        for cfg in [
+            CropConfig::default(),
+            CropConfig {
+                points: 64,
+                min_points: 10,
+            },
+        ] {
+            let a = crop(&sc.cloud, &c.pose, &g, &cfg, &mut Rng::new(k as u64));
+            let b = crop(
+                &moved,
+                &(moved_by * c.pose),
+                &g,
+                &cfg,
+                &mut Rng::new(k as u64),
+            );
+            match (a, b) {
+                (Some(a), Some(b)) => {
+                    assert_eq!(a.found, b.found);
+                    assert_eq!(a.points.len(), cfg.points);
+                    for (p, q) in a.points.iter().zip(&b.points) {
+                        let d = Vec3::from(*p) - Vec3::from(*q);
+                        assert!(d.norm() < 2e-5, "{p:?} vs {q:?}");
+                    }
+                    for (p, q) in a.normals.unwrap().iter().zip(&b.normals.unwrap()) {
+                        assert!((Vec3::from(*p) - Vec3::from(*q)).norm() < 1e-4);
+                    }
+                    compared += 1;
+                }
+                (None, None) => few += 1,
+                (a, b) => panic!("one crop found points, the other not: {a:?} / {b:?}"),
+            }
+        }
+    }
+    assert!(
+        compared > 20,
+        "{compared} compared, {few} with too few points"
+    );
+    // Too few points: skipped, not padded from nothing.
+    let empty = Cloud::new(&[], &[]).unwrap();
+    assert!(crop(
+        &empty,
+        &cands[0].pose,
+        &g,
+        &CropConfig::default(),
+        &mut Rng::new(0)
+    )
+    .is_none());
+}

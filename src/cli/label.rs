@@ -127,6 +127,21 @@ pub fn run(a: &LabelArgs) -> anyhow::Result<()> {
     if !(0.0..=1.0).contains(&a.test_fraction) {
         bail!("--test-fraction {} must lie in 0..1", a.test_fraction);
     }
+    // Check the inputs before anything is written.
+    for (recon, captures) in a.recon.iter().zip(&a.captures) {
+        let cam = captures.join(crate::camera::capture_io::CAMERA_JSON);
+        if !cam.exists() {
+            bail!("{}: no such file (not a capture directory)", cam.display());
+        }
+        let ply = recon.join("complete.ply");
+        if !a.merge_views && !ply.exists() {
+            bail!(
+                "{}: no such file (run `ssgrasp reconstruct` first, or pass --merge-views to label \
+                 a stand-in cloud merged from the captures)",
+                ply.display()
+            );
+        }
+    }
     let mut writer = if a.append {
         let w = DatasetWriter::append(&a.out)?;
         if w.manifest().points_per_sample != cfg.crop.points {

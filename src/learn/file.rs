@@ -1,10 +1,10 @@
 //! Model and checkpoint files: a small self-describing container around burnpack weights.
 //!
 //! Layout (little endian): magic `SSGRASPM`, u32 format version, u64 header length, the header
-//! as JSON (kind, [`ModelSpec`], free-form info), u32 blob count, then each blob as u64 length
-//! + bytes. A model file holds one blob (the network's burnpack record); a checkpoint holds the
-//! network and the optimizer state. The header lets a loader name the architecture and version
-//! it found instead of failing deep inside the weights.
+//! as JSON (kind, [`ModelSpec`], free-form info), u32 blob count, then each blob as a u64
+//! length and its bytes. A model file holds one blob (the network's burnpack record); a
+//! checkpoint holds the network and the optimizer state. The header lets a loader name the
+//! architecture and version it found instead of failing deep inside the weights.
 
 use std::path::Path;
 

@@ -19,6 +19,9 @@ enum Engine {
     Net(Net),
 }
 
+/// Logits of crops by crop index.
+type Scored = Vec<(usize, [f32; 2])>;
+
 /// A trained classifier ready to score closing-region crops (P(good grasp) per crop).
 #[derive(Clone, Debug)]
 pub struct Classifier {
@@ -85,7 +88,7 @@ impl Classifier {
         normals: Option<&[[f32; 3]]>,
     ) -> Result<Vec<[f32; 2]>> {
         let n = self.spec.num_points;
-        if points.len() % n != 0 {
+        if !points.len().is_multiple_of(n) {
             return Err(Error::invalid(
                 "crops",
                 format!(
@@ -127,7 +130,7 @@ impl Classifier {
                 .collect(),
         };
         let next = std::sync::atomic::AtomicUsize::new(0);
-        let work = || -> Result<Vec<(usize, [f32; 2])>> {
+        let work = || -> Result<Scored> {
             let dev = super::cpu();
             let mut out = Vec::new();
             loop {
@@ -140,11 +143,11 @@ impl Classifier {
             }
         };
         let threads = self.threads.min(jobs.len());
-        let parts: Vec<Result<Vec<(usize, [f32; 2])>>> = if threads <= 1 {
+        let parts: Vec<Result<Scored>> = if threads <= 1 {
             vec![work()]
         } else {
             std::thread::scope(|s| {
-                let hs: Vec<_> = (0..threads).map(|_| s.spawn(&work)).collect();
+                let hs: Vec<_> = (0..threads).map(|_| s.spawn(work)).collect();
                 hs.into_iter()
                     .map(|h| h.join().expect("scoring thread panicked"))
                     .collect()

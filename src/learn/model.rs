@@ -176,6 +176,7 @@ impl ModelSpec {
 
 /// A network's input for one batch.
 #[derive(Clone, Debug)]
+#[allow(clippy::large_enum_variant)]
 pub enum Input {
     /// Scaled points `[B, N, 3]`.
     Points(Tensor<3>),
@@ -187,6 +188,7 @@ pub enum Input {
 
 /// The classifier network (a burn module) of any architecture.
 #[derive(Module, Debug)]
+#[allow(clippy::large_enum_variant)]
 pub enum Net {
     /// PointNet.
     PointNet(PointNet),
@@ -244,7 +246,7 @@ pub fn featurize(
     device: &Device,
 ) -> Result<Input> {
     let n = spec.num_points;
-    if points.is_empty() || points.len() % n != 0 {
+    if points.is_empty() || !points.len().is_multiple_of(n) {
         return Err(Error::invalid(
             "crops",
             format!(

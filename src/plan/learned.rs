@@ -1,10 +1,74 @@
-//! The learned planner: the single-view pipeline scored by a trained grasp-quality classifier.
+//! The learned planner: the single-view pipeline scored by a trained grasp-quality classifier on
+//! closing-region crops made by the same code as the training crops.
 
-use crate::plan::single_view::PlannerConfig;
+use crate::error::Result;
+use crate::grasp::crop::{crop, CropConfig};
+use crate::grasp::{Candidate, Cloud, GripperGeometry};
+use crate::learn::infer::Classifier;
+use crate::plan::single_view::{PlannerConfig, Scorer, SingleViewPlanner};
 use crate::plan::GraspPlanner;
+use crate::rng::Rng;
 use std::path::Path;
 
+/// Scores candidates by the classifier's P(good) on their single-view crops; a candidate with
+/// too few points in its closing region scores 0.
+pub struct ClassifierScorer {
+    /// The trained model.
+    pub classifier: Classifier,
+    /// Crop settings (points per crop must match the model).
+    pub crop: CropConfig,
+    /// Name for tables (the model file's stem).
+    pub name: String,
+}
+
+impl Scorer for ClassifierScorer {
+    fn name(&self) -> String {
+        self.name.clone()
+    }
+    fn score(
+        &mut self,
+        cloud: &Cloud,
+        candidates: &[Candidate],
+        gripper: &GripperGeometry,
+        rng: &mut Rng,
+    ) -> Result<Vec<f32>> {
+        let mut points = vec![];
+        let mut which = vec![];
+        for (i, c) in candidates.iter().enumerate() {
+            if let Some(cr) = crop(cloud, &c.pose, gripper, &self.crop, rng) {
+                points.extend_from_slice(&cr.points);
+                which.push(i);
+            }
+        }
+        let mut scores = vec![0.0; candidates.len()];
+        if !which.is_empty() {
+            let s = self.classifier.score(&points, None)?;
+            for (k, i) in which.into_iter().enumerate() {
+                scores[i] = s[k];
+            }
+        }
+        Ok(scores)
+    }
+}
+
 /// A single-view planner scoring candidates with the classifier in `model`.
-pub fn planner(model: &Path, _cfg: PlannerConfig) -> crate::Result<Box<dyn GraspPlanner>> {
-    Err(crate::Error::invalid("--model", format!("{}: classifier-scored planning is not wired in yet; run without --model for the geometric baseline", model.display())))
+pub fn planner(model: &Path, cfg: PlannerConfig) -> Result<Box<dyn GraspPlanner>> {
+    let classifier = Classifier::load(model)?;
+    let crop = CropConfig {
+        points: classifier.spec().num_points,
+        ..CropConfig::default()
+    };
+    let name = model
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "model".into());
+    Ok(Box::new(SingleViewPlanner::new(
+        cfg,
+        GripperGeometry::default(),
+        ClassifierScorer {
+            classifier,
+            crop,
+            name,
+        },
+    )))
 }
