@@ -304,7 +304,7 @@ fn interrupted_runs_leave_whole_shards_and_appending_keeps_scenes_apart() {
     for p in m.shard_paths(&dir, Split::Train) {
         let s = Shard::read(&p).unwrap();
         assert_eq!(s.len(), 4);
-        assert_eq!(s.sample(1).mu, f32::INFINITY);
+        assert_eq!((s.sample(0).mu, s.sample(1).mu), (f32::INFINITY, 0.3));
         assert_eq!(s.sample(0).pose, Iso3::translation(0.1, 0.2, 0.3));
     }
     // Appending continues after the interrupted scene: scene 1 is a test scene at f = 0.5.

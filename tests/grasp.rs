@@ -346,7 +346,26 @@ fn throughput() {
 #[test]
 fn crop_of_a_moved_scene_is_the_same_in_the_grasp_frame() {
     use ssgrasp::grasp::crop::{crop, CropConfig};
+    // Jittered off the sampling grid, so no point sits exactly on the region's boundary
+    // (where float rounding of the two placements could decide differently).
     let sc = scene(0.002);
+    let mut r = Rng::new(8);
+    let jittered: Vec<Pt3> = sc
+        .cloud
+        .points()
+        .iter()
+        .map(|p| {
+            p + Vec3::new(
+                r.range(-3e-4, 3e-4),
+                r.range(-3e-4, 3e-4),
+                r.range(-3e-4, 3e-4),
+            )
+        })
+        .collect();
+    let sc = Scene {
+        cloud: Cloud::new(&jittered, sc.cloud.normals()).unwrap(),
+        inside: sc.inside,
+    };
     let g = GripperGeometry::default();
     let sampler =
         CandidateSampler::new(&sc.cloud, g, CandidateConfig::default(), Some(0.0)).unwrap();

@@ -287,16 +287,17 @@ fn train_step_timings() {
     use burn::optim::{AdamConfig, GradientsParams};
     use std::time::Instant;
     let data = synthetic::grasp_crops(32, NUM_POINTS, 2, 1);
-    let which = std::env::var("SSG_PRESET").unwrap_or("cpu,paper".into());
+    let which = std::env::var("SSG_MODELS").unwrap_or("pointnet:cpu,pointnet:paper".into());
     for name in which.split(',') {
-        let spec = ModelSpec::preset(learn::Arch::PointNet, name, false).unwrap();
+        let (arch, preset) = name.split_once(':').unwrap();
+        let spec = ModelSpec::preset(arch.parse().unwrap(), preset, false).unwrap();
         let dev = learn::cpu().autodiff();
         let mut net = learn::Net::new(&spec, 0, &dev);
         let mut optim = AdamConfig::new().init();
         let mut ts = Vec::new();
         for _ in 0..4 {
             let t = Instant::now();
-            let x = learn::featurize(&spec, &data.points, None, &dev).unwrap();
+            let x = learn::featurize(&spec, &data.points, data.normals.as_deref(), &dev).unwrap();
             let logits = net.forward(x);
             let t_fwd = t.elapsed().as_secs_f64();
             let loss = burn::tensor::activation::log_softmax(logits, 1).sum().neg();

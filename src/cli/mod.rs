@@ -2,6 +2,7 @@
 
 pub mod accuracy;
 pub mod collect;
+pub mod demo;
 pub mod eval;
 pub mod import_bag;
 pub mod label;
@@ -24,6 +25,8 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// The whole loop at a small scale on the embedded defaults (collect, train, clutter trial).
+    Demo(demo::DemoArgs),
     /// Build and settle a scene, move the arm through K views and write depth captures.
     Scene(scene::SceneArgs),
     /// Fuse captures (TSDF) into a complete cloud, segment objects, report acc_Match.
@@ -47,6 +50,7 @@ pub enum Command {
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::Demo(a) => demo::run(&a),
         Command::Scene(a) => scene::run(&a),
         Command::Reconstruct(a) => reconstruct::run(&a),
         Command::Accuracy(a) => accuracy::run(&a),

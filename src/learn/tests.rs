@@ -128,7 +128,7 @@ fn baselines_forward_save_load_and_learn() {
         let x = featurize(&spec, &s.points[..3 * NUM_POINTS], None, &dev).unwrap();
         assert_eq!(net.forward(x).dims(), [3, 2], "{arch}");
         let opts = TrainOptions {
-            epochs: 12,
+            epochs: 30,
             batch_size: 8,
             lr: 3e-3,
             warmup_steps: 3,

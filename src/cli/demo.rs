@@ -1,0 +1,122 @@
+//! `ssgrasp demo`: the whole loop at a small scale on the embedded defaults — a scene capture
+//! with a rerun recording, self-supervised collection, training the CPU PointNet preset, and a
+//! short clutter trial against the no-learning baseline.
+
+use clap::{Args, Parser};
+use std::path::PathBuf;
+
+/// Arguments of `ssgrasp demo`.
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// Output directory (scene/, dataset/, model/, trial_*/ and demo.rrd inside).
+    #[arg(long, default_value = "out/demo")]
+    pub out: PathBuf,
+    /// Samples to collect.
+    #[arg(long, default_value_t = 3000)]
+    pub samples: u64,
+    /// Training epochs.
+    #[arg(long, default_value_t = 4)]
+    pub epochs: usize,
+    /// Clutter rounds per planner.
+    #[arg(long, default_value_t = 2)]
+    pub rounds: usize,
+    /// Seed of everything.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// No rerun recording.
+    #[arg(long)]
+    pub no_rerun: bool,
+}
+
+fn step(args: &[String]) -> anyhow::Result<()> {
+    eprintln!("\n$ ssgrasp {}", args.join(" "));
+    let cli = super::Cli::try_parse_from(
+        std::iter::once("ssgrasp".to_string()).chain(args.iter().cloned()),
+    )?;
+    super::run(cli)
+}
+
+/// Runs `ssgrasp demo`.
+pub fn run(a: &DemoArgs) -> anyhow::Result<()> {
+    let t0 = std::time::Instant::now();
+    let out = |p: &str| a.out.join(p).display().to_string();
+    let seed = a.seed.to_string();
+    let mut scene = vec![
+        "scene".into(),
+        "--views".into(),
+        "12".into(),
+        "--seed".into(),
+        seed.clone(),
+        "--out".into(),
+        out("scene"),
+        "--overwrite".into(),
+    ];
+    if !a.no_rerun && cfg!(feature = "rerun") {
+        scene.extend(["--rerun".into(), out("demo.rrd")]);
+    }
+    step(&scene)?;
+    let dataset = a.out.join("dataset");
+    if dataset.exists() {
+        std::fs::remove_dir_all(&dataset)?;
+    }
+    step(&[
+        "collect".into(),
+        "--samples".into(),
+        a.samples.to_string(),
+        "--views".into(),
+        "10".into(),
+        "--seed".into(),
+        seed.clone(),
+        "--out".into(),
+        out("dataset"),
+    ])?;
+    step(&[
+        "train".into(),
+        "--data".into(),
+        out("dataset"),
+        "--model".into(),
+        "pointnet".into(),
+        "--preset".into(),
+        "cpu".into(),
+        "--epochs".into(),
+        a.epochs.to_string(),
+        "--seed".into(),
+        seed.clone(),
+        "--out".into(),
+        out("model/pointnet.bpk"),
+        "--quiet".into(),
+    ])?;
+    step(&[
+        "trial".into(),
+        "--mode".into(),
+        "clutter".into(),
+        "--rounds".into(),
+        a.rounds.to_string(),
+        "--seed".into(),
+        seed.clone(),
+        "--model".into(),
+        out("model/pointnet.bpk"),
+        "--out".into(),
+        out("trial_pointnet"),
+    ])?;
+    step(&[
+        "trial".into(),
+        "--mode".into(),
+        "clutter".into(),
+        "--rounds".into(),
+        a.rounds.to_string(),
+        "--seed".into(),
+        seed,
+        "--out".into(),
+        out("trial_geometric"),
+    ])?;
+    let pn = std::fs::read_to_string(a.out.join("trial_pointnet/results.md"))?;
+    let geo = std::fs::read_to_string(a.out.join("trial_geometric/results.md"))?;
+    println!("\n== ssgrasp demo: clutter trials (simulation, unknown objects)\n\n{pn}\n{geo}");
+    println!(
+        "demo finished in {:.0} s; files in {}",
+        t0.elapsed().as_secs_f64(),
+        a.out.display()
+    );
+    Ok(())
+}
