@@ -24,6 +24,14 @@ fn upsampled(s: &Samples, keep: usize) -> Samples {
     out
 }
 
+/// The networks measured: PointNet at the paper's width and the three CPU presets.
+const MODELS: [(Arch, &str); 4] = [
+    (Arch::PointNet, "paper"),
+    (Arch::PointNet, "cpu"),
+    (Arch::PointNet2, "cpu"),
+    (Arch::Gpd, "cpu"),
+];
+
 fn infer(c: &mut Criterion) {
     learn::tune_allocator();
     let data = synthetic::grasp_crops(256, NUM_POINTS, 8, 1);
@@ -33,7 +41,7 @@ fn infer(c: &mut Criterion) {
         .warm_up_time(Duration::from_secs(1))
         .measurement_time(Duration::from_secs(20))
         .throughput(Throughput::Elements(256));
-    for (arch, preset) in [(Arch::PointNet, "paper"), (Arch::PointNet, "cpu")] {
+    for (arch, preset) in MODELS {
         let spec = ModelSpec::preset(arch, preset, false).unwrap();
         let net = Net::new(&spec, 0, &learn::cpu());
         let all = Classifier::new(&spec, &net);
@@ -60,7 +68,7 @@ fn train_step(c: &mut Criterion) {
     g.sample_size(10)
         .warm_up_time(Duration::from_secs(1))
         .measurement_time(Duration::from_secs(20));
-    for (arch, preset) in [(Arch::PointNet, "paper"), (Arch::PointNet, "cpu")] {
+    for (arch, preset) in MODELS {
         let spec = ModelSpec::preset(arch, preset, false).unwrap();
         let dev = learn::cpu().autodiff();
         let mut net = Some(Net::new(&spec, 0, &dev));

@@ -146,7 +146,15 @@ fn volume(voxel: f32, threads: usize) -> TsdfVolume {
 fn bench(c: &mut Criterion) {
     let frames = frames();
     let valid = frames[0].depth.iter().filter(|&&z| z > 0.0).count();
-    eprintln!("view 0: {valid} masked pixels with depth");
+    for voxel in [0.004f32, 0.002] {
+        let s = volume(voxel, 1).integrate(&frames[0]).unwrap();
+        eprintln!(
+            "view 0: {valid} masked pixels with depth; {} mm: {} blocks of 8³, {} voxels updated",
+            voxel * 1e3,
+            s.blocks,
+            s.voxels_updated
+        );
+    }
     let mut g = c.benchmark_group("tsdf 640x480 peer scene");
     g.sample_size(20);
     for voxel in [0.004f32, 0.002] {

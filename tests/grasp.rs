@@ -429,3 +429,37 @@ fn crop_of_a_moved_scene_is_the_same_in_the_grasp_frame() {
     )
     .is_none());
 }
+
+#[test]
+#[ignore]
+fn debug_agreement() {
+    use ssgrasp::grasp::pipeline::{label_scene, LabelConfig};
+    use ssgrasp::grasp::quality::{load_truth, truth_cloud};
+    let dir = std::path::Path::new("/tmp/ssg");
+    let c = ssgrasp::recon::ply::read_cloud(&dir.join("pile_recon/complete.ply")).unwrap();
+    let cloud = Cloud::new(&c.points, &c.normals).unwrap();
+    let t = load_truth(&dir.join("pile")).unwrap();
+    let lib = ssgrasp::sim::scene::ObjectLibrary::from_toml_str(ssgrasp::sim::cell::BUILTIN_LIBRARY, "x").unwrap();
+    let truth = truth_cloud(&t, &lib, 0.0015, 1).unwrap();
+    let cfg = LabelConfig::default();
+    let lab = cfg.labeller();
+    let labels = label_scene(&cloud, (&c.points, &c.normals), Some(0.0), &cfg, &mut Rng::new(5)).unwrap();
+    let mut shown = 0;
+    for g in &labels.grasps {
+        let q = lab.evaluate(&truth, &g.candidate.pose);
+        if g.quality.label == Label::Good && q.label != Label::Good && shown < 12 {
+            shown += 1;
+            let pose = g.candidate.pose;
+            let loc = |c: &ssgrasp::grasp::Contact| (pose.inverse_transform_point(&c.point), pose.inverse_transform_vector(&c.normal));
+            println!("recon mu {:?} truth mu {:?} / {:?}", g.quality.score, q.score, q.label);
+            if let (Some(a), Some(b)) = (g.quality.contacts, q.contacts) {
+                for k in 0..2 {
+                    let (p1, n1) = loc(&a.contacts[k]);
+                    let (p2, n2) = loc(&b.contacts[k]);
+                    println!("  finger {k}: recon p {:.4} {:.4} {:.4} n {:.3} {:.3} {:.3} | truth p {:.4} {:.4} {:.4} n {:.3} {:.3} {:.3}", p1.x,p1.y,p1.z,n1.x,n1.y,n1.z,p2.x,p2.y,p2.z,n2.x,n2.y,n2.z);
+                }
+                println!("  widths {:.4} {:.4} points {} {}", a.width, b.width, a.points, b.points);
+            } else { println!("  truth contacts {:?}", q.contacts.is_some()); }
+        }
+    }
+}

@@ -254,6 +254,11 @@ fn train_eval_resume_through_the_cli() {
         !ok && text.contains("the test split holds no samples"),
         "{text}"
     );
+    // Crops of another size than the model's.
+    let small = dir.join("small");
+    write_dataset(&small, &synthetic::grasp_crops(8, 64, 2, 4), &[0]);
+    let (ok, text) = ssgrasp(&["eval", "--data", small.to_str().unwrap(), "--model", m]);
+    assert!(!ok && text.contains("crops have 64 points, the model expects 1024"), "{text}");
     // A model file that is not one.
     std::fs::write(dir.join("junk.ssg"), b"0123456789abcdefghijklmnop").unwrap();
     let (ok, text) = ssgrasp(&[
@@ -399,4 +404,32 @@ fn train_op_timings() {
     time("sum [32k,256] fwd", &|| {
         let _ = y.clone().sum().into_scalar::<f32>();
     });
+}
+
+#[test]
+fn trained_on_one_seed_generalises_to_another() {
+    let spec = ModelSpec::pointnet(PointNetConfig::tiny());
+    let train_set = synthetic::grasp_crops(320, NUM_POINTS, 16, 21);
+    let (tr, val) = train_set.split_by_scene(0.2, 1);
+    let opts = TrainOptions {
+        epochs: 8,
+        batch_size: 16,
+        lr: 3e-3,
+        warmup_steps: 10,
+        ..TrainOptions::default()
+    };
+    let t = std::time::Instant::now();
+    let report = train(&spec, &tr, &val, &opts, None, false, &mut |_| {}).unwrap();
+    let other = synthetic::grasp_crops(400, NUM_POINTS, 16, 22);
+    let clf = learn::Classifier::new(&spec, &report.net);
+    let m = learn::evaluate(&clf.score_samples(&other).unwrap(), &other.labels, 0.5);
+    eprintln!(
+        "generalisation: {:.1} s, val acc {:.3} (epoch {}), other seed acc {:.3} auc {:.3}",
+        t.elapsed().as_secs_f64(),
+        report.best.accuracy,
+        report.best_epoch,
+        m.accuracy,
+        m.roc_auc.unwrap()
+    );
+    assert!(m.accuracy >= 0.9, "{m:?}");
 }

@@ -210,7 +210,10 @@ pub fn run(a: &LabelArgs) -> anyhow::Result<()> {
 }
 
 /// The complete cloud and the seeds of a reconstruction directory.
-fn load_recon(dir: &Path) -> anyhow::Result<(Vec<Pt3>, Vec<Vec3>, Option<(Vec<Pt3>, Vec<Vec3>)>)> {
+/// Points and their normals.
+type Surface = (Vec<Pt3>, Vec<Vec3>);
+
+fn load_recon(dir: &Path) -> anyhow::Result<(Surface, Option<Surface>)> {
     let path = dir.join("complete.ply");
     let c = crate::recon::ply::read_cloud(&path)?;
     if !c.has_normals() {
@@ -239,7 +242,7 @@ fn load_recon(dir: &Path) -> anyhow::Result<(Vec<Pt3>, Vec<Vec3>, Option<(Vec<Pt
     } else {
         None
     };
-    Ok((c.points, c.normals, seeds))
+    Ok(((c.points, c.normals), seeds))
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -258,9 +261,8 @@ fn label_one(
     if caps.frames.is_empty() {
         bail!("{}: no frames", captures.display());
     }
-    let (points, normals, seeds) = if a.merge_views {
-        let (p, n) = merge_views(&caps.frames, 0.002);
-        (p, n, None)
+    let ((points, normals), seeds) = if a.merge_views {
+        (merge_views(&caps.frames, 0.002), None)
     } else {
         load_recon(recon)?
     };

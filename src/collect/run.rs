@@ -155,9 +155,15 @@ pub fn collect(
                 },
             )?;
             report.resets += 1;
-            let mut rng = Rng::new(seed).fork(0x9054);
-            for _ in 0..step {
-                let _ = push_once(&mut c, cfg, &mut rng, None);
+            // Replay the episode's earlier pushes exactly as they were made: capture,
+            // reconstruct, push planned from the reconstruction (physics is deterministic).
+            for p in 0..step {
+                let model = c.robot.model.clone();
+                let run = capture_views(&mut c.robot, &model, &views, &mut |_, _| Ok(()))?;
+                let r = reconstruct(&run.frames, &cfg.recon, &rec)?;
+                let objects: Vec<Vec<Pt3>> = r.objects.iter().map(|o| o.points.clone()).collect();
+                let mut rng = Rng::new(seed).fork(0x9054 + p);
+                let _ = push_once(&mut c, cfg, &mut rng, Some(&objects));
             }
             cell = Some((episode, step, c));
         }

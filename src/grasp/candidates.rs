@@ -352,24 +352,10 @@ impl<'a> CandidateSampler<'a> {
                 }
             }
             // The middle placement of the longest run of feasible ones.
-            let (mut best, mut run_start) = ((0usize, 0usize), None);
-            for j in 0..=lat {
-                let ok = j < lat && feasible[j].is_some();
-                match (ok, run_start) {
-                    (true, None) => run_start = Some(j),
-                    (false, Some(s)) => {
-                        if j - s > best.1 - best.0 {
-                            best = (s, j);
-                        }
-                        run_start = None;
-                    }
-                    _ => {}
-                }
-            }
-            if best.1 == best.0 {
+            let Some((start, len)) = longest_run(&feasible) else {
                 continue;
-            }
-            let j = best.0 + (best.1 - best.0 - 1) / 2;
+            };
+            let j = start + (len - 1) / 2;
             let (s0, hi_lim) = (
                 feasible[j].unwrap().0,
                 self.upper_limit(p, &x, &y, low, ts[j], s_max),
@@ -483,6 +469,26 @@ impl<'a> CandidateSampler<'a> {
         }
         (out, stats)
     }
+}
+
+/// Start and length of the first longest run of `Some`s.
+fn longest_run<T>(v: &[Option<T>]) -> Option<(usize, usize)> {
+    let mut best: Option<(usize, usize)> = None;
+    let mut j = 0;
+    while j < v.len() {
+        if v[j].is_none() {
+            j += 1;
+            continue;
+        }
+        let s = j;
+        while j < v.len() && v[j].is_some() {
+            j += 1;
+        }
+        if best.is_none_or(|b| j - s > b.1) {
+            best = Some((s, j - s));
+        }
+    }
+    best
 }
 
 /// Points (relative coordinates) inside the closing region at depth s, placement t.

@@ -31,7 +31,7 @@ pub struct Contact {
 pub fn contact_angles(c1: &Contact, c2: &Contact) -> Option<(f32, f32)> {
     let d = c2.point - c1.point;
     let len = d.norm();
-    if !(len > 1e-9) {
+    if len.is_nan() || len <= 1e-9 {
         return None;
     }
     let v = d / len;

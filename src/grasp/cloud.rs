@@ -101,7 +101,11 @@ impl Grid {
         let mut range = [(0usize, 0usize); 3];
         for ax in 0..3 {
             let d = self.dims[ax];
-            if b[ax] < 0.0 || a[ax] >= d as f32 || !(a[ax] <= b[ax]) {
+            let crossed = matches!(
+                a[ax].partial_cmp(&b[ax]),
+                None | Some(std::cmp::Ordering::Greater)
+            );
+            if b[ax] < 0.0 || a[ax] >= d as f32 || crossed {
                 return;
             }
             range[ax] = (cell(a[ax], d).unwrap_or(0), cell(b[ax], d).unwrap_or(0));

@@ -224,6 +224,31 @@ impl Classifier {
             .collect())
     }
 
+    /// P(good grasp) per crop of the planner's crops (`grasp::crop::Crop`, each with
+    /// `spec().num_points` points); normals are passed on when every crop has them.
+    pub fn score_crops(&self, crops: &[crate::grasp::crop::Crop]) -> Result<Vec<f32>> {
+        let n = self.spec.num_points;
+        if let Some((i, c)) = crops.iter().enumerate().find(|(_, c)| c.points.len() != n) {
+            return Err(Error::invalid(
+                "crops",
+                format!(
+                    "crop {i} has {} points, the model expects {n}",
+                    c.points.len()
+                ),
+            ));
+        }
+        let points: Vec<[f32; 3]> = crops
+            .iter()
+            .flat_map(|c| c.points.iter().copied())
+            .collect();
+        let normals: Option<Vec<[f32; 3]>> = crops
+            .iter()
+            .map(|c| c.normals.as_ref().filter(|v| v.len() == n))
+            .collect::<Option<Vec<_>>>()
+            .map(|v| v.into_iter().flatten().copied().collect());
+        self.score(&points, normals.as_deref())
+    }
+
     /// P(good grasp) for every crop of `s`.
     pub fn score_samples(&self, s: &Samples) -> Result<Vec<f32>> {
         if s.num_points != self.spec.num_points {

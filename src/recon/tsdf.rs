@@ -190,7 +190,7 @@ pub struct TsdfVolume {
     nblocks: [usize; 3],
     voxels: Vec<Voxel>,
     marks: Vec<bool>,
-    weights: Vec<f32>,
+    obs: Vec<[f32; 2]>,
     frames: usize,
 }
 
@@ -232,7 +232,7 @@ impl TsdfVolume {
             nblocks,
             voxels: vec![UNSEEN; n],
             marks: vec![false; n / BLOCK_VOXELS],
-            weights: Vec::new(),
+            obs: Vec::new(),
             frames: 0,
         })
     }
@@ -342,7 +342,7 @@ impl TsdfVolume {
             return Ok(stats);
         }
         let marks = std::mem::take(&mut self.marks);
-        let weights = std::mem::take(&mut self.weights);
+        let obs = std::mem::take(&mut self.obs);
         let mut work: Vec<(usize, &mut [Voxel])> = self
             .voxels
             .chunks_mut(BLOCK_VOXELS)
@@ -354,8 +354,7 @@ impl TsdfVolume {
             cfg: &self.config,
             nblocks: self.nblocks,
             proj,
-            depth: &frame.depth,
-            weights: &weights,
+            obs: &obs,
         };
         let threads = self.config.threads.min(work.len()).max(1);
         stats.voxels_updated = if threads == 1 {
@@ -382,29 +381,29 @@ impl TsdfVolume {
             })
         };
         drop(work);
-        self.weights = weights;
+        self.obs = obs;
         self.marks = marks;
         self.marks.iter_mut().for_each(|m| *m = false);
         self.frames += 1;
         Ok(stats)
     }
 
-    /// Computes the per-pixel weights into `self.weights` and marks every block that a depth
+    /// Computes the per-pixel (depth, weight) pairs into `self.obs` and marks every block that a depth
     /// point's truncation band (along its ray, from `trunc` in front to `behind` behind the
     /// surface, grown by half a voxel and half a pixel) reaches; rows are split over the
     /// threads. Returns the number of depth points whose band meets the volume.
     fn mark_blocks(&mut self, frame: &DepthFrame) -> usize {
         let k = frame.intrinsics;
         let (w, h) = (k.width as usize, k.height as usize);
-        self.weights.clear();
-        self.weights.resize(w * h, 0.0);
+        self.obs.clear();
+        self.obs.resize(w * h, [0.0; 2]);
         let threads = self.config.threads.clamp(1, h);
         let rows = h.div_ceil(threads);
         let nmarks = self.marks.len();
-        let mut weights = std::mem::take(&mut self.weights);
+        let mut obs = std::mem::take(&mut self.obs);
         let this = &*self;
         let results: Vec<(usize, Vec<bool>)> = std::thread::scope(|s| {
-            let hs: Vec<_> = weights
+            let hs: Vec<_> = obs
                 .chunks_mut(rows * w)
                 .enumerate()
                 .map(|(t, out)| {
@@ -421,7 +420,7 @@ impl TsdfVolume {
                 .map(|h| h.join().expect("TSDF marking thread panicked"))
                 .collect()
         });
-        self.weights = weights;
+        self.obs = obs;
         let mut pixels = 0;
         for (n, m) in results {
             pixels += n;
@@ -432,9 +431,9 @@ impl TsdfVolume {
         pixels
     }
 
-    /// Marks the blocks of the pixels of rows `v0 ..` whose weight (in `weights`, those rows
+    /// Marks the blocks of the pixels of rows `v0 ..` whose weight (in `obs`, those rows
     /// only) is positive.
-    fn mark_rows(&self, frame: &DepthFrame, v0: usize, weights: &[f32], marks: &mut [bool]) -> usize {
+    fn mark_rows(&self, frame: &DepthFrame, v0: usize, obs: &[[f32; 2]], marks: &mut [bool]) -> usize {
         let k = &frame.intrinsics;
         let cfg = &self.config;
         let w = k.width as usize;
@@ -442,7 +441,11 @@ impl TsdfVolume {
         let (near, far) = (cfg.trunc(), cfg.behind_voxels * cfg.voxel);
         let rot = frame.t_world_cam.rotation.to_rotation_matrix();
         let m = rot.matrix();
-        let (c0, c1, c2) = (m.column(0), m.column(1), m.column(2));
+        let (c0, c1, c2): (Vec3, Vec3, Vec3) = (
+            m.column(0).into_owned(),
+            m.column(1).into_owned(),
+            m.column(2).into_owned(),
+        );
         // Everything in block units relative to the volume's origin.
         let t_b = (frame.t_world_cam.translation.vector - Vec3::from(cfg.origin)) / bs;
         let nb = self.nblocks.map(|n| n as f32);
@@ -450,15 +453,14 @@ impl TsdfVolume {
         let pad_vox = 0.5 * cfg.voxel / bs;
         let mut pixels = 0;
         let mut last = (u64::MAX, u64::MAX);
-        for (r, wrow) in weights.chunks(w).enumerate() {
+        for (r, orow) in obs.chunks(w).enumerate() {
             let v = v0 + r;
             let b = (v as f32 - k.cy) / k.fy;
             let row = c2 + c1 * b;
-            for (u, &wt) in wrow.iter().enumerate() {
+            for (u, &[z, wt]) in orow.iter().enumerate() {
                 if wt <= 0.0 {
                     continue;
                 }
-                let z = frame.depth[v * w + u];
                 let a = (u as f32 - k.cx) / k.fx;
                 let dir = (row + c0 * a) / bs;
                 let (pn, pf) = (dir * (z - near) + t_b, dir * (z + far) + t_b);
@@ -747,10 +749,10 @@ impl TsdfVolume {
 
 }
 
-/// Per-pixel observation weights of rows `v0 ..` into `out` (those rows only): 0 where the
-/// depth is missing or out of range, else 1 or, with `angle_weighting`, the incidence cosine of
-/// the surface estimated from the neighbouring pixels (at least 0.05).
-fn pixel_weights(frame: &DepthFrame, cfg: &TsdfConfig, v0: usize, out: &mut [f32]) {
+/// Per-pixel (depth, observation weight) of rows `v0 ..` into `out` (those rows only): weight
+/// 0 where the depth is missing or out of range, else 1 or, with `angle_weighting`, the
+/// incidence cosine of the surface estimated from the neighbouring pixels (at least 0.05).
+fn pixel_weights(frame: &DepthFrame, cfg: &TsdfConfig, v0: usize, out: &mut [[f32; 2]]) {
     let k = &frame.intrinsics;
     let (w, h) = (k.width as usize, k.height as usize);
     let d = &frame.depth;
@@ -758,59 +760,57 @@ fn pixel_weights(frame: &DepthFrame, cfg: &TsdfConfig, v0: usize, out: &mut [f32
     let ok = |z: f32| z >= dmin && z <= dmax;
     if !cfg.angle_weighting {
         for (o, &z) in out.iter_mut().zip(&d[v0 * w..]) {
-            *o = if ok(z) { 1.0 } else { 0.0 };
+            *o = [z, if ok(z) { 1.0 } else { 0.0 }];
         }
         return;
     }
     // Neighbours across a jump of more than this (relative depth) belong to another surface.
     const JUMP: f32 = 0.05;
     const FLOOR: f32 = 0.05;
+    // With P = z·r, r = ((u − cx)/fx, (v − cy)/fy, 1) and the depth gradient scaled to
+    // gu = fx·∂z/∂u, gv = fy·∂z/∂v, the normal is ∝ (−gu, −gv, a·gu + b·gv + z) and its dot with
+    // r is z, so cos θ = z / (|n|·|r|).
     let (ifx, ify) = (1.0 / k.fx, 1.0 / k.fy);
-    let point = |u: usize, v: usize, z: f32| {
-        Vec3::new((u as f32 - k.cx) * ifx * z, (v as f32 - k.cy) * ify * z, z)
-    };
     for (r, orow) in out.chunks_mut(w).enumerate() {
         let v = v0 + r;
         let row = &d[v * w..(v + 1) * w];
-        let up = (v > 0).then(|| &d[(v - 1) * w..v * w]);
-        let down = (v + 1 < h).then(|| &d[(v + 1) * w..(v + 2) * w]);
+        let up = if v > 0 { &d[(v - 1) * w..v * w] } else { row };
+        let down = if v + 1 < h { &d[(v + 1) * w..(v + 2) * w] } else { row };
+        let b = (v as f32 - k.cy) * ify;
         for u in 0..w {
             let z = row[u];
             if !ok(z) {
-                orow[u] = 0.0;
+                orow[u] = [z, 0.0];
                 continue;
             }
-            let near = |zn: f32| ok(zn) && (zn - z).abs() < JUMP * z;
-            let c = point(u, v, z);
-            let (zl, zr) = (
-                if u > 0 { row[u - 1] } else { 0.0 },
-                if u + 1 < w { row[u + 1] } else { 0.0 },
-            );
-            let du = match (near(zr), near(zl)) {
-                (true, true) => Some(point(u + 1, v, zr) - point(u - 1, v, zl)),
-                (true, false) => Some(point(u + 1, v, zr) - c),
-                (false, true) => Some(c - point(u - 1, v, zl)),
+            let jump = JUMP * z;
+            let near = |zn: f32| ok(zn) && (zn - z).abs() < jump;
+            let zl = if u > 0 { row[u - 1] } else { 0.0 };
+            let zr = if u + 1 < w { row[u + 1] } else { 0.0 };
+            let (zu, zd) = (up[u], down[u]);
+            let dzu = match (near(zr), near(zl)) {
+                (true, true) => Some(0.5 * (zr - zl)),
+                (true, false) => Some(zr - z),
+                (false, true) => Some(z - zl),
                 _ => None,
             };
-            let (zu, zd) = (up.map_or(0.0, |r| r[u]), down.map_or(0.0, |r| r[u]));
-            let dv = match (near(zd), near(zu)) {
-                (true, true) => Some(point(u, v + 1, zd) - point(u, v - 1, zu)),
-                (true, false) => Some(point(u, v + 1, zd) - c),
-                (false, true) => Some(c - point(u, v - 1, zu)),
+            let dzv = match (near(zd) && v + 1 < h, near(zu) && v > 0) {
+                (true, true) => Some(0.5 * (zd - zu)),
+                (true, false) => Some(zd - z),
+                (false, true) => Some(z - zu),
                 _ => None,
             };
-            orow[u] = match (du, dv) {
-                (Some(a), Some(b)) => {
-                    let n = a.cross(&b);
-                    let l2 = n.norm_squared() * c.norm_squared();
-                    if l2 > 0.0 {
-                        (n.dot(&c).abs() / l2.sqrt()).max(FLOOR)
-                    } else {
-                        FLOOR
-                    }
+            let wt = match (dzu, dzv) {
+                (Some(du), Some(dv)) => {
+                    let a = (u as f32 - k.cx) * ifx;
+                    let (gu, gv) = (du * k.fx, dv * k.fy);
+                    let nz = a * gu + b * gv + z;
+                    let l2 = (gu * gu + gv * gv + nz * nz) * (a * a + b * b + 1.0);
+                    (z / l2.sqrt()).max(FLOOR)
                 }
                 _ => FLOOR,
             };
+            orow[u] = [z, wt];
         }
     }
 }
@@ -820,8 +820,7 @@ struct BlockCtx<'a> {
     cfg: &'a TsdfConfig,
     nblocks: [usize; 3],
     proj: Projection,
-    depth: &'a [f32],
-    weights: &'a [f32],
+    obs: &'a [[f32; 2]],
 }
 
 impl BlockCtx<'_> {
@@ -868,7 +867,7 @@ impl BlockCtx<'_> {
                         let vf = p.fy * q[1] * iz + p.cy;
                         if uf >= -0.5 && uf < wmax && vf >= -0.5 && vf < hmax {
                             let pix = (vf + 0.5) as usize * p.width + (uf + 0.5) as usize;
-                            let (d, wo) = (self.depth[pix], self.weights[pix]);
+                            let [d, wo] = self.obs[pix];
                             if wo > 0.0 {
                                 let sdf = d - z;
                                 if sdf >= -behind {
@@ -996,5 +995,48 @@ mod tests {
         let mut bad = floor_frame(Vec3::new(0.0, 0.0, 0.3));
         bad.depth.pop();
         assert!(vol.integrate(&bad).is_err());
+    }
+}
+#[cfg(test)]
+mod speed_tmp {
+    use super::*;
+    use crate::camera::Intrinsics;
+    fn cpu() -> f64 {
+        let s = std::fs::read_to_string("/proc/thread-self/schedstat").unwrap();
+        s.split_whitespace().next().unwrap().parse::<f64>().unwrap() * 1e-9
+    }
+    #[test]
+    #[ignore]
+    fn phases() {
+        let k = Intrinsics::default();
+        let eye = Vec3::new(0.3, 0.1, 0.45);
+        let t = crate::recon::views::look_at(&eye, &Vec3::new(0.0, 0.0, 0.0));
+        let depth: Vec<f32> = (0..k.pixels()).map(|i| {
+            let (u, v) = ((i % 640) as f32, (i / 640) as f32);
+            let ray = t.rotation * Vec3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0);
+            -eye.z / ray.z
+        }).collect();
+        let frame = DepthFrame { intrinsics: k, depth, t_world_cam: t, timestamp: 0.0, joints: vec![] };
+        for voxel in [0.004f32, 0.002] {
+            let mut vol = TsdfVolume::new(TsdfConfig { origin: [-0.2, -0.2, -0.05], size: [0.4; 3], voxel, threads: 1, ..Default::default() }).unwrap();
+            let mut best = [f64::INFINITY; 3];
+            let mut st = IntegrateStats::default();
+            for _ in 0..30 {
+                let mut obs = vec![[0f32; 2]; k.pixels()];
+                let t0 = cpu();
+                pixel_weights(&frame, &vol.config, 0, &mut obs);
+                let t1 = cpu() - t0;
+                let mut marks = vec![false; vol.marks.len()];
+                let t0 = cpu();
+                let n = vol.mark_rows(&frame, 0, &obs, &mut marks);
+                let t2 = cpu() - t0;
+                let t0 = std::time::Instant::now();
+                st = vol.integrate(&frame).unwrap();
+                let t3 = t0.elapsed().as_secs_f64();
+                best[0] = best[0].min(t1); best[1] = best[1].min(t2); best[2] = best[2].min(t3);
+                let _ = n;
+            }
+            eprintln!("{voxel}: weights {:.2} ms, mark {:.2} ms, integrate total {:.2} ms; {st:?}", best[0]*1e3, best[1]*1e3, best[2]*1e3);
+        }
     }
 }
