@@ -111,7 +111,8 @@ fn mask_to_cube(frame: &mut DepthFrame, margin: f32) {
         if *z <= 0.0 {
             continue;
         }
-        let pc = ssgrasp::camera::deproject::pixel_to_camera(&k, (i % w) as f32, (i / w) as f32, *z);
+        let pc =
+            ssgrasp::camera::deproject::pixel_to_camera(&k, (i % w) as f32, (i / w) as f32, *z);
         let p = (frame.t_world_cam * pc).coords;
         if (0..3).any(|d| p[d] < lo[d] || p[d] > hi[d]) {
             *z = 0.0;
@@ -125,7 +126,10 @@ fn frames() -> Vec<DepthFrame> {
     hemisphere_views(30)
         .into_iter()
         .map(|t| {
-            let mut f = scene.render(&k, &t, 1.0).unwrap().into_frame(t, 0.0, vec![]);
+            let mut f = scene
+                .render(&k, &t, 1.0)
+                .unwrap()
+                .into_frame(t, 0.0, vec![]);
             mask_to_cube(&mut f, 4.0 * 0.004);
             f
         })
@@ -162,7 +166,10 @@ fn bench(c: &mut Criterion) {
             let mut vol = volume(voxel, threads);
             let mut i = 0;
             g.bench_function(
-                format!("integrate one frame, {} mm, {threads} thread(s)", voxel * 1e3),
+                format!(
+                    "integrate one frame, {} mm, {threads} thread(s)",
+                    voxel * 1e3
+                ),
                 |b| {
                     b.iter(|| {
                         i = (i + 1) % frames.len();
@@ -180,7 +187,10 @@ fn bench(c: &mut Criterion) {
             v.set_threads(threads);
             let n = v.extract_points(0.1).len();
             g.bench_function(
-                format!("extract points ({n}), {} mm, {threads} thread(s)", voxel * 1e3),
+                format!(
+                    "extract points ({n}), {} mm, {threads} thread(s)",
+                    voxel * 1e3
+                ),
                 |b| b.iter(|| black_box(v.extract_points(0.1))),
             );
         }
@@ -207,7 +217,11 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("acc_Match 50k queries vs 200k points");
     g.sample_size(20);
     g.bench_function("k-d tree build (200k)", |b| {
-        b.iter_batched(|| all.clone(), |p| black_box(CloudIndex::new(&p).unwrap()), BatchSize::LargeInput)
+        b.iter_batched(
+            || all.clone(),
+            |p| black_box(CloudIndex::new(&p).unwrap()),
+            BatchSize::LargeInput,
+        )
     });
     let index = CloudIndex::new(&all).unwrap();
     let radii = [0.001, 0.002, 0.003];

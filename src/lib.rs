@@ -2,9 +2,9 @@
 //! world standing in for the robot cell.
 
 pub mod camera;
+pub mod cli;
 pub mod collect;
 pub mod dataset;
-pub mod cli;
 pub mod error;
 pub mod grasp;
 pub mod hardware;

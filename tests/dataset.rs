@@ -341,6 +341,68 @@ fn scene_split_rule() {
     assert_eq!(third, 10);
 }
 
+/// Runs the binary; panics with its stderr when it fails. Returns stderr.
+fn run_ok(args: &[&std::ffi::OsStr]) -> String {
+    let o = Command::new(env!("CARGO_BIN_EXE_ssgrasp"))
+        .args(args)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(o.status.success(), "ssgrasp {args:?} failed: {err}");
+    err
+}
+
+fn os(s: &str) -> &std::ffi::OsStr {
+    s.as_ref()
+}
+
+/// The check: on the default pile scene (noise off), labels from the TSDF
+/// reconstruction agree with labels from the true geometry on ≥ 90 % of the candidates.
+#[test]
+fn label_command_on_the_reconstructed_pile_agrees_with_the_truth() {
+    let caps = tmp("pile");
+    let recon = tmp("pile-recon");
+    let out = tmp("pile-label");
+    run_ok(&[
+        os("scene"),
+        os("--views"),
+        os("12"),
+        os("--out"),
+        caps.as_os_str(),
+    ]);
+    run_ok(&[
+        os("reconstruct"),
+        os("--captures"),
+        caps.as_os_str(),
+        os("--out"),
+        recon.as_os_str(),
+    ]);
+    let err = run_ok(&[
+        os("label"),
+        os("--recon"),
+        recon.as_os_str(),
+        os("--captures"),
+        caps.as_os_str(),
+        os("--out"),
+        out.as_os_str(),
+        os("--seed"),
+        os("1"),
+    ]);
+    assert!(err.contains("label agreement"), "{err}");
+    let m = Manifest::load(&out).unwrap();
+    let s = &m.scenes[0];
+    let a = s.agreement.as_ref().unwrap();
+    let rate = a["rate"].as_f64().unwrap();
+    assert!(rate >= 0.9, "agreement {rate}: {a}");
+    assert_eq!(s.kept.good, 100, "{s:?}");
+    assert_eq!(s.kept.bad, 100, "{s:?}");
+    assert!(m.counts.train.total() > 1000, "{:?}", m.counts);
+    eprintln!("pile: label agreement {rate:.3}, kept {}", a["kept_rate"]);
+    for d in [caps, recon, out] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}
+
 #[test]
 fn label_command_on_a_simulated_capture() {
     let bin = env!("CARGO_BIN_EXE_ssgrasp");

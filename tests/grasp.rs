@@ -431,35 +431,123 @@ fn crop_of_a_moved_scene_is_the_same_in_the_grasp_frame() {
 }
 
 #[test]
+fn crop_of_a_moved_scene_is_the_same_in_the_grasp_frame() {
+    use ssgrasp::grasp::crop::{crop, CropConfig};
+    // Jittered off the sampling grid, so no point sits exactly on the region's boundary
+    // (where float rounding of the two placements could decide differently).
+    let sc = scene(0.002);
+    let mut r = Rng::new(8);
+    let jittered: Vec<Pt3> = sc
+        .cloud
+        .points()
+        .iter()
+        .map(|p| {
+            p + Vec3::new(
+                r.range(-3e-4, 3e-4),
+                r.range(-3e-4, 3e-4),
+                r.range(-3e-4, 3e-4),
+            )
+        })
+        .collect();
+    let sc = Scene {
+        cloud: Cloud::new(&jittered, sc.cloud.normals()).unwrap(),
+        inside: sc.inside,
+    };
+    let g = GripperGeometry::default();
+    let sampler =
+        CandidateSampler::new(&sc.cloud, g, CandidateConfig::default(), Some(0.0)).unwrap();
+    let (cands, _) = sampler.sample(sc.cloud.points(), sc.cloud.normals(), 20, &mut Rng::new(4));
+    let moved_by = Iso3::new(Vec3::new(0.3, -1.2, 0.7), Vec3::new(0.4, -1.1, 2.0));
+    let pts: Vec<Pt3> = sc.cloud.points().iter().map(|p| moved_by * p).collect();
+    let ns: Vec<Vec3> = sc
+        .cloud
+        .normals()
+        .iter()
+        .map(|n| moved_by.rotation * n)
+        .collect();
+    let moved = Cloud::new(&pts, &ns).unwrap();
+    let (mut compared, mut few) = (0, 0);
+    for (k, c) in cands.iter().enumerate() {
+        for cfg in [
+            CropConfig::default(),
+            CropConfig {
+                points: 64,
+                min_points: 10,
+            },
+        ] {
+            let a = crop(&sc.cloud, &c.pose, &g, &cfg, &mut Rng::new(k as u64));
+            let b = crop(
+                &moved,
+                &(moved_by * c.pose),
+                &g,
+                &cfg,
+                &mut Rng::new(k as u64),
+            );
+            match (a, b) {
+                (Some(a), Some(b)) => {
+                    assert_eq!(a.found, b.found);
+                    assert_eq!(a.points.len(), cfg.points);
+                    for (p, q) in a.points.iter().zip(&b.points) {
+                        let d = Vec3::from(*p) - Vec3::from(*q);
+                        assert!(d.norm() < 2e-5, "{p:?} vs {q:?}");
+                    }
+                    for (p, q) in a.normals.unwrap().iter().zip(&b.normals.unwrap()) {
+                        assert!((Vec3::from(*p) - Vec3::from(*q)).norm() < 1e-4);
+                    }
+                    compared += 1;
+                }
+                (None, None) => few += 1,
+                (a, b) => panic!("one crop found points, the other not: {a:?} / {b:?}"),
+            }
+        }
+    }
+    assert!(
+        compared > 20,
+        "{compared} compared, {few} with too few points"
+    );
+    // Too few points: skipped, not padded from nothing.
+    let empty = Cloud::new(&[], &[]).unwrap();
+    assert!(crop(
+        &empty,
+        &cands[0].pose,
+        &g,
+        &CropConfig::default(),
+        &mut Rng::new(0)
+    )
+    .is_none());
+}
+
+#[test]
 #[ignore]
 fn debug_agreement() {
-    use ssgrasp::grasp::pipeline::{label_scene, LabelConfig};
-    use ssgrasp::grasp::quality::{load_truth, truth_cloud};
+    use ssgrasp::grasp::contacts::ContactNormal;
+    use ssgrasp::grasp::pipeline::{balance, label_scene, LabelConfig};
+    use ssgrasp::grasp::quality::{label_agreement, load_truth, truth_cloud};
     let dir = std::path::Path::new("/tmp/ssg");
-    let c = ssgrasp::recon::ply::read_cloud(&dir.join("pile_recon/complete.ply")).unwrap();
-    let cloud = Cloud::new(&c.points, &c.normals).unwrap();
-    let t = load_truth(&dir.join("pile")).unwrap();
-    let lib = ssgrasp::sim::scene::ObjectLibrary::from_toml_str(ssgrasp::sim::cell::BUILTIN_LIBRARY, "x").unwrap();
-    let truth = truth_cloud(&t, &lib, 0.0015, 1).unwrap();
-    let cfg = LabelConfig::default();
-    let lab = cfg.labeller();
-    let labels = label_scene(&cloud, (&c.points, &c.normals), Some(0.0), &cfg, &mut Rng::new(5)).unwrap();
-    let mut shown = 0;
-    for g in &labels.grasps {
-        let q = lab.evaluate(&truth, &g.candidate.pose);
-        if g.quality.label == Label::Good && q.label != Label::Good && shown < 12 {
-            shown += 1;
-            let pose = g.candidate.pose;
-            let loc = |c: &ssgrasp::grasp::Contact| (pose.inverse_transform_point(&c.point), pose.inverse_transform_vector(&c.normal));
-            println!("recon mu {:?} truth mu {:?} / {:?}", g.quality.score, q.score, q.label);
-            if let (Some(a), Some(b)) = (g.quality.contacts, q.contacts) {
-                for k in 0..2 {
-                    let (p1, n1) = loc(&a.contacts[k]);
-                    let (p2, n2) = loc(&b.contacts[k]);
-                    println!("  finger {k}: recon p {:.4} {:.4} {:.4} n {:.3} {:.3} {:.3} | truth p {:.4} {:.4} {:.4} n {:.3} {:.3} {:.3}", p1.x,p1.y,p1.z,n1.x,n1.y,n1.z,p2.x,p2.y,p2.z,n2.x,n2.y,n2.z);
-                }
-                println!("  widths {:.4} {:.4} points {} {}", a.width, b.width, a.points, b.points);
-            } else { println!("  truth contacts {:?}", q.contacts.is_some()); }
+    let lib =
+        ssgrasp::sim::scene::ObjectLibrary::from_toml_str(ssgrasp::sim::cell::BUILTIN_LIBRARY, "x")
+            .unwrap();
+    for name in ["pile", "pile_noise"] {
+        let c = ssgrasp::recon::ply::read_cloud(&dir.join(format!("{name}_recon/complete.ply")))
+            .unwrap();
+        let cloud = Cloud::new(&c.points, &c.normals).unwrap();
+        let t = load_truth(&dir.join(name)).unwrap();
+        let truth = truth_cloud(&t, &lib, 0.0015, 1).unwrap();
+        for rule in [ContactNormal::PadAligned, ContactNormal::Mean] {
+            for seed in [5u64, 6] {
+                let mut cfg = LabelConfig::default();
+                cfg.contact.normal = rule;
+                let mut rng = Rng::new(seed);
+                let labels =
+                    label_scene(&cloud, (&c.points, &c.normals), Some(0.0), &cfg, &mut rng)
+                        .unwrap();
+                let kept = balance(&labels.grasps, cfg.grasps, &mut rng);
+                let a = label_agreement(&labels.grasps, &kept, &truth, &cfg.labeller());
+                println!(
+                    "{name} {rule:?} seed {seed}: both {:.3} ({}) kept {:.3} ({}) confusion {:?}",
+                    a.rate, a.both_labelled, a.kept_rate, a.kept, a.confusion
+                );
+            }
         }
     }
 }

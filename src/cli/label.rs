@@ -299,9 +299,9 @@ fn label_one(
     let out = add_scene(writer, &src, cfg, a.seed, force)?;
     let e = &out.entry;
     eprintln!(
-        "scene {} ({}): {} points, table z {}, {} views; {} surface points → {} candidates \
-         ({:.0}/s incl. labels): {} good, {} bad ({} not closed at μ {}), {} between; kept {} + {}; \
-         {} samples, {} pairs skipped; {:.2} s (+{:.2} s loading)",
+        "scene {} ({}): {} points, table z {}, {} views; {} surface points → {} candidates: \
+         {} good, {} bad ({} not closed at μ {}), {} between; kept {} + {}; {} samples, {} pairs \
+         skipped; {:.2} s (+{:.2} s loading)",
         e.id,
         e.split.map_or("?", |s| s.name()),
         complete.len(),
@@ -309,7 +309,6 @@ fn label_one(
         views.len(),
         e.sampling.samples,
         e.sampling.candidates,
-        e.sampling.candidates as f64 / t1.elapsed().as_secs_f64(),
         e.labelled.good,
         e.labelled.bad,
         e.labelled.not_closed,
@@ -342,8 +341,9 @@ fn label_one(
     Ok(())
 }
 
-/// Figures 4 and 6 of the paper: the cloud, every candidate coloured by score (green good,
-/// red bad), the kept grasps, and a few crops with their closing regions.
+/// Figures 4 and 6 of the paper: the cloud, candidates coloured by score (green good, red bad,
+/// yellow between; one entity per class, at most 100 each), and on the `crop` timeline one
+/// kept grasp after another with its closing region (light yellow) and crop (purple).
 fn log_scene(
     rec: &Recorder,
     cfg: &LabelConfig,
@@ -351,43 +351,58 @@ fn log_scene(
     views: &[Cloud],
     out: &SceneOutcome,
 ) -> anyhow::Result<()> {
+    use crate::grasp::closure::Label;
     if !rec.is_enabled() {
         return Ok(());
     }
     rec.set_step("scene", out.entry.id as i64);
+    rec.set_step("crop", 0);
     let pts = crate::viz::pts(complete.points());
     rec.points(paths::CLOUD, &pts, &[[170, 170, 170, 255]], 0.001)?;
+    let th = cfg.thresholds;
     let colour = |mu: Option<f32>| {
-        let th = &cfg.thresholds;
         score_colour(match mu {
             None => 0.0,
             Some(m) => ((th.bad - m) / (th.bad - th.good)).clamp(0.0, 1.0),
         })
     };
     let g = &out.labels.grasps;
-    let step = g.len().div_ceil(1500).max(1);
-    let shown: Vec<_> = g.iter().step_by(step).collect();
-    let poses: Vec<_> = shown.iter().map(|x| x.candidate.pose).collect();
-    let widths = vec![cfg.gripper.max_opening; poses.len()];
-    let colours: Vec<_> = shown.iter().map(|x| colour(x.quality.score)).collect();
-    rec.grasps(paths::CANDIDATES, &poses, &widths, &cfg.gripper, &colours)?;
-    let kept: Vec<_> = out.kept.iter().map(|&i| &g[i]).collect();
-    let poses: Vec<_> = kept.iter().map(|x| x.candidate.pose).collect();
-    let widths = vec![cfg.gripper.max_opening; poses.len()];
-    let colours: Vec<_> = kept.iter().map(|x| colour(x.quality.score)).collect();
-    rec.grasps("world/grasps/kept", &poses, &widths, &cfg.gripper, &colours)?;
-    // A few crops (first view of the first grasps of each class): region and points.
+    let width = cfg.gripper.max_opening;
+    for (label, name) in [
+        (Label::Good, "good"),
+        (Label::Bad, "bad"),
+        (Label::Between, "between"),
+    ] {
+        let all: Vec<_> = g.iter().filter(|x| x.quality.label == label).collect();
+        let step = all.len().div_ceil(100).max(1);
+        let shown: Vec<_> = all.into_iter().step_by(step).collect();
+        let poses: Vec<_> = shown.iter().map(|x| x.candidate.pose).collect();
+        let colours: Vec<_> = shown.iter().map(|x| colour(x.quality.score)).collect();
+        rec.grasps(
+            &format!("{}/{name}", paths::CANDIDATES),
+            &poses,
+            &vec![width; poses.len()],
+            &cfg.gripper,
+            &colours,
+        )?;
+    }
+    // Crops: the first view of up to 12 kept grasps, alternating good and bad.
     let region = crate::grasp::crop::crop_region(&cfg.gripper);
-    let mut shown_pairs = 0;
-    let mut last_grasp = usize::MAX;
+    let mut firsts: Vec<(usize, usize)> = Vec::new();
     for &(gi, v) in &out.pairs {
-        if gi == last_grasp || shown_pairs >= 12 {
-            continue;
+        if firsts.last().is_none_or(|l| l.0 != gi) {
+            firsts.push((gi, v));
         }
-        last_grasp = gi;
+    }
+    let (good, bad): (Vec<_>, Vec<_>) = firsts
+        .into_iter()
+        .partition(|(gi, _)| g[*gi].quality.label == Label::Good);
+    let picks = good.iter().zip(&bad).flat_map(|(a, b)| [*a, *b]).take(12);
+    let path = format!("{}/crop", paths::GRASPS);
+    for (k, (gi, v)) in picks.enumerate() {
+        rec.set_step("crop", k as i64);
         let x = &g[gi];
         let pose = x.candidate.pose;
-        let path = format!("world/grasps/crops/{shown_pairs:02}");
         let idx = views[v].indices_in_box(&pose, &region);
         let world: Vec<[f32; 3]> = idx
             .iter()
@@ -399,25 +414,25 @@ fn log_scene(
             &[[150, 60, 200, 255]],
             0.0015,
         )?;
+        let mu = x
+            .quality
+            .score
+            .map_or("not closed".into(), |m| format!("μ {m:.1}"));
         rec.boxes(
             &format!("{path}/region"),
             &[crate::viz::pt(&(pose * region.center()))],
             &[crate::viz::vec(&region.half_extents())],
             Some(&[pose.rotation]),
             &[[255, 240, 150, 90]],
-            &[&format!(
-                "μ {}",
-                x.quality.score.map_or("—".into(), |m| format!("{m:.1}"))
-            )],
+            &[&format!("view {v}: {mu}, {} points", idx.len())],
         )?;
         rec.grasp(
             &format!("{path}/hand"),
             &pose,
-            cfg.gripper.max_opening,
+            width,
             &cfg.gripper,
             colour(x.quality.score),
         )?;
-        shown_pairs += 1;
     }
     Ok(())
 }

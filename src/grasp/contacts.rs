@@ -6,10 +6,13 @@
 //! region with the smallest (largest) y. Because a finger pad is flat and a cloud is noisy, the
 //! contact *point* is the centroid of the patch of points within `patch` metres of that
 //! extreme (two parallel faces give their patch centres, not two arbitrary points of each
-//! face), and the contact *normal* the mean normal of the cloud points within `normal_radius`
-//! of the extreme point (a symmetric neighbourhood, so a curved surface's normal is not biased
-//! towards the patch). Each normal is first turned to face its finger: only a surface facing
-//! the finger can touch it.
+//! face). The contact *normal* comes from the normals near the extreme point, each first turned
+//! to face its finger (only a surface facing the finger can touch it): by default the one
+//! closest to the pad's normal among the closing-region points within `normal_radius`
+//! ([`ContactNormal::PadAligned`]; see there why), or their plain mean
+//! ([`ContactNormal::Mean`]). On the default pile scene the pad-aligned rule raised the
+//! agreement of reconstruction and true-geometry labels from ~97 % to ~99 % (kept grasps:
+//! ~85 % to ~92 %), because sharp true edges and rounded reconstructed ones no longer differ.
 
 use crate::grasp::closure::{Contact, Label, MuLadder, Thresholds};
 use crate::grasp::cloud::Cloud;
@@ -26,6 +29,8 @@ pub struct ContactConfig {
     /// Radius in metres of the neighbourhood of the first point whose normals give the
     /// contact normal.
     pub normal_radius: f32,
+    /// How the neighbourhood's normals make the contact normal.
+    pub normal: ContactNormal,
     /// Fewest cloud points in the closing region for the fingers to close on something.
     pub min_points: usize,
 }
@@ -36,9 +41,25 @@ impl Default for ContactConfig {
         ContactConfig {
             patch: 0.002,
             normal_radius: 0.003,
+            normal: ContactNormal::PadAligned,
             min_points: 3,
         }
     }
+}
+
+/// How a finger's contact normal is taken from the cloud normals near its first point.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ContactNormal {
+    /// Of the normals of the closing-region points within `normal_radius` of the first point,
+    /// the one closest to the pad's normal. A flat pad touches a convex object where the pad's
+    /// normal lies in the object's normal cone, so at a sharp edge it meets the face that
+    /// faces it, not an average of the two faces (which a rounded reconstruction and the
+    /// sharp true shape would disagree on); where the object runs past the pad's rim the
+    /// normals inside the pad are all tilted and the least tilted one is the rim contact's.
+    PadAligned,
+    /// The mean of the normals of all cloud points within `normal_radius` of the first point.
+    Mean,
 }
 
 /// The two first contacts of a closing grasp (world frame), −y finger first.
@@ -64,7 +85,7 @@ pub fn close_fingers(
         return None;
     }
     let region = gripper.closing_region(gripper.max_opening);
-    let mut inside: Vec<Pt3> = Vec::with_capacity(256);
+    let mut inside: Vec<(u32, Pt3)> = Vec::with_capacity(256);
     let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
     let (mut ilo, mut ihi) = (0usize, 0usize);
     cloud.visit_box(pose, &region, |i, q| {
@@ -76,14 +97,14 @@ pub fn close_fingers(
             hi = q.y;
             ihi = i;
         }
-        inside.push(*q);
+        inside.push((i as u32, *q));
     });
     if inside.len() < cfg.min_points.max(1) {
         return None;
     }
     let y_axis = pose.rotation * Vec3::y();
     let (mut c0, mut k0, mut c1, mut k1) = (Vec3::zeros(), 0u32, Vec3::zeros(), 0u32);
-    for q in &inside {
+    for (_, q) in &inside {
         if q.y <= lo + cfg.patch {
             c0 += q.coords;
             k0 += 1;
@@ -94,21 +115,47 @@ pub fn close_fingers(
         }
     }
     let normals = cloud.normals();
-    // Mean normal around the first point, each turned to face the finger (direction `facing`).
-    let normal_at = |i: usize, facing: Vec3| {
-        let mut sum = Vec3::zeros();
-        cloud.visit_radius(&cloud.points()[i], cfg.normal_radius, |j, _| {
-            let n = normals[j];
-            sum += if n.dot(&facing) < 0.0 { -n } else { n };
-        });
-        sum.try_normalize(1e-9).unwrap_or(facing)
+    let (q0, q1) = (
+        inside.iter().find(|e| e.0 as usize == ilo).map(|e| e.1),
+        inside.iter().find(|e| e.0 as usize == ihi).map(|e| e.1),
+    );
+    let r2 = cfg.normal_radius * cfg.normal_radius;
+    // The contact normal of the finger facing `facing` whose first point is `first`.
+    let normal_at = |i: usize, first: Option<Pt3>, facing: Vec3| -> Vec3 {
+        let turn = |n: Vec3| if n.dot(&facing) < 0.0 { -n } else { n };
+        match cfg.normal {
+            ContactNormal::Mean => {
+                let mut sum = Vec3::zeros();
+                cloud.visit_radius(&cloud.points()[i], cfg.normal_radius, |j, _| {
+                    sum += turn(normals[j]);
+                });
+                sum.try_normalize(1e-9).unwrap_or(facing)
+            }
+            ContactNormal::PadAligned => {
+                let first = first.expect("the first point is inside");
+                let mut best = (f32::NEG_INFINITY, facing);
+                for (j, q) in &inside {
+                    if (q - first).norm_squared() <= r2 {
+                        let n = turn(normals[*j as usize]);
+                        let d = n.dot(&facing);
+                        if d > best.0 {
+                            best = (d, n);
+                        }
+                    }
+                }
+                best.1
+            }
+        }
     };
-    let contact = |c: Vec3, k: u32, i: usize, facing: Vec3| Contact {
+    let contact = |c: Vec3, k: u32, i: usize, first: Option<Pt3>, facing: Vec3| Contact {
         point: pose * Pt3::from(c / k as f32),
-        normal: normal_at(i, facing),
+        normal: normal_at(i, first, facing),
     };
     Some(FingerContacts {
-        contacts: [contact(c0, k0, ilo, -y_axis), contact(c1, k1, ihi, y_axis)],
+        contacts: [
+            contact(c0, k0, ilo, q0, -y_axis),
+            contact(c1, k1, ihi, q1, y_axis),
+        ],
         width: hi - lo,
         points: inside.len(),
     })

@@ -43,12 +43,12 @@ pub trait Robot {
     fn tcp_pose(&mut self) -> Result<Iso3>;
 }
 
-pub mod safety;
-pub mod watchdog;
 pub mod bag;
 pub mod cdr;
+pub mod config;
 pub mod lz4;
 pub mod mcap;
-pub mod ros_msgs;
-pub mod config;
 pub mod replay;
+pub mod ros_msgs;
+pub mod safety;
+pub mod watchdog;

@@ -81,9 +81,11 @@ impl PointCloud {
     /// Axis-aligned bounds (min, max corners), `None` for an empty cloud.
     pub fn bounds(&self) -> Option<(Pt3, Pt3)> {
         let first = *self.points.first()?;
-        Some(self.points.iter().fold((first, first), |(lo, hi), p| {
-            (lo.inf(p), hi.sup(p))
-        }))
+        Some(
+            self.points
+                .iter()
+                .fold((first, first), |(lo, hi), p| (lo.inf(p), hi.sup(p))),
+        )
     }
 
     /// The points as plain arrays (for k-d trees and logging).
@@ -137,7 +139,10 @@ mod tests {
         assert_eq!(s.points, vec![Pt3::new(-1.0, 3.0, 0.5)]);
         assert_eq!(s.normals, vec![Vec3::x()]);
         let (lo, hi) = c.bounds().unwrap();
-        assert_eq!((lo, hi), (Pt3::new(-1.0, 1.0, 0.5), Pt3::new(0.0, 3.0, 2.0)));
+        assert_eq!(
+            (lo, hi),
+            (Pt3::new(-1.0, 1.0, 0.5), Pt3::new(0.0, 3.0, 2.0))
+        );
         c.extend(&PointCloud::from_points(vec![Pt3::origin()]));
         assert_eq!(c.len(), 3);
         assert!(c.normals.is_empty(), "mixed clouds drop normals");

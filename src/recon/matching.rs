@@ -43,7 +43,10 @@ impl CloudIndex {
         }
         let coords: Vec<[f32; 3]> = points.iter().map(|p| skewed(&skew, p)).collect();
         if coords.iter().flatten().any(|v| !v.is_finite()) {
-            return Err(Error::invalid("k-d tree", "a point has a NaN or infinite coordinate"));
+            return Err(Error::invalid(
+                "k-d tree",
+                "a point has a NaN or infinite coordinate",
+            ));
         }
         let tree = ImmutableKdTree::new_from_slice(&coords)
             .map_err(|e| Error::invalid("k-d tree", format!("construction failed: {e:?}")))?;
@@ -201,7 +204,10 @@ mod tests {
         let a = acc_match(&pts, &index, &radii, 2);
         assert_eq!(a.values(), vec![Some(1.0); 3]);
         // Shifted 1.5 mm off the plane: nothing within 1 mm, everything within 2 mm.
-        let off: Vec<Pt3> = pts.iter().map(|p| p + Vec3::new(0.0, 0.0, 0.0015)).collect();
+        let off: Vec<Pt3> = pts
+            .iter()
+            .map(|p| p + Vec3::new(0.0, 0.0, 0.0015))
+            .collect();
         let b = acc_match(&off, &index, &radii, 2);
         assert_eq!(b.values(), vec![Some(0.0), Some(0.0), Some(1.0)]);
         // Shifted 5 cm sideways: only the overlapping half of the grid still matches.
@@ -227,7 +233,9 @@ mod tests {
             assert!((d - best).abs() < 1e-6 && ((pts[i] - q).norm() - best).abs() < 1e-6);
             let mut w = index.within(&q, 0.1);
             w.sort();
-            let brute: Vec<usize> = (0..pts.len()).filter(|&k| (pts[k] - q).norm() <= 0.1).collect();
+            let brute: Vec<usize> = (0..pts.len())
+                .filter(|&k| (pts[k] - q).norm() <= 0.1)
+                .collect();
             assert_eq!(w, brute);
         }
     }

@@ -73,7 +73,10 @@ impl ReconstructConfig {
         }
         let s = &self.segment;
         if !(s.inlier_distance > 0.0 && s.cluster_tolerance > 0.0 && s.table_margin >= 0.0) {
-            return Err("segment: inlier_distance and cluster_tolerance must be positive, table_margin ≥ 0".into());
+            return Err(
+                "segment: inlier_distance and cluster_tolerance must be positive, table_margin ≥ 0"
+                    .into(),
+            );
         }
         Ok(())
     }
@@ -205,6 +208,9 @@ pub fn reconstruct(
     let acc = single_view_acc(frames, &complete, &segmentation, &volume, cfg)?;
     timings.acc_match = t3.elapsed().as_secs_f64();
     if rec.is_enabled() {
+        // The results on a step of their own, after the last frame.
+        rec.set_step("frame", frames.len() as i64);
+        rec.clear(paths::CLOUD)?;
         rec.points(
             &format!("{RERUN_ROOT}/complete"),
             &complete.coords(),
@@ -305,7 +311,10 @@ fn single_view_acc(
             .filter(|p| seg.plane.distance(p) > cfg.segment.table_margin)
             .collect();
         let near: Vec<Option<(usize, f32)>> = nearest_all(&obj_index, &above, threads);
-        let d: Vec<f32> = near.iter().map(|n| n.map_or(f32::INFINITY, |n| n.1)).collect();
+        let d: Vec<f32> = near
+            .iter()
+            .map(|n| n.map_or(f32::INFINITY, |n| n.1))
+            .collect();
         let frame_acc = AccMatch::from_distances(&d, radii);
         out.objects.add(&frame_acc);
         out.per_frame.push(frame_acc);

@@ -248,18 +248,23 @@ pub fn parse_cloud(bytes: &[u8]) -> std::result::Result<PointCloud, String> {
     let mut cloud = PointCloud::default();
     cloud.points.reserve(count.min(1 << 26));
     let mut push = |values: &[f64]| {
-        cloud
-            .points
-            .push(Pt3::new(values[x] as f32, values[y] as f32, values[z] as f32));
+        cloud.points.push(Pt3::new(
+            values[x] as f32,
+            values[y] as f32,
+            values[z] as f32,
+        ));
         if let Some([a, b, c]) = nrm {
-            cloud
-                .normals
-                .push(Vec3::new(values[a] as f32, values[b] as f32, values[c] as f32));
+            cloud.normals.push(Vec3::new(
+                values[a] as f32,
+                values[b] as f32,
+                values[c] as f32,
+            ));
         }
     };
     match format {
         Format::Ascii => {
-            let text = std::str::from_utf8(&bytes[body..]).map_err(|_| "ASCII PLY body is not text")?;
+            let text =
+                std::str::from_utf8(&bytes[body..]).map_err(|_| "ASCII PLY body is not text")?;
             let mut tokens = text.split_whitespace();
             let mut next = |what: &str| -> std::result::Result<f64, String> {
                 tokens
@@ -323,12 +328,14 @@ pub fn parse_cloud(bytes: &[u8]) -> std::result::Result<PointCloud, String> {
                     for (pi, p) in e.props.iter().enumerate() {
                         match p {
                             Property::Scalar(_, s) => {
-                                let b = bytes.get(pos..pos + s.size()).ok_or_else(|| short(e, r))?;
+                                let b =
+                                    bytes.get(pos..pos + s.size()).ok_or_else(|| short(e, r))?;
                                 values[pi] = s.read(b, format);
                                 pos += s.size();
                             }
                             Property::List(c, i) => {
-                                let b = bytes.get(pos..pos + c.size()).ok_or_else(|| short(e, r))?;
+                                let b =
+                                    bytes.get(pos..pos + c.size()).ok_or_else(|| short(e, r))?;
                                 let n = c.read(b, format) as usize;
                                 pos += c.size() + n * i.size();
                                 if pos > bytes.len() {
@@ -392,7 +399,10 @@ mod tests {
         for v in [1.0f64, 2.0, 3.0] {
             big.extend_from_slice(&v.to_be_bytes());
         }
-        assert_eq!(parse_cloud(&big).unwrap().points, vec![Pt3::new(1.0, 2.0, 3.0)]);
+        assert_eq!(
+            parse_cloud(&big).unwrap().points,
+            vec![Pt3::new(1.0, 2.0, 3.0)]
+        );
     }
 
     #[test]
@@ -401,7 +411,11 @@ mod tests {
         let path = dir.join("m.ply");
         let mesh = Mesh {
             vertices: PointCloud {
-                points: vec![Pt3::origin(), Pt3::new(1.0, 0.0, 0.0), Pt3::new(0.0, 1.0, 0.0)],
+                points: vec![
+                    Pt3::origin(),
+                    Pt3::new(1.0, 0.0, 0.0),
+                    Pt3::new(0.0, 1.0, 0.0),
+                ],
                 normals: vec![Vec3::z(); 3],
             },
             triangles: vec![[0, 1, 2]],
@@ -417,13 +431,17 @@ mod tests {
         let e = parse_cloud(&c[..c.len() - 5]).unwrap_err();
         assert!(e.contains("truncated") && e.contains("vertex 1"), "{e}");
         assert!(parse_cloud(b"hello").unwrap_err().contains("end_header"));
-        let e = parse_cloud(b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n")
-            .unwrap_err();
+        let e = parse_cloud(
+            b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n",
+        )
+        .unwrap_err();
         assert!(e.contains("x, y or z"), "{e}");
         let e = parse_cloud(b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 2\n")
             .unwrap_err();
         assert!(e.contains("ends inside vertex 0"), "{e}");
-        let e = read_cloud(Path::new("/nonexistent/a.ply")).unwrap_err().to_string();
+        let e = read_cloud(Path::new("/nonexistent/a.ply"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("/nonexistent/a.ply"), "{e}");
     }
 }

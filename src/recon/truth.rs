@@ -97,10 +97,7 @@ impl TruthScene {
                 .map_err(|m| Error::parse(&path, format!("objects[{i}].T_world_object: {m}")))?;
             let mesh_path = dir.join(&o.mesh);
             let (verts, faces) = read_obj(&mesh_path)?;
-            let triangles = faces
-                .iter()
-                .map(|f| f.map(|k| pose * verts[k]))
-                .collect();
+            let triangles = faces.iter().map(|f| f.map(|k| pose * verts[k])).collect();
             objects.push(TruthObject {
                 id: o.id,
                 name: o.name.clone(),
@@ -413,11 +410,7 @@ pub fn check(
             ClusterTruth {
                 cluster: c,
                 purity: by.first().map_or(0.0, |b| b.1 as f64 / n as f64),
-                truth_ids: by
-                    .iter()
-                    .filter(|b| b.1 * 20 >= n)
-                    .map(|b| b.0)
-                    .collect(),
+                truth_ids: by.iter().filter(|b| b.1 * 20 >= n).map(|b| b.0).collect(),
             }
         })
         .collect();
@@ -677,7 +670,11 @@ mod tests {
 
     #[test]
     fn triangle_distance_regions() {
-        let t = [Pt3::origin(), Pt3::new(1.0, 0.0, 0.0), Pt3::new(0.0, 1.0, 0.0)];
+        let t = [
+            Pt3::origin(),
+            Pt3::new(1.0, 0.0, 0.0),
+            Pt3::new(0.0, 1.0, 0.0),
+        ];
         let d = |x, y, z| point_triangle_distance(&Pt3::new(x, y, z), &t);
         assert!((d(0.2, 0.2, 0.5) - 0.5).abs() < 1e-6);
         assert!((d(-1.0, -1.0, 0.0) - 2f32.sqrt()).abs() < 1e-6);
@@ -701,7 +698,11 @@ mod tests {
         // Brute force agrees away from the table.
         let mut rng = Rng::new(5);
         for _ in 0..300 {
-            let p = Pt3::new(rng.range(-0.05, 0.05), rng.range(-0.05, 0.05), rng.range(0.01, 0.06));
+            let p = Pt3::new(
+                rng.range(-0.05, 0.05),
+                rng.range(-0.05, 0.05),
+                rng.range(0.01, 0.06),
+            );
             let brute = truth.objects[0]
                 .triangles
                 .iter()
@@ -709,7 +710,12 @@ mod tests {
                 .fold(f32::INFINITY, f32::min);
             let (d, _) = truth.distance(&p);
             let want = brute.min(truth.table_distance(&p));
-            assert!((d - want).abs() < 1e-6, "{d} vs {want} at {p}");
+            if want < MAX_SEARCH {
+                assert!((d - want).abs() < 1e-6, "{d} vs {want} at {p}");
+            } else {
+                // Beyond the search radius the object is not looked for: only "far" is promised.
+                assert!(d >= MAX_SEARCH - 1e-6, "{d} vs {want} at {p}");
+            }
         }
         let s = truth.sample_objects(0.002, 1);
         assert!((s.len() as f32 - 6.0 * 0.04f32.powi(2) / 4e-6).abs() < 30.0);
@@ -721,7 +727,11 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("ssgrasp-obj-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let p = dir.join("q.obj");
-        std::fs::write(&p, "# quad\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1/1 2/2 3/3 -1\n").unwrap();
+        std::fs::write(
+            &p,
+            "# quad\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1/1 2/2 3/3 -1\n",
+        )
+        .unwrap();
         let (v, f) = read_obj(&p).unwrap();
         assert_eq!((v.len(), f), (4, vec![[0, 1, 2], [0, 2, 3]]));
         std::fs::write(&p, "v 0 0 0\nf 1 2 3\n").unwrap();

@@ -112,7 +112,10 @@ impl TsdfConfig {
             return Err(format!("voxel = {} must be a positive length", self.voxel));
         }
         if let Some(s) = self.size.iter().find(|s| **s <= 0.0) {
-            return Err(format!("size {:?} has a non-positive extent {s}", self.size));
+            return Err(format!(
+                "size {:?} has a non-positive extent {s}",
+                self.size
+            ));
         }
         if !(self.trunc_voxels.is_finite() && self.trunc_voxels >= 1.0) {
             return Err(format!(
@@ -132,7 +135,7 @@ impl TsdfConfig {
                 self.behind_voxels, self.trunc_voxels
             ));
         }
-        if !(self.max_weight >= 1.0) {
+        if self.max_weight.is_nan() || self.max_weight < 1.0 {
             return Err(format!(
                 "max_weight = {} must be at least 1",
                 self.max_weight
@@ -166,10 +169,27 @@ pub struct Voxel {
     pub weight: f32,
 }
 
-const UNSEEN: Voxel = Voxel {
-    tsdf: 1.0,
-    weight: 0.0,
-};
+/// Stored per voxel: the weighted sum of the normalised distances and the total weight (no
+/// division while integrating; [`TsdfVolume::voxel`] and extraction divide).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct Acc {
+    sum: f32,
+    weight: f32,
+}
+
+impl Acc {
+    #[inline]
+    fn voxel(self) -> Voxel {
+        Voxel {
+            tsdf: if self.weight > 0.0 {
+                self.sum / self.weight
+            } else {
+                1.0
+            },
+            weight: self.weight,
+        }
+    }
+}
 
 /// What one [`TsdfVolume::integrate`] call did.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
@@ -188,7 +208,7 @@ pub struct TsdfVolume {
     config: TsdfConfig,
     dims: [usize; 3],
     nblocks: [usize; 3],
-    voxels: Vec<Voxel>,
+    voxels: Vec<Acc>,
     marks: Vec<bool>,
     obs: Vec<[f32; 2]>,
     frames: usize,
@@ -230,7 +250,7 @@ impl TsdfVolume {
             config,
             dims,
             nblocks,
-            voxels: vec![UNSEEN; n],
+            voxels: vec![Acc::default(); n],
             marks: vec![false; n / BLOCK_VOXELS],
             obs: Vec::new(),
             frames: 0,
@@ -294,7 +314,7 @@ impl TsdfVolume {
     /// The voxel at (i, j, k); panics outside [`TsdfVolume::dims`].
     pub fn voxel(&self, i: usize, j: usize, k: usize) -> Voxel {
         assert!(i < self.dims[0] && j < self.dims[1] && k < self.dims[2]);
-        self.voxels[self.index(i, j, k)]
+        self.voxels[self.index(i, j, k)].voxel()
     }
 
     /// Number of voxels observed at least once.
@@ -330,7 +350,13 @@ impl TsdfVolume {
             width: k.width as usize,
             height: k.height as usize,
         };
-        if proj.r.iter().flatten().chain(&proj.t).any(|v| !v.is_finite()) {
+        if proj
+            .r
+            .iter()
+            .flatten()
+            .chain(&proj.t)
+            .any(|v| !v.is_finite())
+        {
             return Err(Error::invalid("depth frame", "camera pose is not finite"));
         }
         let pixels = self.mark_blocks(frame);
@@ -343,7 +369,7 @@ impl TsdfVolume {
         }
         let marks = std::mem::take(&mut self.marks);
         let obs = std::mem::take(&mut self.obs);
-        let mut work: Vec<(usize, &mut [Voxel])> = self
+        let mut work: Vec<(usize, &mut [Acc])> = self
             .voxels
             .chunks_mut(BLOCK_VOXELS)
             .enumerate()
@@ -433,7 +459,13 @@ impl TsdfVolume {
 
     /// Marks the blocks of the pixels of rows `v0 ..` whose weight (in `obs`, those rows
     /// only) is positive.
-    fn mark_rows(&self, frame: &DepthFrame, v0: usize, obs: &[[f32; 2]], marks: &mut [bool]) -> usize {
+    fn mark_rows(
+        &self,
+        frame: &DepthFrame,
+        v0: usize,
+        obs: &[[f32; 2]],
+        marks: &mut [bool],
+    ) -> usize {
         let k = &frame.intrinsics;
         let cfg = &self.config;
         let w = k.width as usize;
@@ -469,7 +501,11 @@ impl TsdfVolume {
                 let mut hi = [0u16; 3];
                 let mut inside = true;
                 for d in 0..3 {
-                    let (x0, x1) = if pn[d] < pf[d] { (pn[d], pf[d]) } else { (pf[d], pn[d]) };
+                    let (x0, x1) = if pn[d] < pf[d] {
+                        (pn[d], pf[d])
+                    } else {
+                        (pf[d], pn[d])
+                    };
                     let (x0, x1) = (x0 - pad, x1 + pad);
                     if x1 < 0.0 || x0 >= nb[d] {
                         inside = false;
@@ -501,11 +537,30 @@ impl TsdfVolume {
         pixels
     }
 
+    /// Every voxel's normalised value, block-major (divided over the threads).
+    fn normalized(&self) -> Vec<Voxel> {
+        let mut out = vec![Voxel { tsdf: 1.0, weight: 0.0 }; self.voxels.len()];
+        let threads = self.config.threads.max(1);
+        let per = self.voxels.len().div_ceil(threads).max(1);
+        std::thread::scope(|s| {
+            for (o, a) in out.chunks_mut(per).zip(self.voxels.chunks(per)) {
+                s.spawn(move || {
+                    for (o, a) in o.iter_mut().zip(a) {
+                        *o = a.voxel();
+                    }
+                });
+            }
+        });
+        out
+    }
+
     /// The zero crossings of the TSDF along voxel edges as points, with outward normals from
     /// the TSDF gradient; only voxels with weight ≥ `min_weight` take part. Points are in block
     /// order, so the same volume always gives the same cloud.
     pub fn extract_points(&self, min_weight: f32) -> PointCloud {
         let min_w = min_weight.max(f32::MIN_POSITIVE);
+        let vox = self.normalized();
+        let vox = &vox[..];
         let nb = self.voxels.len() / BLOCK_VOXELS;
         let threads = self.config.threads.clamp(1, nb.max(1));
         let per = nb.div_ceil(threads);
@@ -513,7 +568,7 @@ impl TsdfVolume {
             let handles: Vec<_> = (0..threads)
                 .map(|t| {
                     let range = (t * per)..((t + 1) * per).min(nb);
-                    s.spawn(move || self.extract_blocks(range, min_w))
+                    s.spawn(move || self.extract_blocks(vox, range, min_w))
                 })
                 .collect();
             handles
@@ -536,11 +591,16 @@ impl TsdfVolume {
         [bx * BLOCK, by * BLOCK, bz * BLOCK]
     }
 
-    fn extract_blocks(&self, blocks: std::ops::Range<usize>, min_w: f32) -> PointCloud {
+    fn extract_blocks(
+        &self,
+        voxels: &[Voxel],
+        blocks: std::ops::Range<usize>,
+        min_w: f32,
+    ) -> PointCloud {
         let mut out = PointCloud::default();
         let vs = self.config.voxel;
         for b in blocks {
-            let slice = &self.voxels[b * BLOCK_VOXELS..(b + 1) * BLOCK_VOXELS];
+            let slice = &voxels[b * BLOCK_VOXELS..(b + 1) * BLOCK_VOXELS];
             if slice.iter().all(|v| v.weight < min_w) {
                 continue;
             }
@@ -560,15 +620,15 @@ impl TsdfVolume {
                     if n[axis] >= self.dims[axis] {
                         continue;
                     }
-                    let other = self.voxels[self.index(n[0], n[1], n[2])];
+                    let other = voxels[self.index(n[0], n[1], n[2])];
                     if other.weight < min_w || (vox.tsdf < 0.0) == (other.tsdf < 0.0) {
                         continue;
                     }
                     let t = vox.tsdf / (vox.tsdf - other.tsdf);
                     let mut p = self.voxel_center(c[0], c[1], c[2]);
                     p[axis] += t * vs;
-                    let ga = self.gradient(c, min_w);
-                    let gb = self.gradient(n, min_w);
+                    let ga = self.gradient(voxels, c, min_w);
+                    let gb = self.gradient(voxels, n, min_w);
                     let g = ga * (1.0 - t) + gb * t;
                     let normal = g.try_normalize(1e-12).unwrap_or_else(|| {
                         let mut e = Vec3::zeros();
@@ -589,6 +649,7 @@ impl TsdfVolume {
     /// are counter-clockwise seen from outside, normals from the TSDF gradient.
     pub fn extract_mesh(&self, min_weight: f32) -> super::ply::Mesh {
         let min_w = min_weight.max(f32::MIN_POSITIVE);
+        let voxels = self.normalized();
         let [nx, ny, nz] = self.dims;
         let lin = |i: usize, j: usize, k: usize| i + nx * (j + ny * k);
         let mut vert_of = vec![u32::MAX; nx * ny * nz];
@@ -602,7 +663,7 @@ impl TsdfVolume {
                     let mut ok = true;
                     let (mut neg, mut pos) = (false, false);
                     for (n, val) in c.iter_mut().enumerate() {
-                        let v = self.voxels[self.index(i + (n & 1), j + ((n >> 1) & 1), k + (n >> 2))];
+                        let v = voxels[self.index(i + (n & 1), j + ((n >> 1) & 1), k + (n >> 2))];
                         if v.weight < min_w {
                             ok = false;
                             break;
@@ -623,8 +684,10 @@ impl TsdfVolume {
                         let (fa, fb) = (c[a], c[b]);
                         if (fa < 0.0) != (fb < 0.0) {
                             let t = fa / (fa - fb);
-                            let pa = Vec3::new((a & 1) as f32, ((a >> 1) & 1) as f32, (a >> 2) as f32);
-                            let pb = Vec3::new((b & 1) as f32, ((b >> 1) & 1) as f32, (b >> 2) as f32);
+                            let pa =
+                                Vec3::new((a & 1) as f32, ((a >> 1) & 1) as f32, (a >> 2) as f32);
+                            let pb =
+                                Vec3::new((b & 1) as f32, ((b >> 1) & 1) as f32, (b >> 2) as f32);
                             sum += pa + (pb - pa) * t;
                             count += 1;
                         }
@@ -648,7 +711,7 @@ impl TsdfVolume {
         for k in 0..nz {
             for j in 0..ny {
                 for i in 0..nx {
-                    let v0 = self.voxels[self.index(i, j, k)];
+                    let v0 = voxels[self.index(i, j, k)];
                     if v0.weight < min_w {
                         continue;
                     }
@@ -660,7 +723,7 @@ impl TsdfVolume {
                         }
                         let mut n = c;
                         n[a] += 1;
-                        let v1 = self.voxels[self.index(n[0], n[1], n[2])];
+                        let v1 = voxels[self.index(n[0], n[1], n[2])];
                         if v1.weight < min_w || (v0.tsdf < 0.0) == (v1.tsdf < 0.0) {
                             continue;
                         }
@@ -694,8 +757,8 @@ impl TsdfVolume {
     }
 
     /// TSDF gradient at a voxel by central differences (one-sided where a neighbour is unseen).
-    fn gradient(&self, c: [usize; 3], min_w: f32) -> Vec3 {
-        let here = self.voxels[self.index(c[0], c[1], c[2])].tsdf;
+    fn gradient(&self, voxels: &[Voxel], c: [usize; 3], min_w: f32) -> Vec3 {
+        let here = voxels[self.index(c[0], c[1], c[2])].tsdf;
         let mut g = Vec3::zeros();
         for axis in 0..3 {
             let at = |delta: isize| -> Option<f32> {
@@ -705,7 +768,7 @@ impl TsdfVolume {
                     return None;
                 }
                 n[axis] = x as usize;
-                let v = self.voxels[self.index(n[0], n[1], n[2])];
+                let v = voxels[self.index(n[0], n[1], n[2])];
                 (v.weight >= min_w).then_some(v.tsdf)
             };
             g[axis] = match (at(1), at(-1)) {
@@ -735,7 +798,7 @@ impl TsdfVolume {
         let mut acc = 0.0;
         for corner in 0..8usize {
             let o = [corner & 1, (corner >> 1) & 1, (corner >> 2) & 1];
-            let v = self.voxels[self.index(base[0] + o[0], base[1] + o[1], base[2] + o[2])];
+            let v = self.voxels[self.index(base[0] + o[0], base[1] + o[1], base[2] + o[2])].voxel();
             if v.weight <= 0.0 {
                 return None;
             }
@@ -746,7 +809,6 @@ impl TsdfVolume {
         }
         Some(acc * self.config.trunc())
     }
-
 }
 
 /// Per-pixel (depth, observation weight) of rows `v0 ..` into `out` (those rows only): weight
@@ -775,7 +837,11 @@ fn pixel_weights(frame: &DepthFrame, cfg: &TsdfConfig, v0: usize, out: &mut [[f3
         let v = v0 + r;
         let row = &d[v * w..(v + 1) * w];
         let up = if v > 0 { &d[(v - 1) * w..v * w] } else { row };
-        let down = if v + 1 < h { &d[(v + 1) * w..(v + 2) * w] } else { row };
+        let down = if v + 1 < h {
+            &d[(v + 1) * w..(v + 2) * w]
+        } else {
+            row
+        };
         let b = (v as f32 - k.cy) * ify;
         for u in 0..w {
             let z = row[u];
@@ -826,7 +892,7 @@ struct BlockCtx<'a> {
 impl BlockCtx<'_> {
     /// Updates the 512 voxels of block `b`; returns how many changed.
     #[inline(never)]
-    fn update(&self, b: usize, vox: &mut [Voxel]) -> usize {
+    fn update(&self, b: usize, vox: &mut [Acc]) -> usize {
         let cfg = self.cfg;
         let p = &self.proj;
         let vs = cfg.voxel;
@@ -848,6 +914,7 @@ impl BlockCtx<'_> {
         let trunc = cfg.trunc();
         let behind = cfg.behind_voxels * vs;
         let inv_trunc = 1.0 / trunc;
+        let max_weight = cfg.max_weight;
         let (wmax, hmax) = (p.width as f32 - 0.5, p.height as f32 - 0.5);
         let mut updated = 0;
         for lk in 0..BLOCK {
@@ -866,15 +933,19 @@ impl BlockCtx<'_> {
                         let uf = p.fx * q[0] * iz + p.cx;
                         let vf = p.fy * q[1] * iz + p.cy;
                         if uf >= -0.5 && uf < wmax && vf >= -0.5 && vf < hmax {
-                            let pix = (vf + 0.5) as usize * p.width + (uf + 0.5) as usize;
+                            // In range (checked above), so the i32 casts are exact floors.
+                            let pix = (vf + 0.5) as i32 as usize * p.width + (uf + 0.5) as i32 as usize;
                             let [d, wo] = self.obs[pix];
                             if wo > 0.0 {
                                 let sdf = d - z;
                                 if sdf >= -behind {
                                     let t = (sdf * inv_trunc).min(1.0);
-                                    let w0 = v.weight;
-                                    v.tsdf = (v.tsdf * w0 + t * wo) / (w0 + wo);
-                                    v.weight = (w0 + wo).min(cfg.max_weight);
+                                    v.sum += t * wo;
+                                    v.weight += wo;
+                                    if v.weight > max_weight {
+                                        v.sum *= max_weight / v.weight;
+                                        v.weight = max_weight;
+                                    }
                                     updated += 1;
                                 }
                             }
@@ -954,7 +1025,9 @@ mod tests {
         for threads in [1, 2] {
             let mut vol = TsdfVolume::new(TsdfConfig { threads, ..small() }).unwrap();
             for x in [-0.02f32, 0.0, 0.02] {
-                let s = vol.integrate(&floor_frame(Vec3::new(x, 0.01, 0.3))).unwrap();
+                let s = vol
+                    .integrate(&floor_frame(Vec3::new(x, 0.01, 0.3)))
+                    .unwrap();
                 assert!(s.blocks > 0 && s.voxels_updated > 0, "{s:?}");
             }
             assert_eq!(vol.frames(), 3);
@@ -987,7 +1060,9 @@ mod tests {
             ..small()
         })
         .unwrap();
-        let s = vol.integrate(&floor_frame(Vec3::new(0.0, 0.0, 0.3))).unwrap();
+        let s = vol
+            .integrate(&floor_frame(Vec3::new(0.0, 0.0, 0.3)))
+            .unwrap();
         assert_eq!(s, IntegrateStats::default());
         assert_eq!(vol.frames(), 0);
         assert_eq!(vol.observed_voxels(), 0);
@@ -1001,42 +1076,38 @@ mod tests {
 mod speed_tmp {
     use super::*;
     use crate::camera::Intrinsics;
-    fn cpu() -> f64 {
-        let s = std::fs::read_to_string("/proc/thread-self/schedstat").unwrap();
-        s.split_whitespace().next().unwrap().parse::<f64>().unwrap() * 1e-9
-    }
     #[test]
     #[ignore]
     fn phases() {
         let k = Intrinsics::default();
         let eye = Vec3::new(0.3, 0.1, 0.45);
         let t = crate::recon::views::look_at(&eye, &Vec3::new(0.0, 0.0, 0.0));
-        let depth: Vec<f32> = (0..k.pixels()).map(|i| {
-            let (u, v) = ((i % 640) as f32, (i / 640) as f32);
-            let ray = t.rotation * Vec3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0);
-            -eye.z / ray.z
-        }).collect();
-        let frame = DepthFrame { intrinsics: k, depth, t_world_cam: t, timestamp: 0.0, joints: vec![] };
-        for voxel in [0.004f32, 0.002] {
-            let mut vol = TsdfVolume::new(TsdfConfig { origin: [-0.2, -0.2, -0.05], size: [0.4; 3], voxel, threads: 1, ..Default::default() }).unwrap();
-            let mut best = [f64::INFINITY; 3];
-            let mut st = IntegrateStats::default();
-            for _ in 0..30 {
-                let mut obs = vec![[0f32; 2]; k.pixels()];
-                let t0 = cpu();
-                pixel_weights(&frame, &vol.config, 0, &mut obs);
-                let t1 = cpu() - t0;
-                let mut marks = vec![false; vol.marks.len()];
-                let t0 = cpu();
-                let n = vol.mark_rows(&frame, 0, &obs, &mut marks);
-                let t2 = cpu() - t0;
-                let t0 = std::time::Instant::now();
-                st = vol.integrate(&frame).unwrap();
-                let t3 = t0.elapsed().as_secs_f64();
-                best[0] = best[0].min(t1); best[1] = best[1].min(t2); best[2] = best[2].min(t3);
-                let _ = n;
-            }
-            eprintln!("{voxel}: weights {:.2} ms, mark {:.2} ms, integrate total {:.2} ms; {st:?}", best[0]*1e3, best[1]*1e3, best[2]*1e3);
+        let depth: Vec<f32> = (0..k.pixels())
+            .map(|i| {
+                let (u, v) = ((i % 640) as f32, (i / 640) as f32);
+                let ray = t.rotation * Vec3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0);
+                -eye.z / ray.z
+            })
+            .collect();
+        let frame = DepthFrame {
+            intrinsics: k,
+            depth,
+            t_world_cam: t,
+            timestamp: 0.0,
+            joints: vec![],
+        };
+        let mut vol = TsdfVolume::new(TsdfConfig {
+            origin: [-0.2, -0.2, -0.05],
+            size: [0.4; 3],
+            voxel: 0.002,
+            threads: 1,
+            ..Default::default()
+        })
+        .unwrap();
+        let t0 = std::time::Instant::now();
+        for _ in 0..200 {
+            vol.integrate(&frame).unwrap();
         }
+        eprintln!("{:?} per frame", t0.elapsed() / 200);
     }
 }

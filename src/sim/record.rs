@@ -19,7 +19,10 @@ pub fn primitive_mesh(shape: &SharedShape) -> Option<TriMeshData> {
         TypedShape::Capsule(c) => c.to_trimesh(16, 8),
         _ => return None,
     };
-    Some(TriMeshData { vertices: v.into_iter().map(|p| from_gvec(p).into()).collect(), triangles: t })
+    Some(TriMeshData {
+        vertices: v.into_iter().map(|p| from_gvec(p).into()).collect(),
+        triangles: t,
+    })
 }
 
 /// Logs the static parts (table, object and link meshes) and the current poses.
