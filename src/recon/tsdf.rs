@@ -424,7 +424,8 @@ impl TsdfVolume {
         self.obs.clear();
         self.obs.resize(w * h, [0.0; 2]);
         let threads = self.config.threads.clamp(1, h);
-        let rows = h.div_ceil(threads);
+        // Even bands, so the 2×2 tiles of the marking never straddle two threads.
+        let rows = h.div_ceil(threads).next_multiple_of(2);
         let nmarks = self.marks.len();
         let mut obs = std::mem::take(&mut self.obs);
         let this = &*self;
@@ -457,8 +458,9 @@ impl TsdfVolume {
         pixels
     }
 
-    /// Marks the blocks of the pixels of rows `v0 ..` whose weight (in `obs`, those rows
-    /// only) is positive.
+    /// Marks the blocks of the pixels of rows `v0 ..` (those in `obs`) with positive weight,
+    /// in 2×2 tiles: the band from the tile's nearest depth minus `trunc` to its farthest plus
+    /// `behind`, along the tile's central ray, grown by half a voxel and 1.5 pixels.
     fn mark_rows(
         &self,
         frame: &DepthFrame,
@@ -469,34 +471,46 @@ impl TsdfVolume {
         let k = &frame.intrinsics;
         let cfg = &self.config;
         let w = k.width as usize;
-        let bs = cfg.voxel * BLOCK as f32;
+        let rows = obs.len() / w;
+        let ibs = 1.0 / (cfg.voxel * BLOCK as f32);
         let (near, far) = (cfg.trunc(), cfg.behind_voxels * cfg.voxel);
         let rot = frame.t_world_cam.rotation.to_rotation_matrix();
         let m = rot.matrix();
+        // Camera axes and position in block units relative to the volume's origin.
         let (c0, c1, c2): (Vec3, Vec3, Vec3) = (
-            m.column(0).into_owned(),
-            m.column(1).into_owned(),
-            m.column(2).into_owned(),
+            m.column(0) * (ibs / k.fx),
+            m.column(1) * (ibs / k.fy),
+            m.column(2) * ibs,
         );
-        // Everything in block units relative to the volume's origin.
-        let t_b = (frame.t_world_cam.translation.vector - Vec3::from(cfg.origin)) / bs;
+        let t_b = (frame.t_world_cam.translation.vector - Vec3::from(cfg.origin)) * ibs;
         let nb = self.nblocks.map(|n| n as f32);
-        let pad_px = 0.75 / k.fx.min(k.fy) / bs;
-        let pad_vox = 0.5 * cfg.voxel / bs;
+        let pad_px = 1.5 / k.fx.min(k.fy) * ibs;
+        let pad_vox = 0.5 * cfg.voxel * ibs;
         let mut pixels = 0;
         let mut last = (u64::MAX, u64::MAX);
-        for (r, orow) in obs.chunks(w).enumerate() {
-            let v = v0 + r;
-            let b = (v as f32 - k.cy) / k.fy;
-            let row = c2 + c1 * b;
-            for (u, &[z, wt]) in orow.iter().enumerate() {
-                if wt <= 0.0 {
+        for tv in (0..rows).step_by(2) {
+            let r1 = (tv + 1).min(rows - 1);
+            let vc = (v0 + tv) as f32 + if r1 > tv { 0.5 } else { 0.0 };
+            let row = c2 + c1 * (vc - k.cy);
+            for tu in (0..w).step_by(2) {
+                let u1 = (tu + 1).min(w - 1);
+                let (mut zmin, mut zmax, mut n) = (f32::INFINITY, 0f32, 0usize);
+                for (r, u) in [(tv, tu), (tv, u1), (r1, tu), (r1, u1)] {
+                    let [z, wt] = obs[r * w + u];
+                    if wt > 0.0 {
+                        zmin = zmin.min(z);
+                        zmax = zmax.max(z);
+                        n += 1;
+                    }
+                }
+                if n == 0 {
                     continue;
                 }
-                let a = (u as f32 - k.cx) / k.fx;
-                let dir = (row + c0 * a) / bs;
-                let (pn, pf) = (dir * (z - near) + t_b, dir * (z + far) + t_b);
-                let pad = pad_vox + pad_px * (z + far);
+                // Tiles at the right or bottom edge may count a pixel twice; only a statistic.
+                let uc = tu as f32 + if u1 > tu { 0.5 } else { 0.0 };
+                let dir = row + c0 * (uc - k.cx);
+                let (pn, pf) = (dir * (zmin - near) + t_b, dir * (zmax + far) + t_b);
+                let pad = pad_vox + pad_px * (zmax + far);
                 let mut lo = [0u16; 3];
                 let mut hi = [0u16; 3];
                 let mut inside = true;
@@ -517,8 +531,9 @@ impl TsdfVolume {
                 if !inside {
                     continue;
                 }
-                pixels += 1;
-                let key = |c: [u16; 3]| (c[0] as u64) | (c[1] as u64) << 16 | (c[2] as u64) << 32;
+                pixels += n;
+                let key =
+                    |c: [u16; 3]| (c[0] as u64) | (c[1] as u64) << 16 | (c[2] as u64) << 32;
                 let now = (key(lo), key(hi));
                 if now == last {
                     continue;
@@ -527,9 +542,7 @@ impl TsdfVolume {
                 for bz in lo[2] as usize..=hi[2] as usize {
                     for by in lo[1] as usize..=hi[1] as usize {
                         let base = self.nblocks[0] * (by + self.nblocks[1] * bz);
-                        for bx in lo[0] as usize..=hi[0] as usize {
-                            marks[base + bx] = true;
-                        }
+                        marks[base + lo[0] as usize..=base + hi[0] as usize].fill(true);
                     }
                 }
             }
@@ -872,13 +885,20 @@ fn pixel_weights(frame: &DepthFrame, cfg: &TsdfConfig, v0: usize, out: &mut [[f3
                     let (gu, gv) = (du * k.fx, dv * k.fy);
                     let nz = a * gu + b * gv + z;
                     let l2 = (gu * gu + gv * gv + nz * nz) * (a * a + b * b + 1.0);
-                    (z / l2.sqrt()).max(FLOOR)
+                    (z * rsqrt(l2)).clamp(FLOOR, 1.0)
                 }
                 _ => FLOOR,
             };
             orow[u] = [z, wt];
         }
     }
+}
+
+/// 1/√x to about 0.2 % (the bit trick and one Newton step): plenty for a weight.
+#[inline]
+fn rsqrt(x: f32) -> f32 {
+    let y = f32::from_bits(0x5f37_5a86 - (x.to_bits() >> 1));
+    y * (1.5 - 0.5 * x * y * y)
 }
 
 /// What a thread needs to update blocks.
