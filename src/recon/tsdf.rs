@@ -414,10 +414,9 @@ impl TsdfVolume {
         Ok(stats)
     }
 
-    /// Computes the per-pixel (depth, weight) pairs into `self.obs` and marks every block that a depth
-    /// point's truncation band (along its ray, from `trunc` in front to `behind` behind the
-    /// surface, grown by half a voxel and half a pixel) reaches; rows are split over the
-    /// threads. Returns the number of depth points whose band meets the volume.
+    /// Computes the per-pixel (depth, weight) pairs into `self.obs` and marks the blocks that
+    /// the depth points' truncation bands reach (see [`TsdfVolume::observe_rows`]); rows are
+    /// split over the threads. Returns the number of depth points whose band meets the volume.
     fn mark_blocks(&mut self, frame: &DepthFrame) -> usize {
         let k = frame.intrinsics;
         let (w, h) = (k.width as usize, k.height as usize);
@@ -437,8 +436,7 @@ impl TsdfVolume {
                     s.spawn(move || {
                         let mut marks = vec![false; nmarks];
                         let v0 = t * rows;
-                        pixel_weights(frame, &this.config, v0, out);
-                        let n = this.mark_rows(frame, v0, out, &mut marks);
+                        let n = this.observe_rows(frame, v0, out, &mut marks);
                         (n, marks)
                     })
                 })
@@ -458,20 +456,29 @@ impl TsdfVolume {
         pixels
     }
 
-    /// Marks the blocks of the pixels of rows `v0 ..` (those in `obs`) with positive weight,
-    /// in 2×2 tiles: the band from the tile's nearest depth minus `trunc` to its farthest plus
-    /// `behind`, along the tile's central ray, grown by half a voxel and 1.5 pixels.
-    fn mark_rows(
+    /// For rows `v0 ..` (as many as `obs` holds), in 2×2 tiles: writes each pixel's depth and
+    /// observation weight to `obs` (weight 0 where the depth is missing or out of range; else 1
+    /// or, with `angle_weighting`, the incidence cosine of the tile's plane, at least 0.05, and
+    /// 0.05 for tiles with a missing pixel or a depth jump), and marks the blocks that the
+    /// tile's truncation band reaches: from its nearest depth minus `trunc` to its farthest plus
+    /// `behind` along its central ray, grown by 1.5 pixels and half a voxel. Returns the number
+    /// of pixels whose band meets the volume.
+    fn observe_rows(
         &self,
         frame: &DepthFrame,
         v0: usize,
-        obs: &[[f32; 2]],
+        obs: &mut [[f32; 2]],
         marks: &mut [bool],
     ) -> usize {
+        // Tiles whose depths differ by more than this (relative) are not one plane.
+        const JUMP: f32 = 0.05;
+        const FLOOR: f32 = 0.05;
         let k = &frame.intrinsics;
         let cfg = &self.config;
+        let (dmin, dmax) = (cfg.depth_min, cfg.depth_max);
         let w = k.width as usize;
         let rows = obs.len() / w;
+        let depth = &frame.depth[v0 * w..(v0 + rows) * w];
         let ibs = 1.0 / (cfg.voxel * BLOCK as f32);
         let (near, far) = (cfg.trunc(), cfg.behind_voxels * cfg.voxel);
         let rot = frame.t_world_cam.rotation.to_rotation_matrix();
@@ -486,28 +493,51 @@ impl TsdfVolume {
         let nb = self.nblocks.map(|n| n as f32);
         let pad_px = 1.5 / k.fx.min(k.fy) * ibs;
         let pad_vox = 0.5 * cfg.voxel * ibs;
+        let (ifx, ify) = (1.0 / k.fx, 1.0 / k.fy);
         let mut pixels = 0;
         let mut last = (u64::MAX, u64::MAX);
         for tv in (0..rows).step_by(2) {
             let r1 = (tv + 1).min(rows - 1);
             let vc = (v0 + tv) as f32 + if r1 > tv { 0.5 } else { 0.0 };
             let row = c2 + c1 * (vc - k.cy);
+            let b = (vc - k.cy) * ify;
             for tu in (0..w).step_by(2) {
                 let u1 = (tu + 1).min(w - 1);
-                let (mut zmin, mut zmax, mut n) = (f32::INFINITY, 0f32, 0usize);
-                for (r, u) in [(tv, tu), (tv, u1), (r1, tu), (r1, u1)] {
-                    let [z, wt] = obs[r * w + u];
-                    if wt > 0.0 {
-                        zmin = zmin.min(z);
-                        zmax = zmax.max(z);
-                        n += 1;
-                    }
-                }
+                let idx = [tv * w + tu, tv * w + u1, r1 * w + tu, r1 * w + u1];
+                let z = idx.map(|i| depth[i]);
+                let ok = z.map(|z| z >= dmin && z <= dmax);
+                let n = ok.iter().filter(|&&o| o).count();
                 if n == 0 {
                     continue;
                 }
-                // Tiles at the right or bottom edge may count a pixel twice; only a statistic.
+                let (mut zmin, mut zmax) = (f32::INFINITY, 0f32);
+                for c in 0..4 {
+                    if ok[c] {
+                        zmin = zmin.min(z[c]);
+                        zmax = zmax.max(z[c]);
+                    }
+                }
                 let uc = tu as f32 + if u1 > tu { 0.5 } else { 0.0 };
+                let wt = if !cfg.angle_weighting {
+                    1.0
+                } else if n == 4 && zmax - zmin < JUMP * zmin && u1 > tu && r1 > tv {
+                    // With P = z·(a, b, 1) and gu = fx·∂z/∂u, gv = fy·∂z/∂v, the normal is
+                    // ∝ (−gu, −gv, a·gu + b·gv + z) and its dot with (a, b, 1) is z.
+                    let gu = 0.5 * (z[1] + z[3] - z[0] - z[2]) * k.fx;
+                    let gv = 0.5 * (z[2] + z[3] - z[0] - z[1]) * k.fy;
+                    let zc = 0.25 * (z[0] + z[1] + z[2] + z[3]);
+                    let a = (uc - k.cx) * ifx;
+                    let nz = a * gu + b * gv + zc;
+                    let l2 = (gu * gu + gv * gv + nz * nz) * (a * a + b * b + 1.0);
+                    (zc * rsqrt(l2)).clamp(FLOOR, 1.0)
+                } else {
+                    FLOOR
+                };
+                for c in 0..4 {
+                    if ok[c] {
+                        obs[idx[c]] = [z[c], wt];
+                    }
+                }
                 let dir = row + c0 * (uc - k.cx);
                 let (pn, pf) = (dir * (zmin - near) + t_b, dir * (zmax + far) + t_b);
                 let pad = pad_vox + pad_px * (zmax + far);
@@ -531,6 +561,7 @@ impl TsdfVolume {
                 if !inside {
                     continue;
                 }
+                // Tiles at an odd right or bottom edge count a pixel twice; only a statistic.
                 pixels += n;
                 let key =
                     |c: [u16; 3]| (c[0] as u64) | (c[1] as u64) << 16 | (c[2] as u64) << 32;
@@ -821,76 +852,6 @@ impl TsdfVolume {
             acc += w * v.tsdf;
         }
         Some(acc * self.config.trunc())
-    }
-}
-
-/// Per-pixel (depth, observation weight) of rows `v0 ..` into `out` (those rows only): weight
-/// 0 where the depth is missing or out of range, else 1 or, with `angle_weighting`, the
-/// incidence cosine of the surface estimated from the neighbouring pixels (at least 0.05).
-fn pixel_weights(frame: &DepthFrame, cfg: &TsdfConfig, v0: usize, out: &mut [[f32; 2]]) {
-    let k = &frame.intrinsics;
-    let (w, h) = (k.width as usize, k.height as usize);
-    let d = &frame.depth;
-    let (dmin, dmax) = (cfg.depth_min, cfg.depth_max);
-    let ok = |z: f32| z >= dmin && z <= dmax;
-    if !cfg.angle_weighting {
-        for (o, &z) in out.iter_mut().zip(&d[v0 * w..]) {
-            *o = [z, if ok(z) { 1.0 } else { 0.0 }];
-        }
-        return;
-    }
-    // Neighbours across a jump of more than this (relative depth) belong to another surface.
-    const JUMP: f32 = 0.05;
-    const FLOOR: f32 = 0.05;
-    // With P = z·r, r = ((u − cx)/fx, (v − cy)/fy, 1) and the depth gradient scaled to
-    // gu = fx·∂z/∂u, gv = fy·∂z/∂v, the normal is ∝ (−gu, −gv, a·gu + b·gv + z) and its dot with
-    // r is z, so cos θ = z / (|n|·|r|).
-    let (ifx, ify) = (1.0 / k.fx, 1.0 / k.fy);
-    for (r, orow) in out.chunks_mut(w).enumerate() {
-        let v = v0 + r;
-        let row = &d[v * w..(v + 1) * w];
-        let up = if v > 0 { &d[(v - 1) * w..v * w] } else { row };
-        let down = if v + 1 < h {
-            &d[(v + 1) * w..(v + 2) * w]
-        } else {
-            row
-        };
-        let b = (v as f32 - k.cy) * ify;
-        for u in 0..w {
-            let z = row[u];
-            if !ok(z) {
-                orow[u] = [z, 0.0];
-                continue;
-            }
-            let jump = JUMP * z;
-            let near = |zn: f32| ok(zn) && (zn - z).abs() < jump;
-            let zl = if u > 0 { row[u - 1] } else { 0.0 };
-            let zr = if u + 1 < w { row[u + 1] } else { 0.0 };
-            let (zu, zd) = (up[u], down[u]);
-            let dzu = match (near(zr), near(zl)) {
-                (true, true) => Some(0.5 * (zr - zl)),
-                (true, false) => Some(zr - z),
-                (false, true) => Some(z - zl),
-                _ => None,
-            };
-            let dzv = match (near(zd) && v + 1 < h, near(zu) && v > 0) {
-                (true, true) => Some(0.5 * (zd - zu)),
-                (true, false) => Some(zd - z),
-                (false, true) => Some(z - zu),
-                _ => None,
-            };
-            let wt = match (dzu, dzv) {
-                (Some(du), Some(dv)) => {
-                    let a = (u as f32 - k.cx) * ifx;
-                    let (gu, gv) = (du * k.fx, dv * k.fy);
-                    let nz = a * gu + b * gv + z;
-                    let l2 = (gu * gu + gv * gv + nz * nz) * (a * a + b * b + 1.0);
-                    (z * rsqrt(l2)).clamp(FLOOR, 1.0)
-                }
-                _ => FLOOR,
-            };
-            orow[u] = [z, wt];
-        }
     }
 }
 

@@ -23,7 +23,7 @@ pub const BUILTIN_SCENES: [(&str, &str); 3] = [
 pub fn load_scene(arg: &str) -> Result<(SceneSpec, ObjectLibrary)> {
     let name = arg.strip_prefix("builtin:").unwrap_or(arg);
     let path = Path::new(arg);
-    if !path.exists() {
+    if !path.is_file() {
         if let Some((n, text)) = BUILTIN_SCENES.iter().find(|(n, _)| *n == name) {
             let file = PathBuf::from(format!("scenes/{n}.toml"));
             let spec = SceneSpec::from_toml_str(text, &file)?;
