@@ -491,11 +491,53 @@ impl TsdfVolume {
         );
         let t_b = (frame.t_world_cam.translation.vector - Vec3::from(cfg.origin)) * ibs;
         let nb = self.nblocks.map(|n| n as f32);
-        let pad_px = 1.5 / k.fx.min(k.fy) * ibs;
+        // One pixel at unit depth, in block units.
+        let pad_px = ibs / k.fx.min(k.fy);
         let pad_vox = 0.5 * cfg.voxel * ibs;
         let (ifx, ify) = (1.0 / k.fx, 1.0 / k.fy);
         let mut pixels = 0;
         let mut last = (u64::MAX, u64::MAX);
+        // Marks the blocks of the band from depth z0 to z1 along `dir` (block units per metre
+        // of camera z), grown by `px` pixels at the far end and half a voxel; false when the
+        // band misses the volume.
+        let nbx = self.nblocks;
+        let mark = |dir: Vec3,
+                    z0: f32,
+                    z1: f32,
+                    px: f32,
+                    last: &mut (u64, u64),
+                    marks: &mut [bool]|
+         -> bool {
+            let (pn, pf) = (dir * z0 + t_b, dir * z1 + t_b);
+            let pad = pad_vox + px * z1;
+            let mut lo = [0u16; 3];
+            let mut hi = [0u16; 3];
+            for d in 0..3 {
+                let (x0, x1) = if pn[d] < pf[d] {
+                    (pn[d], pf[d])
+                } else {
+                    (pf[d], pn[d])
+                };
+                let (x0, x1) = (x0 - pad, x1 + pad);
+                if x1 < 0.0 || x0 >= nb[d] {
+                    return false;
+                }
+                lo[d] = x0.max(0.0) as u16;
+                hi[d] = (x1 as u16).min(nb[d] as u16 - 1);
+            }
+            let key = |c: [u16; 3]| (c[0] as u64) | (c[1] as u64) << 16 | (c[2] as u64) << 32;
+            let now = (key(lo), key(hi));
+            if now != *last {
+                *last = now;
+                for bz in lo[2] as usize..=hi[2] as usize {
+                    for by in lo[1] as usize..=hi[1] as usize {
+                        let base = nbx[0] * (by + nbx[1] * bz);
+                        marks[base + lo[0] as usize..=base + hi[0] as usize].fill(true);
+                    }
+                }
+            }
+            true
+        };
         for tv in (0..rows).step_by(2) {
             let r1 = (tv + 1).min(rows - 1);
             let vc = (v0 + tv) as f32 + if r1 > tv { 0.5 } else { 0.0 };
@@ -538,42 +580,23 @@ impl TsdfVolume {
                         obs[idx[c]] = [z[c], wt];
                     }
                 }
-                let dir = row + c0 * (uc - k.cx);
-                let (pn, pf) = (dir * (zmin - near) + t_b, dir * (zmax + far) + t_b);
-                let pad = pad_vox + pad_px * (zmax + far);
-                let mut lo = [0u16; 3];
-                let mut hi = [0u16; 3];
-                let mut inside = true;
-                for d in 0..3 {
-                    let (x0, x1) = if pn[d] < pf[d] {
-                        (pn[d], pf[d])
-                    } else {
-                        (pf[d], pn[d])
-                    };
-                    let (x0, x1) = (x0 - pad, x1 + pad);
-                    if x1 < 0.0 || x0 >= nb[d] {
-                        inside = false;
-                        break;
+                // One band for the tile, or one per pixel across a depth jump (a band from
+                // the nearest to the farthest surface would mark everything between).
+                if zmax - zmin <= near {
+                    let dir = row + c0 * (uc - k.cx);
+                    if mark(dir, zmin - near, zmax + far, pad_px * 1.5, &mut last, marks) {
+                        pixels += n;
                     }
-                    lo[d] = x0.max(0.0) as u16;
-                    hi[d] = (x1 as u16).min(nb[d] as u16 - 1);
-                }
-                if !inside {
-                    continue;
-                }
-                // Tiles at an odd right or bottom edge count a pixel twice; only a statistic.
-                pixels += n;
-                let key =
-                    |c: [u16; 3]| (c[0] as u64) | (c[1] as u64) << 16 | (c[2] as u64) << 32;
-                let now = (key(lo), key(hi));
-                if now == last {
-                    continue;
-                }
-                last = now;
-                for bz in lo[2] as usize..=hi[2] as usize {
-                    for by in lo[1] as usize..=hi[1] as usize {
-                        let base = self.nblocks[0] * (by + self.nblocks[1] * bz);
-                        marks[base + lo[0] as usize..=base + hi[0] as usize].fill(true);
+                } else {
+                    for c in 0..4 {
+                        if ok[c] && (c & 1 == 0 || u1 > tu) && (c < 2 || r1 > tv) {
+                            let (u, r) = (tu + (c & 1), tv + (c >> 1));
+                            let dir = c2 + c1 * ((v0 + r) as f32 - k.cy) + c0 * (u as f32 - k.cx);
+                            if mark(dir, z[c] - near, z[c] + far, pad_px * 0.75, &mut last, marks)
+                            {
+                                pixels += 1;
+                            }
+                        }
                     }
                 }
             }
@@ -581,30 +604,12 @@ impl TsdfVolume {
         pixels
     }
 
-    /// Every voxel's normalised value, block-major (divided over the threads).
-    fn normalized(&self) -> Vec<Voxel> {
-        let mut out = vec![Voxel { tsdf: 1.0, weight: 0.0 }; self.voxels.len()];
-        let threads = self.config.threads.max(1);
-        let per = self.voxels.len().div_ceil(threads).max(1);
-        std::thread::scope(|s| {
-            for (o, a) in out.chunks_mut(per).zip(self.voxels.chunks(per)) {
-                s.spawn(move || {
-                    for (o, a) in o.iter_mut().zip(a) {
-                        *o = a.voxel();
-                    }
-                });
-            }
-        });
-        out
-    }
-
     /// The zero crossings of the TSDF along voxel edges as points, with outward normals from
     /// the TSDF gradient; only voxels with weight ≥ `min_weight` take part. Points are in block
     /// order, so the same volume always gives the same cloud.
     pub fn extract_points(&self, min_weight: f32) -> PointCloud {
         let min_w = min_weight.max(f32::MIN_POSITIVE);
-        let vox = self.normalized();
-        let vox = &vox[..];
+        let vox = &self.voxels[..];
         let nb = self.voxels.len() / BLOCK_VOXELS;
         let threads = self.config.threads.clamp(1, nb.max(1));
         let per = nb.div_ceil(threads);
@@ -637,7 +642,7 @@ impl TsdfVolume {
 
     fn extract_blocks(
         &self,
-        voxels: &[Voxel],
+        voxels: &[Acc],
         blocks: std::ops::Range<usize>,
         min_w: f32,
     ) -> PointCloud {
@@ -665,10 +670,12 @@ impl TsdfVolume {
                         continue;
                     }
                     let other = voxels[self.index(n[0], n[1], n[2])];
-                    if other.weight < min_w || (vox.tsdf < 0.0) == (other.tsdf < 0.0) {
+                    // The sums carry the signs; divide only at a crossing.
+                    if other.weight < min_w || (vox.sum < 0.0) == (other.sum < 0.0) {
                         continue;
                     }
-                    let t = vox.tsdf / (vox.tsdf - other.tsdf);
+                    let (fa, fb) = (vox.voxel().tsdf, other.voxel().tsdf);
+                    let t = fa / (fa - fb);
                     let mut p = self.voxel_center(c[0], c[1], c[2]);
                     p[axis] += t * vs;
                     let ga = self.gradient(voxels, c, min_w);
@@ -676,7 +683,7 @@ impl TsdfVolume {
                     let g = ga * (1.0 - t) + gb * t;
                     let normal = g.try_normalize(1e-12).unwrap_or_else(|| {
                         let mut e = Vec3::zeros();
-                        e[axis] = if vox.tsdf >= 0.0 { -1.0 } else { 1.0 };
+                        e[axis] = if fa >= 0.0 { -1.0 } else { 1.0 };
                         e
                     });
                     out.points.push(p);
@@ -693,7 +700,7 @@ impl TsdfVolume {
     /// are counter-clockwise seen from outside, normals from the TSDF gradient.
     pub fn extract_mesh(&self, min_weight: f32) -> super::ply::Mesh {
         let min_w = min_weight.max(f32::MIN_POSITIVE);
-        let voxels = self.normalized();
+        let voxels = &self.voxels;
         let [nx, ny, nz] = self.dims;
         let lin = |i: usize, j: usize, k: usize| i + nx * (j + ny * k);
         let mut vert_of = vec![u32::MAX; nx * ny * nz];
@@ -712,8 +719,8 @@ impl TsdfVolume {
                             ok = false;
                             break;
                         }
-                        *val = v.tsdf;
-                        if v.tsdf < 0.0 {
+                        *val = v.sum;
+                        if v.sum < 0.0 {
                             neg = true;
                         } else {
                             pos = true;
@@ -721,6 +728,10 @@ impl TsdfVolume {
                     }
                     if !(ok && neg && pos) {
                         continue;
+                    }
+                    for (n, val) in c.iter_mut().enumerate() {
+                        let v = voxels[self.index(i + (n & 1), j + ((n >> 1) & 1), k + (n >> 2))];
+                        *val = v.voxel().tsdf;
                     }
                     let mut sum = Vec3::zeros();
                     let mut count = 0;
@@ -768,7 +779,7 @@ impl TsdfVolume {
                         let mut n = c;
                         n[a] += 1;
                         let v1 = voxels[self.index(n[0], n[1], n[2])];
-                        if v1.weight < min_w || (v0.tsdf < 0.0) == (v1.tsdf < 0.0) {
+                        if v1.weight < min_w || (v0.sum < 0.0) == (v1.sum < 0.0) {
                             continue;
                         }
                         let mut quad = [0u32; 4];
@@ -788,7 +799,7 @@ impl TsdfVolume {
                             continue;
                         }
                         // Counter-clockwise about +axis; flip when outside is towards −axis.
-                        if v0.tsdf >= 0.0 {
+                        if v0.sum >= 0.0 {
                             quad.reverse();
                         }
                         mesh.triangles.push([quad[0], quad[1], quad[2]]);
@@ -801,8 +812,8 @@ impl TsdfVolume {
     }
 
     /// TSDF gradient at a voxel by central differences (one-sided where a neighbour is unseen).
-    fn gradient(&self, voxels: &[Voxel], c: [usize; 3], min_w: f32) -> Vec3 {
-        let here = voxels[self.index(c[0], c[1], c[2])].tsdf;
+    fn gradient(&self, voxels: &[Acc], c: [usize; 3], min_w: f32) -> Vec3 {
+        let here = voxels[self.index(c[0], c[1], c[2])].voxel().tsdf;
         let mut g = Vec3::zeros();
         for axis in 0..3 {
             let at = |delta: isize| -> Option<f32> {
@@ -813,7 +824,7 @@ impl TsdfVolume {
                 }
                 n[axis] = x as usize;
                 let v = voxels[self.index(n[0], n[1], n[2])];
-                (v.weight >= min_w).then_some(v.tsdf)
+                (v.weight >= min_w).then(|| v.voxel().tsdf)
             };
             g[axis] = match (at(1), at(-1)) {
                 (Some(f), Some(b)) => 0.5 * (f - b),
@@ -896,6 +907,7 @@ impl BlockCtx<'_> {
         let behind = cfg.behind_voxels * vs;
         let inv_trunc = 1.0 / trunc;
         let max_weight = cfg.max_weight;
+        let dmin = cfg.depth_min;
         let (wmax, hmax) = (p.width as f32 - 0.5, p.height as f32 - 0.5);
         let mut updated = 0;
         for lk in 0..BLOCK {
@@ -909,26 +921,25 @@ impl BlockCtx<'_> {
                 let row = &mut vox[BLOCK * (lj + BLOCK * lk)..][..BLOCK];
                 for v in row.iter_mut() {
                     let z = q[2];
-                    if z > cfg.depth_min {
+                    if z > dmin {
                         let iz = 1.0 / z;
                         let uf = p.fx * q[0] * iz + p.cx;
                         let vf = p.fy * q[1] * iz + p.cy;
                         if uf >= -0.5 && uf < wmax && vf >= -0.5 && vf < hmax {
                             // In range (checked above), so the i32 casts are exact floors.
-                            let pix = (vf + 0.5) as i32 as usize * p.width + (uf + 0.5) as i32 as usize;
+                            let pix =
+                                (vf + 0.5) as i32 as usize * p.width + (uf + 0.5) as i32 as usize;
                             let [d, wo] = self.obs[pix];
-                            if wo > 0.0 {
-                                let sdf = d - z;
-                                if sdf >= -behind {
-                                    let t = (sdf * inv_trunc).min(1.0);
-                                    v.sum += t * wo;
-                                    v.weight += wo;
-                                    if v.weight > max_weight {
-                                        v.sum *= max_weight / v.weight;
-                                        v.weight = max_weight;
-                                    }
-                                    updated += 1;
+                            let sdf = d - z;
+                            if wo > 0.0 && sdf >= -behind {
+                                let t = (sdf * inv_trunc).min(1.0);
+                                v.sum += t * wo;
+                                v.weight += wo;
+                                if v.weight > max_weight {
+                                    v.sum *= max_weight / v.weight;
+                                    v.weight = max_weight;
                                 }
+                                updated += 1;
                             }
                         }
                     }
