@@ -1,5 +1,6 @@
 //! Ray–shape intersection kernels in a shape's local frame: analytic fast paths for cuboids,
-//! balls and cylinders, parry's `cast_local_ray_and_get_normal` for everything else.
+//! balls, cylinders and convex polyhedra, parry's `cast_local_ray_and_get_normal` for
+//! everything else.
 //!
 //! The ray direction is not normalised (it is the camera ray `(x, y, 1)` rotated into the
 //! shape frame), so a time of impact is a depth along the optical axis. The analytic kernels
@@ -9,7 +10,7 @@
 use crate::math::Vec3;
 use rapier3d::parry::math::Vector;
 use rapier3d::parry::query::Ray;
-use rapier3d::parry::shape::{Shape, TypedShape};
+use rapier3d::parry::shape::{ConvexPolyhedron, Shape, TypedShape};
 
 /// One hit: depth along the optical axis and |cos| between the surface normal and the ray.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -32,6 +33,9 @@ pub(crate) enum Kernel<'a> {
     Ball { r2: f32, r: f32 },
     /// Cylinder along the local y axis.
     Cylinder { half_height: f32, r: f32 },
+    /// Convex polyhedron: the ray clipped by every face plane (parry's GJK ray cast lands up
+    /// to a millimetre off a finely faceted hull).
+    Convex(&'a ConvexPolyhedron),
     /// Anything else: parry's own ray cast (solid = false).
     Generic(&'a dyn Shape),
 }
@@ -61,6 +65,7 @@ impl<'a> Kernel<'a> {
                 half_height: c.half_height,
                 r: c.radius,
             },
+            TypedShape::ConvexPolyhedron(c) => Kernel::Convex(c),
             _ => return Kernel::Generic(shape),
         };
         if shape.contains_local_point(Vector::new(origin.x, origin.y, origin.z)) {
@@ -81,6 +86,7 @@ impl<'a> Kernel<'a> {
             } => cuboid(half, &faces[..n], o, d, t_max),
             Kernel::Ball { r2, r } => ball(r2, r, o, d, t_max),
             Kernel::Cylinder { half_height, r } => cylinder(half_height, r, o, d, t_max),
+            Kernel::Convex(c) => convex(c, o, d, t_max),
             Kernel::Generic(shape) => generic(shape, o, d, t_max),
         }
     }
@@ -173,6 +179,40 @@ fn cylinder(hh: f32, r: f32, o: &Vec3, d: &Vec3, t_max: f32) -> Option<Hit> {
     best
 }
 
+/// Convex polyhedron seen from outside: the entry is the last plane the ray enters through,
+/// if that comes before the first plane it leaves through.
+#[inline]
+fn convex(c: &ConvexPolyhedron, o: &Vec3, d: &Vec3, t_max: f32) -> Option<Hit> {
+    let (pts, adj) = (c.points(), c.vertices_adj_to_face());
+    let (mut t_in, mut t_out) = (f32::NEG_INFINITY, t_max);
+    let mut n_in = Vec3::zeros();
+    for f in c.faces() {
+        let n = Vec3::new(f.normal.x, f.normal.y, f.normal.z);
+        let p = pts[adj[f.first_vertex_or_edge as usize] as usize];
+        let num = n.dot(&(Vec3::new(p.x, p.y, p.z) - o));
+        let den = n.dot(d);
+        if den < 0.0 {
+            let t = num / den;
+            if t > t_in {
+                t_in = t;
+                n_in = n;
+            }
+        } else if den > 0.0 {
+            t_out = t_out.min(num / den);
+        } else if num < 0.0 {
+            return None;
+        }
+        if t_in > t_out {
+            return None;
+        }
+    }
+    if !(t_in > 0.0 && t_in < t_max) {
+        return None;
+    }
+    let cos = (n_in.dot(d) / d.norm()).abs().min(1.0);
+    Some(Hit { t: t_in, cos })
+}
+
 /// parry's ray cast; the normal comes back in the local frame.
 #[inline]
 fn generic(shape: &dyn Shape, o: &Vec3, d: &Vec3, t_max: f32) -> Option<Hit> {
@@ -197,6 +237,59 @@ mod tests {
     use super::*;
     use crate::rng::Rng;
     use rapier3d::parry::shape::SharedShape;
+
+    /// The convex kernel's hits lie on the hull (largest signed plane distance ≈ 0) with the
+    /// point just before them outside, and its misses never pass through the inside.
+    #[test]
+    fn convex_kernel_is_exact() {
+        let mut rng = Rng::new(5);
+        let pts: Vec<Vector> = (0..300)
+            .map(|_| {
+                let v = Vector::new(rng.normal(), rng.normal(), rng.normal()).normalize();
+                Vector::new(0.03 * v.x, 0.02 * v.y, 0.025 * v.z)
+            })
+            .collect();
+        let hull = ConvexPolyhedron::from_convex_hull(&pts).expect("hull");
+        let inside = |p: Vec3| -> f32 {
+            let (pp, adj) = (hull.points(), hull.vertices_adj_to_face());
+            hull.faces()
+                .iter()
+                .map(|f| {
+                    let q = pp[adj[f.first_vertex_or_edge as usize] as usize];
+                    Vec3::new(f.normal.x, f.normal.y, f.normal.z)
+                        .dot(&(p - Vec3::new(q.x, q.y, q.z)))
+                })
+                .fold(f32::NEG_INFINITY, f32::max)
+        };
+        let mut hits = 0;
+        for _ in 0..3000 {
+            let o = Vec3::new(rng.range(-0.3, 0.3), rng.range(-0.3, 0.3), 0.2);
+            let target = Vec3::new(
+                rng.range(-0.04, 0.04),
+                rng.range(-0.04, 0.04),
+                rng.range(-0.04, 0.04),
+            );
+            let d = (target - o) * rng.range(0.5, 3.0);
+            let k = Kernel::for_shape(&hull, &o, true);
+            assert!(matches!(k, Kernel::Convex(_)));
+            match k.cast(&o, &d, 10.0) {
+                Some(h) => {
+                    hits += 1;
+                    let p = o + d * h.t;
+                    assert!(inside(p).abs() < 1e-5, "hit {p:?} off the hull by {}", inside(p));
+                    assert!(inside(o + d * (h.t - 1e-4 / d.norm())) > 0.0, "not the first hit");
+                    assert!(h.cos > 0.0 && h.cos <= 1.0);
+                }
+                None => {
+                    for i in 0..400 {
+                        let p = o + d * (i as f32 / 200.0);
+                        assert!(inside(p) > -1e-5, "missed {p:?}, which is inside");
+                    }
+                }
+            }
+        }
+        assert!(hits > 300, "only {hits} hits");
+    }
 
     /// The analytic kernels' hits lie on the surface with nothing of the shape just before
     /// them, their misses pass outside the shape, and for cuboids and balls they agree with

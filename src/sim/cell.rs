@@ -82,7 +82,8 @@ impl Cell {
                 p.object.friction(),
             )?;
         }
-        let settle_seconds = world.settle(5.0);
+        // Still enough that nothing drifts by a voxel (2 mm) while the views are taken.
+        let settle_seconds = world.settle_below(5.0, 0.001, 0.02, 0.25);
         let mut fell_off = vec![];
         for p in &placed {
             let pose = world

@@ -535,23 +535,40 @@ impl World {
     }
 
     /// Steps until every object is at rest (speeds below 5 mm/s and 0.05 rad/s for 0.1 s) or
-    /// `max_seconds` passed; returns the seconds simulated.
+    /// `max_seconds` passed, then stops what still moves; returns the seconds simulated.
     pub fn settle(&mut self, max_seconds: f64) -> f64 {
+        self.settle_below(max_seconds, 0.005, 0.05, 0.1)
+    }
+
+    /// Steps until no object is faster than `lin` m/s and `ang` rad/s for `hold` s or
+    /// `max_seconds` passed, then stops what still moves; returns the seconds simulated.
+    pub fn settle_below(&mut self, max_seconds: f64, lin: f32, ang: f32, hold: f64) -> f64 {
         let start = self.time;
         let mut calm = 0.0;
         while self.time - start < max_seconds {
             self.step();
             let moving = self.objects.iter().any(|o| {
                 let b = &self.phys.bodies[o.body];
-                b.linvel().length() > 0.005 || b.angvel().length() > 0.05
+                b.linvel().length() > lin || b.angvel().length() > ang
             });
             calm = if moving {
                 0.0
             } else {
                 calm + self.params.dt as f64
             };
-            if calm >= 0.1 {
+            if calm >= hold {
                 break;
+            }
+        }
+        if calm < hold {
+            // What still moves after `max_seconds` is a solver limit cycle (a bottle rocking at
+            // a few mm/s, never a fall): put it to rest, so the views that follow see one
+            // still scene instead of an object that drifts by a voxel between them.
+            for o in &self.objects {
+                let b = &mut self.phys.bodies[o.body];
+                b.set_linvel(Default::default(), false);
+                b.set_angvel(Default::default(), false);
+                b.sleep();
             }
         }
         self.time - start
