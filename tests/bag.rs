@@ -104,6 +104,7 @@ fn session_bag_reproduces_the_simulated_captures() {
         ("session.mcap", PoseSource::Joints),
         ("session.mcap", PoseSource::Tf),
         ("session_lz4.mcap", PoseSource::Auto),
+        ("session_zstd.mcap", PoseSource::Auto),
     ] {
         let out = tmp(&format!("{bag}-{source:?}"));
         let opts = ImportOptions {
@@ -114,12 +115,14 @@ fn session_bag_reproduces_the_simulated_captures() {
         assert_eq!(r.images, want.frames.len(), "{bag}");
         assert_eq!(r.frames, want.frames.len(), "{bag}");
         assert!(r.unmatched.is_empty() && r.rejected.is_empty(), "{r:?}");
-        if bag.contains("lz4") {
-            assert!(
-                r.chunks.get("lz4").copied().unwrap_or(0) > 1,
-                "{:?}",
-                r.chunks
-            );
+        for codec in ["lz4", "zstd"] {
+            if bag.contains(codec) {
+                assert!(
+                    r.chunks.get(codec).copied().unwrap_or(0) > 1 && r.chunks.len() == 1,
+                    "{bag}: {:?}",
+                    r.chunks
+                );
+            }
         }
         let got = Captures::load(&out).unwrap();
         assert_eq!(got.intrinsics, want.intrinsics);
@@ -143,19 +146,46 @@ fn session_bag_reproduces_the_simulated_captures() {
     }
 }
 
+/// The zstd bag with its chunks' compression renamed, or one compressed byte flipped.
+fn patched_zstd_bag(name: &str, patch: impl FnOnce(&mut Vec<u8>)) -> PathBuf {
+    let mut bytes = std::fs::read(fixtures().join("session_zstd.mcap")).unwrap();
+    patch(&mut bytes);
+    let p = tmp(name).with_extension("mcap");
+    std::fs::write(&p, bytes).unwrap();
+    p
+}
+
 #[test]
-fn zstd_chunks_are_named_in_the_error() {
-    let e = read_session(
-        &fixtures().join("session_zstd.mcap"),
-        &RobotModel::default_arm(),
-        &ImportOptions::default(),
-    )
-    .unwrap_err()
-    .to_string();
+fn unknown_and_corrupt_chunks_are_named_in_the_error() {
+    const TAG: &[u8] = b"\x04\x00\x00\x00zstd";
+    let renamed = patched_zstd_bag("brot", |b| {
+        let i = b.windows(TAG.len()).position(|w| w == TAG).unwrap();
+        b[i + 4..i + 8].copy_from_slice(b"brot");
+    });
+    let model = RobotModel::default_arm();
+    let e = read_session(&renamed, &model, &ImportOptions::default())
+        .unwrap_err()
+        .to_string();
     assert!(
-        e.contains("session_zstd.mcap") && e.contains("`zstd`") && e.contains("not supported"),
+        e.contains("brot.mcap") && e.contains("`brot`") && e.contains("not supported"),
         "{e}"
     );
+    // A byte in the middle of the first chunk's compressed data (its length follows the tag).
+    let corrupt = patched_zstd_bag("corrupt", |b| {
+        let i = b.windows(TAG.len()).position(|w| w == TAG).unwrap() + TAG.len();
+        let n = u64::from_le_bytes(b[i..i + 8].try_into().unwrap()) as usize;
+        b[i + 8 + n / 2] ^= 0x5a;
+    });
+    let e = read_session(&corrupt, &model, &ImportOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("corrupt.mcap") && (e.contains("zstd chunk") || e.contains("CRC")),
+        "{e}"
+    );
+    for p in [renamed, corrupt] {
+        std::fs::remove_file(p).unwrap();
+    }
 }
 
 #[derive(serde::Deserialize)]

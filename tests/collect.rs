@@ -71,7 +71,27 @@ fn collect_runs_and_resumes_after_kill() {
         serde_json::from_str(&std::fs::read_to_string(a.join("collect_report.json")).unwrap())
             .unwrap();
     let samples = report["samples"].as_u64().unwrap();
-    assert!(samples >= 600, "{samples}");
+    assert_eq!(samples, 600, "the run stops at exactly --samples");
+    let per_object: u64 = report["per_object"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|c| c["good"].as_u64().unwrap() + c["bad"].as_u64().unwrap())
+        .sum();
+    assert_eq!(
+        per_object, samples,
+        "every sample is counted under one object"
+    );
+    let arrangements = report["arrangements"].as_u64().unwrap() as usize;
+    assert_eq!(
+        report["acc_match_2mm"].as_array().unwrap().len(),
+        arrangements
+    );
+    assert_eq!(
+        report["label_agreement"].as_array().unwrap().len(),
+        arrangements
+    );
+    assert!(report["seconds"]["capture"].as_f64().unwrap() > 0.0);
     assert_eq!(
         report["good"].as_u64().unwrap() + report["bad"].as_u64().unwrap(),
         samples
@@ -105,6 +125,27 @@ fn collect_runs_and_resumes_after_kill() {
     );
     let mb = ssgrasp::dataset::Manifest::load(&b).unwrap();
     assert_eq!(mb.counts, m.counts);
+    assert_eq!(mb.counts.train.total() + mb.counts.test.total(), 600);
+    // The same manifest, up to serde_json reading a float back one ulp off.
+    let json = |d: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(d.join("manifest.json")).unwrap()).unwrap()
+    };
+    assert!(
+        ssgrasp::dataset::merge::json_close(&json(&a), &json(&b)),
+        "resumed manifest differs from the uninterrupted one"
+    );
+    let rb: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(b.join("collect_report.json")).unwrap())
+            .unwrap();
+    // The log misses an arrangement only if the kill fell between its two writes.
+    if rb["unrecorded_arrangements"] == 0 {
+        assert_eq!(
+            rb["per_object"], report["per_object"],
+            "the report covers the whole dataset"
+        );
+        assert_eq!(rb["pushes_changed"], report["pushes_changed"]);
+        assert_eq!(rb["label_agreement"], report["label_agreement"]);
+    }
     assert_eq!(
         shards(&a),
         shards(&b),

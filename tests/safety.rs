@@ -666,3 +666,66 @@ fn sim_robot_behind_the_layer() {
     let s = r.stats();
     assert_eq!((s.passed, s.refused, s.overruns), (5, 4, 0), "{s:?}");
 }
+
+#[test]
+fn robot_flag_opens_the_sim_behind_the_layer_with_the_files_limits_and_hand_eye() {
+    use ssgrasp::hardware::config::{open_robot, RobotConfig};
+    // `--robot sim`: the cell's SimRobot, boxed, behind the default limits.
+    let mut r = open_robot("sim", Some(box_robot())).unwrap();
+    let q0 = r.joint_state().unwrap().positions;
+    let mut bad = q0.clone();
+    bad[1] = 3.0;
+    assert!(matches!(
+        r.move_joints(&bad, 10.0),
+        Err(Error::Limit { .. })
+    ));
+    r.stop().unwrap();
+    assert_eq!(r.stats().refused, 1);
+    // No cell to drive: the error says so.
+    let e = open_robot("sim", None).err().unwrap().to_string();
+    assert!(e.contains("simulated cell"), "{e}");
+
+    // A robot file for the sim adapter: tighter limits and a hand-eye override.
+    let dir = std::env::temp_dir().join(format!("ssgrasp-robotfile-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("sim.toml");
+    std::fs::write(
+        &file,
+        "adapter = \"sim\"\n[safety]\nmax_joint_step = 0.2\nmax_grip_force = 15.0\n\
+         [hand_eye]\ntranslation = [0.05, 0.0, 0.02]\nrotation_xyzw = [0.0, 0.0, 0.0, 1.0]\n",
+    )
+    .unwrap();
+    let mut r = open_robot(file.to_str().unwrap(), Some(box_robot())).unwrap();
+    let mut step = r.joint_state().unwrap().positions;
+    step[0] += 0.3;
+    match r.move_joints(&step, 10.0) {
+        Err(Error::Limit { joint, msg }) => {
+            assert!(joint == "joint1" && msg.contains("0.2"), "{msg}")
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(matches!(r.close_gripper(20.0), Err(Error::Limit { .. })));
+    step[0] -= 0.15;
+    r.move_joints(&step, 10.0).unwrap();
+    // The frame's pose is FK × the file's hand-eye, not the URDF's camera mount.
+    let f = r.capture().unwrap();
+    let model = r.model().clone();
+    let want = model.hand_pose(&f.joints).unwrap() * Iso3::translation(0.05, 0.0, 0.02);
+    assert!((f.t_world_cam.translation.vector - want.translation.vector).norm() < 1e-5);
+    assert!(f.t_world_cam.rotation.angle_to(&want.rotation) < 1e-5);
+    assert!((model.t_hand_cam().translation.vector - Vec3::new(0.05, 0.0, 0.02)).norm() < 1e-6);
+    // A sim file naming a URDF is refused with the file and the field (the sim builds its own arm).
+    let urdf = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("robots/ssgrasp_arm.urdf");
+    std::fs::write(
+        &file,
+        format!(
+            "adapter = \"sim\"\nurdf = {:?}\n",
+            urdf.display().to_string()
+        ),
+    )
+    .unwrap();
+    let c = RobotConfig::load(&file).unwrap();
+    let e = c.open(Some(box_robot())).err().unwrap().to_string();
+    assert!(e.contains("sim.toml") && e.contains("urdf"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -157,3 +157,32 @@ fn short_clutter_round_runs_end_to_end() {
     let md = results_markdown(&r);
     assert!(md.contains("| geometric |"), "{md}");
 }
+
+#[cfg(feature = "rerun")]
+#[test]
+fn clutter_attempts_are_recorded_for_rerun() {
+    use ssgrasp::plan::single_view::{GeometricScorer, PlannerConfig, SingleViewPlanner};
+    use ssgrasp::trial::experiment::{run_clutter_rec, ExperimentConfig};
+    let (base, lib) = ssgrasp::sim::cell::load_scene("pile").unwrap();
+    let mut planner = SingleViewPlanner::new(
+        PlannerConfig::default(),
+        ssgrasp::grasp::GripperGeometry::default(),
+        GeometricScorer::default(),
+    );
+    let cfg = ExperimentConfig {
+        rounds: 1,
+        clutter_objects: 2,
+        clutter_attempts: 1,
+        seed: 3,
+        ..Default::default()
+    };
+    let path = std::env::temp_dir().join(format!("ssgrasp-trial-{}.rrd", std::process::id()));
+    let rec = ssgrasp::viz::Recorder::to_file(&path).unwrap();
+    let r = run_clutter_rec(&base, &lib, &mut planner, &cfg, &mut |_| {}, &rec).unwrap();
+    rec.finish().unwrap();
+    assert_eq!(r.attempts, 1);
+    // The view (depth image and cloud) alone is hundreds of kB.
+    let len = std::fs::metadata(&path).unwrap().len();
+    assert!(len > 100_000, "recording only {len} bytes");
+    let _ = std::fs::remove_file(&path);
+}

@@ -276,8 +276,15 @@ mod tests {
                 Some(h) => {
                     hits += 1;
                     let p = o + d * h.t;
-                    assert!(inside(p).abs() < 1e-5, "hit {p:?} off the hull by {}", inside(p));
-                    assert!(inside(o + d * (h.t - 1e-4 / d.norm())) > 0.0, "not the first hit");
+                    assert!(
+                        inside(p).abs() < 1e-5,
+                        "hit {p:?} off the hull by {}",
+                        inside(p)
+                    );
+                    assert!(
+                        inside(o + d * (h.t - 1e-4 / d.norm())) > 0.0,
+                        "not the first hit"
+                    );
                     assert!(h.cos > 0.0 && h.cos <= 1.0);
                 }
                 None => {

@@ -1,8 +1,10 @@
 //! `ssgrasp collect`: the self-supervised collection loop into dataset shards.
 
-use crate::collect::run::{collect, CollectConfig};
+use crate::collect::run::{collect, shard_quota, CollectConfig};
 use crate::grasp::pipeline::LabelConfig;
+use crate::recon::pipeline::ReconstructConfig;
 use crate::sim::cell::load_scene;
+use crate::viz::Recorder;
 use anyhow::Context;
 use clap::Args;
 use std::path::PathBuf;
@@ -13,7 +15,8 @@ pub struct CollectArgs {
     /// Scene file (or built-in name) for the initial arrangements.
     #[arg(long, default_value = "pile")]
     pub scene: String,
-    /// Stop once the dataset holds at least this many samples.
+    /// Samples of the whole dataset (all shards together): the run stops at exactly this many;
+    /// shard I/N collects ⌊samples / N⌋ (+1 for the first samples mod N shards).
     #[arg(long, default_value_t = 2000)]
     pub samples: u64,
     /// Output dataset directory (shards + manifest.json + collect_report.json).
@@ -37,9 +40,17 @@ pub struct CollectArgs {
     /// This process's part `I/N` of the arrangements (parallel jobs).
     #[arg(long, default_value = "0/1")]
     pub shard: String,
-    /// Continue a killed run in --out.
+    /// Continue a killed run in --out (with the same arguments).
     #[arg(long)]
     pub resume: bool,
+    /// acc_Match (a measurement, not needed for labels) on every n-th pixel of each view in
+    /// both directions; 1 = every pixel, as `ssgrasp reconstruct`.
+    #[arg(long, default_value_t = 2)]
+    pub acc_stride: usize,
+    /// Write a rerun recording (.rrd): frames, fused clouds, labelled candidates (green good,
+    /// red bad), push arrows; one `arrangement` step each.
+    #[arg(long)]
+    pub rerun: Option<PathBuf>,
 }
 
 /// Runs `ssgrasp collect`.
@@ -58,7 +69,10 @@ pub fn run(a: &CollectArgs) -> anyhow::Result<()> {
         views: a.views,
         pushes: a.pushes,
         shard,
-        recon: Default::default(),
+        recon: ReconstructConfig {
+            single_view_stride: a.acc_stride,
+            ..Default::default()
+        },
         label: LabelConfig {
             grasps: a.grasps,
             max_views: a.max_views,
@@ -68,29 +82,38 @@ pub fn run(a: &CollectArgs) -> anyhow::Result<()> {
         robot: Default::default(),
         max_arrangements: 1000,
     };
+    let rec = match &a.rerun {
+        Some(p) => Recorder::to_file(p)?,
+        None => Recorder::disabled(),
+    };
+    let target = shard_quota(a.samples, shard);
     let t0 = std::time::Instant::now();
-    let report = collect(&spec, &lib, &a.out, &cfg, a.resume, &mut |r| {
-        let rate = r.samples as f64 / t0.elapsed().as_secs_f64().max(1e-9);
-        let eta = (a.samples.saturating_sub(r.samples)) as f64 / rate.max(1e-9);
+    let report = collect(&spec, &lib, &a.out, &cfg, a.resume, &rec, &mut |p| {
+        let rate = p.samples_this_run as f64 / t0.elapsed().as_secs_f64().max(1e-9);
+        let eta = (p.target.saturating_sub(p.samples)) as f64 / rate.max(1e-9);
         eprintln!(
             "[{:>6}/{} samples] arrangements {} pushes {}/{} changed, {:.0} samples/min, ETA {:.0} s",
-            r.samples,
-            a.samples,
-            r.arrangements,
-            r.pushes_changed,
-            r.pushes_changed + r.pushes_unchanged,
+            p.samples,
+            p.target,
+            p.arrangements,
+            p.pushes_changed,
+            p.pushes,
             rate * 60.0,
             eta
         );
     })?;
+    rec.finish()?;
     let path = a.out.join("collect_report.json");
     crate::error::write_atomic(&path, serde_json::to_string_pretty(&report)?.as_bytes())
         .with_context(|| format!("writing {}", path.display()))?;
     eprintln!(
-        "{} samples in {} ({} arrangements this run)",
+        "{} of {target} samples in {} ({} arrangements, {} this run; pushes {}/{} changed)",
         report.samples,
         a.out.display(),
-        report.arrangements
+        report.arrangements,
+        report.arrangements_this_run,
+        report.pushes_changed,
+        report.pushes_changed + report.pushes_unchanged
     );
     Ok(())
 }

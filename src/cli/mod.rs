@@ -6,6 +6,8 @@ pub mod demo;
 pub mod eval;
 pub mod import_bag;
 pub mod label;
+pub mod merge;
+pub mod plan;
 pub mod reconstruct;
 pub mod scene;
 pub mod train;
@@ -39,10 +41,14 @@ pub enum Command {
     ImportBag(import_bag::ImportBagArgs),
     /// The self-supervised collection loop: capture, fuse, label, push, repeat until N samples.
     Collect(collect::CollectArgs),
+    /// Join the datasets of `collect --shard I/N` processes into one dataset.
+    Merge(merge::MergeArgs),
     /// Train a grasp-quality classifier (PointNet, PointNet++, GPD) on dataset shards.
     Train(train::TrainArgs),
     /// Evaluate a trained classifier on dataset shards.
     Eval(eval::EvalArgs),
+    /// Plan grasps on one frame of a capture directory; print and write the ranking (JSON).
+    Plan(plan::PlanArgs),
     /// Grasp experiments in simulation: single target or clutter, SR / CR / PT.
     Trial(trial::TrialArgs),
 }
@@ -56,9 +62,11 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Accuracy(a) => accuracy::run(&a),
         Command::Label(a) => label::run(&a),
         Command::Collect(a) => collect::run(&a),
+        Command::Merge(a) => merge::run(&a),
         Command::ImportBag(a) => import_bag::run(&a),
         Command::Train(a) => train::run(&a),
         Command::Eval(a) => eval::run(&a),
+        Command::Plan(a) => plan::run(&a),
         Command::Trial(a) => trial::run(&a),
     }
 }

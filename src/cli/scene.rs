@@ -1,15 +1,19 @@
 //! `ssgrasp scene`: build and settle a scene, move the arm through K views around the workspace
-//! and write the depth captures, the camera file and the scene truth.
+//! and write the depth captures, the camera file and the scene truth. With `--robot FILE.toml`
+//! naming a live or replayed adapter, the same views are captured through the [`Robot`] trait
+//! (behind the safety layer) and no truth is written.
 
 use crate::camera::capture_io::{write_depth_png, CameraFile, FrameRecord};
 use crate::camera::DepthFrame;
+use crate::collect::capture::{capture_views, CaptureRun};
 
-use crate::collect::capture::capture_views;
+use crate::hardware::config::{AdapterKind, RobotConfig};
+use crate::hardware::Robot;
 use crate::math::iso_to_rows;
 use crate::recon::views::ViewSphere;
 use crate::sim::cell::{load_scene, Cell};
 use crate::sim::record::{log_cell, log_frame, log_poses};
-use crate::sim::sim_robot::{SimRobot, SimRobotConfig, SimTruth};
+use crate::sim::sim_robot::{SimRobot, SimTruth};
 use crate::sim::world::PhysicsParams;
 use crate::viz::Recorder;
 use anyhow::Context;
@@ -41,6 +45,19 @@ pub struct SceneArgs {
     /// Replace an existing capture in --out.
     #[arg(long)]
     pub overwrite: bool,
+    /// `sim` (the simulated cell) or a robot file (TOML): with a `ros2` or `replay` adapter the
+    /// views are captured from that robot and --scene, --seed and --noise do not apply.
+    #[arg(long, default_value = "sim")]
+    pub robot: String,
+}
+
+fn report_skipped(run: &CaptureRun) {
+    for i in &run.unreachable {
+        eprintln!("view {i}: unreachable, skipped");
+    }
+    for (i, why) in &run.refused {
+        eprintln!("view {i}: refused by the safety layer ({why}), skipped");
+    }
 }
 
 /// One object of `truth.json`.
@@ -72,8 +89,7 @@ pub fn run(a: &SceneArgs) -> anyhow::Result<()> {
     if a.views == 0 {
         anyhow::bail!("--views must be at least 1");
     }
-    let (spec, lib) = load_scene(&a.scene)?;
-    let seed = a.seed.unwrap_or(spec.seed);
+    let robot = RobotConfig::from_arg(&a.robot)?;
     let final_dir = a.out.clone();
     if final_dir.join("camera.json").exists() && !a.overwrite {
         anyhow::bail!(
@@ -81,15 +97,19 @@ pub fn run(a: &SceneArgs) -> anyhow::Result<()> {
             final_dir.display()
         );
     }
-    let mut config = SimRobotConfig {
-        seed,
-        ..Default::default()
-    };
+    if robot.adapter != AdapterKind::Sim {
+        return run_robot(a, &robot, &final_dir);
+    }
+    let (spec, lib) = load_scene(&a.scene)?;
+    let seed = a.seed.unwrap_or(spec.seed);
+    let mut config = robot.sim_config();
+    config.seed = seed;
     if a.noise {
         config.noise = crate::camera::noise::NoiseModel::d435();
     }
     let t0 = std::time::Instant::now();
     let mut cell = Cell::build(spec, &lib, seed, PhysicsParams::default(), config)?;
+    robot.prepare_sim(&mut cell.robot)?;
     for (id, name) in &cell.report.fell_off {
         eprintln!(
             "warning: object {id} ({name}) fell off the table while settling and was removed"
@@ -109,8 +129,8 @@ pub fn run(a: &SceneArgs) -> anyhow::Result<()> {
         Some(p) => Recorder::to_file(p)?,
         None => Recorder::disabled(),
     };
-    let result = capture_scene(a, &mut cell, &tmp, &mut rec, seed);
-    let (frames, unreachable) = match result {
+    let result = capture_scene(a, &robot, &mut cell, &tmp, &mut rec, seed);
+    let (frames, skipped) = match result {
         Ok(v) => v,
         Err(e) => {
             let _ = std::fs::remove_dir_all(&tmp);
@@ -118,22 +138,82 @@ pub fn run(a: &SceneArgs) -> anyhow::Result<()> {
         }
     };
     rec.finish()?;
-    if final_dir.exists() {
-        std::fs::remove_dir_all(&final_dir)
-            .with_context(|| format!("removing old {}", final_dir.display()))?;
-    }
-    std::fs::rename(&tmp, &final_dir)
-        .with_context(|| format!("moving {} to {}", tmp.display(), final_dir.display()))?;
+    move_into_place(&tmp, &final_dir)?;
     eprintln!(
-        "wrote {} frames to {} ({} of {} planned views unreachable, skipped){}",
+        "wrote {} frames to {} ({} of {} planned views unreachable or refused, skipped){}",
         frames,
         final_dir.display(),
-        unreachable,
+        skipped,
         a.views,
         a.rerun
             .as_ref()
             .map(|p| format!("; recording {}", p.display()))
             .unwrap_or_default()
+    );
+    Ok(())
+}
+
+/// Replaces `final_dir` with the finished temporary directory.
+fn move_into_place(tmp: &Path, final_dir: &Path) -> anyhow::Result<()> {
+    if final_dir.exists() {
+        std::fs::remove_dir_all(final_dir)
+            .with_context(|| format!("removing old {}", final_dir.display()))?;
+    }
+    std::fs::rename(tmp, final_dir)
+        .with_context(|| format!("moving {} to {}", tmp.display(), final_dir.display()))
+}
+
+/// `ssgrasp scene --robot FILE.toml` with a live or replayed adapter: the views captured through
+/// the trait behind the safety layer; captures and camera.json only (no truth, no meshes).
+fn run_robot(a: &SceneArgs, config: &RobotConfig, final_dir: &Path) -> anyhow::Result<()> {
+    if a.noise || a.seed.is_some() || a.rerun.is_some() {
+        eprintln!("warning: --noise, --seed and --rerun apply to the simulated cell only; ignored");
+    }
+    let mut robot = config.open(None)?;
+    let model = robot.model().clone();
+    let views = ViewSphere::default().views(a.views);
+    let tmp = tmp_dir(final_dir)?;
+    let mut records = vec![];
+    let result = (|| -> anyhow::Result<CaptureRun> {
+        let mut on_frame = |_: &mut _, frame: &DepthFrame| -> crate::Result<()> {
+            let file = format!("depth_{:03}.png", records.len());
+            write_depth_png(&tmp.join(&file), frame)?;
+            records.push(FrameRecord::new(&file, frame));
+            Ok(())
+        };
+        let run = capture_views(&mut robot, &model, &views, &mut on_frame)?;
+        report_skipped(&run);
+        if run.frames.is_empty() {
+            anyhow::bail!("none of the {} planned views was reachable", views.len());
+        }
+        Ok(run)
+    })();
+    let run = match result {
+        Ok(run) => run,
+        Err(e) => {
+            let _ = robot.stop();
+            let _ = std::fs::remove_dir_all(&tmp);
+            return Err(e);
+        }
+    };
+    let cam = CameraFile::new(&run.frames[0].intrinsics, records);
+    if let Err(e) = cam.write(&tmp.join("camera.json")) {
+        let _ = std::fs::remove_dir_all(&tmp);
+        return Err(e.into());
+    }
+    let _ = std::fs::remove_dir(tmp.join("meshes"));
+    move_into_place(&tmp, final_dir)?;
+    let stats = robot.stats();
+    eprintln!(
+        "wrote {} frames to {} from {} ({} unreachable, {} refused by the safety layer; {} \
+         commands passed, {} refused)",
+        run.frames.len(),
+        final_dir.display(),
+        a.robot,
+        run.unreachable.len(),
+        run.refused.len(),
+        stats.passed,
+        stats.refused
     );
     Ok(())
 }
@@ -157,6 +237,7 @@ fn tmp_dir(final_dir: &Path) -> anyhow::Result<PathBuf> {
 
 fn capture_scene(
     a: &SceneArgs,
+    config: &RobotConfig,
     cell: &mut Cell,
     dir: &Path,
     rec: &mut Recorder,
@@ -186,20 +267,24 @@ fn capture_scene(
     }
     let views = ViewSphere::default().views(a.views);
     let model = robot.model.clone();
+    let ik = robot.ik.clone();
+    // The simulated robot runs behind the same safety layer as a real one.
+    let mut safe = config.guard(robot)?;
+    safe.ik = ik;
     let mut records = vec![];
-    let mut on_frame = |robot: &mut SimRobot, frame: &DepthFrame| -> crate::Result<()> {
+    let mut on_frame = |robot: &mut _, frame: &DepthFrame| -> crate::Result<()> {
         let file = format!("depth_{:03}.png", records.len());
         write_depth_png(&dir.join(&file), frame)?;
         records.push(FrameRecord::new(&file, frame));
         rec.set_time(frame.timestamp);
-        log_poses(rec, robot)?;
+        let robot: &crate::hardware::safety::Safe<&mut SimRobot> = robot;
+        log_poses(rec, robot.inner())?;
         log_frame(rec, frame)
     };
-    let run = capture_views(robot, &model, &views, &mut on_frame)?;
-    for i in &run.unreachable {
-        eprintln!("view {i}: unreachable, skipped");
-    }
-    let (frames, unreachable) = (run.frames, run.unreachable.len());
+    let run = capture_views(&mut safe, &model, &views, &mut on_frame)?;
+    report_skipped(&run);
+    let unreachable = run.unreachable.len() + run.refused.len();
+    let frames = run.frames;
     if frames.is_empty() {
         anyhow::bail!("none of the {} planned views was reachable", views.len());
     }

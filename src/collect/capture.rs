@@ -14,6 +14,8 @@ pub struct CaptureRun {
     pub frames: Vec<DepthFrame>,
     /// Indices (into the planned views) of the views no roll made reachable.
     pub unreachable: Vec<usize>,
+    /// Views a safety layer refused even as joint waypoints, with its reason.
+    pub refused: Vec<(usize, String)>,
 }
 
 /// Moves so the camera is at `t_world_cam` (any roll about the optical axis that is reachable).
@@ -35,10 +37,49 @@ pub fn move_camera<R: Robot + ?Sized>(
         match robot.move_pose(&tcp, timeout) {
             Ok(()) => return Ok(()),
             Err(e @ Error::Unreachable(_)) => last = Some(e),
+            // A safety layer refused the move as one command (e.g. its largest joint step):
+            // go through joint waypoints, each checked by that layer again.
+            Err(Error::Limit { .. }) => match move_in_steps(robot, model, &tcp, timeout) {
+                Ok(()) => return Ok(()),
+                Err(e @ (Error::Unreachable(_) | Error::Limit { .. })) => last = Some(e),
+                Err(e) => return Err(e),
+            },
             Err(e) => return Err(e),
         }
     }
+    // The last refusal (Limit) or the last unreachable roll.
     Err(last.unwrap_or_else(|| Error::Unreachable("view".into())))
+}
+
+/// Largest joint change of one waypoint of [`move_in_steps`] (rad).
+pub const WAYPOINT_STEP: f32 = 0.75;
+
+/// Moves to the IK solution for `tcp` (seeded at the current joints) along straight joint-space
+/// waypoints no joint of which moves more than [`WAYPOINT_STEP`].
+fn move_in_steps<R: Robot + ?Sized>(
+    robot: &mut R,
+    model: &RobotModel,
+    tcp: &Iso3,
+    timeout: f64,
+) -> Result<()> {
+    let q0 = robot.joint_state()?.positions;
+    let q1 = model.ik(tcp, &q0, &Default::default())?;
+    let span = q0
+        .iter()
+        .zip(q1.iter())
+        .map(|(a, b)| (b - a).abs())
+        .fold(0.0f32, f32::max);
+    let n = (span / WAYPOINT_STEP).ceil().max(1.0) as usize;
+    for k in 1..=n {
+        let t = k as f32 / n as f32;
+        let q: Vec<f32> = q0
+            .iter()
+            .zip(q1.iter())
+            .map(|(a, b)| a + (b - a) * t)
+            .collect();
+        robot.move_joints(&q, timeout)?;
+    }
+    Ok(())
 }
 
 /// Captures one frame per reachable view; `on_frame` sees each frame as it is taken.
@@ -51,12 +92,17 @@ pub fn capture_views<R: Robot + ?Sized>(
     let mut run = CaptureRun {
         frames: vec![],
         unreachable: vec![],
+        refused: vec![],
     };
     for (i, v) in views.iter().enumerate() {
         match move_camera(robot, model, v, 10.0) {
             Ok(()) => {}
             Err(Error::Unreachable(_)) => {
                 run.unreachable.push(i);
+                continue;
+            }
+            Err(e @ Error::Limit { .. }) => {
+                run.refused.push((i, e.to_string()));
                 continue;
             }
             Err(e) => return Err(e),

@@ -24,6 +24,17 @@ pub struct PushConfig {
     pub change_threshold: f32,
     /// The scene changed if more than this share of valid pixels changed.
     pub change_fraction: f32,
+    /// Distances (xy, m) from the robot base at which push starts and ends are reachable
+    /// top-down at table height (tried first).
+    pub reach: [f32; 2],
+    /// Push directions considered through the target.
+    pub directions: usize,
+    /// Candidates tried, best first, until the arm executes one.
+    pub attempts: usize,
+    /// Clearance (xy, m) wanted between the push start and every object point.
+    pub clearance: f32,
+    /// Ends farther than this (xy, m) from the workspace centre push objects off (tried last).
+    pub workspace_radius: f32,
 }
 
 impl Default for PushConfig {
@@ -35,6 +46,11 @@ impl Default for PushConfig {
             speed: 0.1,
             change_threshold: 0.005,
             change_fraction: 0.005,
+            reach: [0.40, 0.70],
+            directions: 16,
+            attempts: 4,
+            clearance: 0.015,
+            workspace_radius: 0.2,
         }
     }
 }
@@ -48,9 +64,8 @@ pub struct Push {
     pub end: [f32; 3],
 }
 
-/// Chooses a push from the segmented objects (world points per object): the object nearest the
-/// centre of all objects (the densest place) is pushed away from that centre, through it, so
-/// touching objects are separated; a lone object is pushed in a random direction.
+/// Chooses a push from the segmented objects (world points per object): the best of
+/// [`plan_pushes`], if any.
 pub fn plan_push(
     objects: &[Vec<Pt3>],
     table_z: f32,
@@ -58,52 +73,96 @@ pub fn plan_push(
     cfg: &PushConfig,
     rng: &mut Rng,
 ) -> Option<Push> {
-    let centroids: Vec<Pt3> = objects
+    plan_pushes(objects, table_z, workspace_center, cfg, rng)
+        .into_iter()
+        .next()
+}
+
+/// Candidate pushes, best first, from the segmented objects (world points per object). The
+/// target is the densest object (most other objects within 12 cm, then the one nearest their
+/// middle), pushed straight through its centre from outside it, in `cfg.directions` directions
+/// (starting at a seeded angle). Ranked by: start and end within the arm's reach, the start
+/// clear of every object (the fingers go down there), the end inside the workspace, then —
+/// for a target far from the workspace centre — pushing towards the centre.
+pub fn plan_pushes(
+    objects: &[Vec<Pt3>],
+    table_z: f32,
+    workspace_center: [f32; 2],
+    cfg: &PushConfig,
+    rng: &mut Rng,
+) -> Vec<Push> {
+    let clusters: Vec<&Vec<Pt3>> = objects.iter().filter(|o| !o.is_empty()).collect();
+    let centroids: Vec<Pt3> = clusters
         .iter()
-        .filter(|o| !o.is_empty())
         .map(|o| Pt3::from(o.iter().map(|p| p.coords).sum::<Vec3>() / o.len() as f32))
         .collect();
     if centroids.is_empty() {
-        return None;
+        return vec![];
     }
     let all = Pt3::from(centroids.iter().map(|c| c.coords).sum::<Vec3>() / centroids.len() as f32);
-    let (ti, _) = centroids
-        .iter()
-        .enumerate()
-        .map(|(i, c)| (i, (c - all).xy().norm()))
-        .min_by(|a, b| a.1.total_cmp(&b.1))?;
-    let target = centroids[ti];
-    // Push from the side facing the workspace centre outward is risky; push toward the centre
-    // when the target is far from it, else in a random direction (with a bias away from others).
-    let to_center = nalgebra::Vector2::new(
-        workspace_center[0] - target.x,
-        workspace_center[1] - target.y,
-    );
-    let dir2 = if centroids.len() == 1 || to_center.norm() > 0.08 {
-        if to_center.norm() > 0.08 {
-            to_center.normalize()
-        } else {
-            let a = rng.range(0.0, std::f32::consts::TAU);
-            nalgebra::Vector2::new(a.cos(), a.sin())
-        }
-    } else {
-        let a = rng.range(0.0, std::f32::consts::TAU);
-        nalgebra::Vector2::new(a.cos(), a.sin())
+    let neighbours = |i: usize| {
+        centroids
+            .iter()
+            .enumerate()
+            .filter(|(j, c)| *j != i && (*c - centroids[i]).xy().norm() < 0.12)
+            .count()
     };
-    let dir = Vec3::new(dir2.x, dir2.y, 0.0);
-    // Extent of the target along the push direction.
-    let pts = &objects.iter().filter(|o| !o.is_empty()).nth(ti)?;
-    let back = pts
-        .iter()
-        .map(|p| (p - target).dot(&dir))
-        .fold(0.0f32, f32::min);
+    let ti = (0..centroids.len())
+        .min_by(|&a, &b| {
+            neighbours(b).cmp(&neighbours(a)).then(
+                (centroids[a] - all)
+                    .xy()
+                    .norm()
+                    .total_cmp(&(centroids[b] - all).xy().norm()),
+            )
+        })
+        .unwrap_or(0);
+    let target = centroids[ti];
+    let pts = clusters[ti];
+    let centre = nalgebra::Vector2::new(workspace_center[0], workspace_center[1]);
+    let to_center = centre - target.xy().coords;
+    let far = to_center.norm() > 0.08;
     let z = table_z + cfg.height;
-    let start = target + dir * (back - cfg.standoff);
-    let end = target + dir * cfg.length;
-    Some(Push {
-        start: [start.x, start.y, z],
-        end: [end.x, end.y, z],
-    })
+    let a0 = rng.range(0.0, std::f32::consts::TAU);
+    let n = cfg.directions.max(1);
+    let mut scored: Vec<(f32, usize, Push)> = (0..n)
+        .map(|j| {
+            let a = a0 + std::f32::consts::TAU * j as f32 / n as f32;
+            let dir = Vec3::new(a.cos(), a.sin(), 0.0);
+            // Extent of the target against the push direction.
+            let back = pts
+                .iter()
+                .map(|p| (p - target).dot(&dir))
+                .fold(0.0f32, f32::min);
+            let start = target + dir * (back - cfg.standoff);
+            let end = target + dir * cfg.length;
+            let reach = |p: &Pt3| {
+                let r = p.xy().coords.norm();
+                r >= cfg.reach[0] && r <= cfg.reach[1]
+            };
+            let free = clusters
+                .iter()
+                .flat_map(|o| o.iter())
+                .all(|p| (p - start).xy().norm() >= cfg.clearance);
+            let inside = (end.xy().coords - centre).norm() <= cfg.workspace_radius;
+            let inward = if far {
+                dir.xy().dot(&to_center.normalize())
+            } else {
+                0.0
+            };
+            let score = 4.0 * f32::from(u8::from(reach(&start) && reach(&end)))
+                + 2.0 * f32::from(u8::from(free))
+                + f32::from(u8::from(inside))
+                + 0.5 * inward;
+            let push = Push {
+                start: [start.x, start.y, z],
+                end: [end.x, end.y, z],
+            };
+            (score, j, push)
+        })
+        .collect();
+    scored.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+    scored.into_iter().map(|(_, _, p)| p).collect()
 }
 
 /// Executes a push through the robot: closed fingers, top-down, down at the start, straight to the
@@ -117,13 +176,28 @@ pub fn execute_push<R: Robot + ?Sized>(
 ) -> Result<()> {
     let (s, e) = (Vec3::from(push.start), Vec3::from(push.end));
     let dir = (e - s).try_normalize(1e-6).unwrap_or(Vec3::x());
-    // Closing axis across the push: the finger pair's broad side leads.
-    let rot = frame_from_xy(&Vec3::new(0.0, 0.0, -1.0), &dir);
     let lift = Vec3::new(0.0, 0.0, finger_length * 0.5);
     let above = Vec3::new(0.0, 0.0, 0.10);
-    let pose = |p: Vec3| Iso3::from_parts((p + lift).into(), rot);
     robot.close_gripper(20.0)?;
-    robot.move_pose(&pose(s + above), 15.0)?;
+    // Closing axis across the push: the finger pair's broad side leads. The two signs of the
+    // axis are the same hand turned half a turn about the approach; take one the wrist reaches.
+    let mut last = None;
+    let mut rot = None;
+    for sign in [1.0f32, -1.0] {
+        let r = frame_from_xy(&Vec3::new(0.0, 0.0, -1.0), &(dir * sign));
+        match robot.move_pose(&Iso3::from_parts((s + above + lift).into(), r), 15.0) {
+            Ok(()) => {
+                rot = Some(r);
+                break;
+            }
+            Err(err @ crate::error::Error::Unreachable(_)) => last = Some(err),
+            Err(err) => return Err(err),
+        }
+    }
+    let Some(rot) = rot else {
+        return Err(last.unwrap_or_else(|| crate::error::Error::Unreachable("push start".into())));
+    };
+    let pose = |p: Vec3| Iso3::from_parts((p + lift).into(), rot);
     robot.move_linear(&pose(s), cfg.speed, 15.0)?;
     let r = robot.move_linear(&pose(e), cfg.speed, 15.0);
     let here = robot.tcp_pose()?.translation.vector - lift;

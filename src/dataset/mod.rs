@@ -6,6 +6,7 @@
 
 pub mod build;
 pub mod manifest;
+pub mod merge;
 pub mod npy;
 pub mod npz;
 pub mod shard;

@@ -1,14 +1,17 @@
 //! Robot files (`--robot sim` or `--robot FILE.toml`): which adapter drives the cell, the URDF,
 //! a hand-eye override, the safety limits and the ROS 2 topics. Unknown keys are errors that
 //! name the key and the file. See `robots/real_arm.example.toml`.
+//!
+//! [`open_robot`] turns the `--robot` argument into the adapter behind the safety layer.
 
 use super::bag::ImportOptions;
 use super::replay::ReplayRobot;
-use super::safety::{SafetyConfig, SafetyLimits};
+use super::safety::{Safe, SafetyConfig, SafetyLimits};
+use super::Robot;
 use crate::error::{Error, Result};
 use crate::math::{iso_from_rows, Iso3};
 use crate::robot::RobotModel;
-use crate::sim::sim_robot::SimRobotConfig;
+use crate::sim::sim_robot::{SimRobot, SimRobotConfig};
 use nalgebra::{Quaternion, Translation3, UnitQuaternion};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -22,7 +25,8 @@ pub enum AdapterKind {
     Sim,
     /// A recorded session played back (an MCAP bag): captures only, no motion.
     Replay,
-    /// A live arm over ROS 2 (not built yet: see the README's section on real arms).
+    /// A live arm over ROS 2 (built with the `ros2` cargo feature; see the README's section on
+    /// real arms).
     Ros2,
 }
 
@@ -73,10 +77,24 @@ pub struct Topics {
     pub domain_id: Option<u16>,
     /// `sensor_msgs/msg/JointState` of the arm.
     pub joint_states: String,
-    /// `control_msgs/action/FollowJointTrajectory` of the arm controller.
+    /// `trajectory_msgs/msg/JointTrajectory` command topic of the arm's
+    /// joint_trajectory_controller (what the live adapter publishes).
+    pub trajectory: String,
+    /// `std_msgs/msg/Float64MultiArray` command topic of the gripper's forward_command_controller
+    /// (position interface of the two finger joints, in the URDF's order).
+    pub gripper_command: String,
+    /// `control_msgs/action/FollowJointTrajectory` of the arm controller (reserved: the live
+    /// adapter uses the `trajectory` topic).
     pub trajectory_action: String,
-    /// `control_msgs/action/GripperCommand` of the gripper controller.
+    /// `control_msgs/action/GripperCommand` of the gripper controller (reserved: the live
+    /// adapter uses the `gripper_command` topic).
     pub gripper_action: String,
+    /// Name of the adapter's ROS 2 node.
+    pub node_name: String,
+    /// A move has arrived when every arm joint is within this many radians of its target.
+    pub joint_tolerance: f32,
+    /// Seconds to wait at start for the first joint state and camera info.
+    pub connect_timeout_s: f64,
     /// Depth image (`sensor_msgs/msg/Image`, 16UC1 or 32FC1, registered to the optical frame).
     pub depth: String,
     /// `sensor_msgs/msg/CameraInfo` of the depth stream.
@@ -92,6 +110,11 @@ impl Default for Topics {
         Topics {
             domain_id: None,
             joint_states: "/joint_states".into(),
+            trajectory: "/arm_controller/joint_trajectory".into(),
+            gripper_command: "/gripper_controller/commands".into(),
+            node_name: "ssgrasp".into(),
+            joint_tolerance: 0.01,
+            connect_timeout_s: 10.0,
             trajectory_action: "/arm_controller/follow_joint_trajectory".into(),
             gripper_action: "/gripper_controller/gripper_cmd".into(),
             depth: "/camera/depth/image_rect_raw".into(),
@@ -206,12 +229,86 @@ impl RobotConfig {
         }
     }
 
-    /// The robot model: the file's URDF, or the embedded default arm.
+    /// The robot model: the file's URDF, or the embedded default arm, with the file's
+    /// hand-eye override applied ([`RobotModel::with_hand_eye`]).
     pub fn model(&self) -> Result<RobotModel> {
-        match &self.urdf {
-            Some(u) => RobotModel::load(u),
-            None => Ok(RobotModel::default_arm()),
+        let model = match &self.urdf {
+            Some(u) => RobotModel::load(u)?,
+            None => RobotModel::default_arm(),
+        };
+        Ok(match self.t_hand_cam()? {
+            Some(t) => model.with_hand_eye(t),
+            None => model,
+        })
+    }
+
+    /// The simulated robot's settings: the file's `[sim]` table, else the defaults.
+    pub fn sim_config(&self) -> SimRobotConfig {
+        self.sim.clone().unwrap_or_default()
+    }
+
+    /// `inner` behind the safety layer with this file's limits, resolved against [`Self::model`].
+    pub fn guard<R: Robot>(&self, inner: R) -> Result<Safe<R>> {
+        let model = self.model()?;
+        let limits = self.safety_limits(&model)?;
+        Ok(Safe::with_limits(inner, model, limits))
+    }
+
+    /// Checks that a simulated robot can stand for this file (the simulator builds the embedded
+    /// arm, so a file for the sim adapter may not name another URDF) and applies the hand-eye
+    /// override to it (the simulated camera is then mounted there).
+    pub fn prepare_sim(&self, sim: &mut SimRobot) -> Result<()> {
+        if let Some(u) = &self.urdf {
+            return Err(self.err(format!(
+                "urdf = {:?}: the sim adapter simulates the embedded arm only; leave `urdf` out \
+                 or use adapter = \"ros2\" / \"replay\"",
+                u.display().to_string()
+            )));
         }
+        if let Some(t) = self.t_hand_cam()? {
+            sim.model = sim.model.clone().with_hand_eye(t);
+        }
+        Ok(())
+    }
+
+    /// Opens the file's adapter behind the safety layer. `sim` is the simulated robot of the
+    /// built cell, used (and required) when the adapter is `sim`.
+    pub fn open(&self, sim: Option<SimRobot>) -> Result<SafeRobot> {
+        let inner: Box<dyn Robot> = match self.adapter {
+            AdapterKind::Sim => {
+                let mut sim = sim.ok_or_else(|| {
+                    self.err(
+                        "adapter = \"sim\" needs a simulated cell, and this command builds none"
+                            .into(),
+                    )
+                })?;
+                self.prepare_sim(&mut sim)?;
+                Box::new(sim)
+            }
+            AdapterKind::Replay => Box::new(self.open_replay()?),
+            AdapterKind::Ros2 => return self.open_ros2(),
+        };
+        self.guard(inner)
+    }
+
+    #[cfg(feature = "ros2")]
+    fn open_ros2(&self) -> Result<SafeRobot> {
+        let model = self.model()?;
+        let limits = self.safety_limits(&model)?;
+        let live = super::ros2::Ros2Robot::connect(&self.topics, model.clone(), &limits)?;
+        let hook = live.stop_hook();
+        let mut safe = Safe::with_limits(Box::new(live) as Box<dyn Robot>, model, limits);
+        safe.set_stop_hook(hook);
+        Ok(safe)
+    }
+
+    #[cfg(not(feature = "ros2"))]
+    fn open_ros2(&self) -> Result<SafeRobot> {
+        Err(self.err(
+            "adapter = \"ros2\": this ssgrasp was built without the live ROS 2 adapter; rebuild \
+             with `cargo build --release --features ros2`"
+                .into(),
+        ))
     }
 
     /// The hand-eye override, if the file sets one.
@@ -242,6 +339,15 @@ impl RobotConfig {
             .resolve(model)
             .map_err(|e| self.err(e.to_string()))
     }
+}
+
+/// An adapter opened from `--robot`, behind the safety layer.
+pub type SafeRobot = Safe<Box<dyn Robot>>;
+
+/// `--robot sim` (the simulated robot `sim` of the built cell) or `--robot FILE.toml` (the
+/// file's adapter), behind the safety layer; errors name the file and the field.
+pub fn open_robot(arg: &str, sim: Option<SimRobot>) -> Result<SafeRobot> {
+    RobotConfig::from_arg(arg)?.open(sim)
 }
 
 #[cfg(test)]
@@ -285,6 +391,45 @@ mod tests {
         assert_eq!(
             RobotConfig::from_arg("sim").unwrap().adapter,
             AdapterKind::Sim
+        );
+    }
+
+    #[test]
+    fn hand_eye_reaches_the_model_and_topics_are_checked() {
+        let c = RobotConfig::from_toml_str(
+            "[hand_eye]\ntranslation = [0.01, 0.02, 0.03]\nrotation_xyzw = [0, 0, 0, 1]\n\
+             [topics]\ntrajectory = \"/arm/jt\"\njoint_tolerance = 0.005\n",
+            Path::new("r.toml"),
+        )
+        .unwrap();
+        let m = c.model().unwrap();
+        assert_eq!(m.t_hand_cam().translation.vector.z, 0.03);
+        let q = m.home();
+        let want = m.hand_pose(&q).unwrap() * Iso3::translation(0.01, 0.02, 0.03);
+        assert!(
+            (m.camera_pose(&q).unwrap().translation.vector - want.translation.vector).norm() < 1e-6
+        );
+        assert_eq!(c.topics.trajectory, "/arm/jt");
+        assert_eq!(c.topics.joint_states, "/joint_states");
+        let e = RobotConfig::from_toml_str("[topics]\ntrajectori = \"/x\"\n", Path::new("r.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("r.toml") && e.contains("trajectori"), "{e}");
+    }
+
+    #[cfg(not(feature = "ros2"))]
+    #[test]
+    fn ros2_without_the_feature_says_how_to_build_it() {
+        let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("robots/real_arm.example.toml");
+        let e = RobotConfig::load(&p)
+            .unwrap()
+            .open(None)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            e.contains("real_arm.example.toml") && e.contains("--features ros2"),
+            "{e}"
         );
     }
 }

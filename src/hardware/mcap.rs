@@ -1,7 +1,7 @@
 //! A small reader of MCAP files (the default storage of ROS 2 bags): a linear scan of the
 //! records after the magic, into chunks, collecting schemas, channels and messages. Chunk
-//! compression `""` (none) and `lz4` (LZ4 frames, decoded here) are read; `zstd` is reported as
-//! unsupported by name. Chunk CRCs are checked when the writer set them. Summary, index,
+//! compression `""` (none), `lz4` (LZ4 frames, decoded here) and `zstd` (ruzstd, the default of
+//! `ros2 bag record --storage mcap`) are read; any other is an error naming it. Chunk CRCs are checked when the writer set them. Summary, index,
 //! attachment and metadata records are skipped. A file that ends without a footer (an
 //! interrupted recording) is read up to its last complete record and flagged as truncated.
 
@@ -266,6 +266,17 @@ fn read_record(op: u8, body: &[u8], ctx: Ctx, out: &mut McapFile) -> Result<()> 
     Ok(())
 }
 
+/// Decodes the zstd frames of a chunk holding `size` bytes uncompressed.
+fn zstd_decompress(data: &[u8], size: usize) -> std::result::Result<Vec<u8>, String> {
+    let mut out = Vec::new();
+    out.try_reserve_exact(size)
+        .map_err(|_| format!("cannot allocate the {size} bytes its header announces"))?;
+    ruzstd::decoding::FrameDecoder::new()
+        .decode_all_to_vec(data, &mut out)
+        .map_err(|e| e.to_string())?;
+    Ok(out)
+}
+
 /// A chunk: decompress, check the CRC, read the records inside.
 fn read_chunk(body: &[u8], ctx: Ctx, out: &mut McapFile) -> Result<()> {
     let mut r = Reader::new(body, ctx);
@@ -281,11 +292,11 @@ fn read_chunk(body: &[u8], ctx: Ctx, out: &mut McapFile) -> Result<()> {
         "" => data.to_vec(),
         "lz4" => super::lz4::decompress_frame(data, size)
             .map_err(|m| ctx.err(format!("lz4 chunk: {m}")))?,
+        "zstd" => zstd_decompress(data, size).map_err(|m| ctx.err(format!("zstd chunk: {m}")))?,
         other => {
             return Err(ctx.err(format!(
-                "chunk compression `{other}` is not supported by this build (supported: none, lz4); \
-                 decompress the bag first, e.g. `mcap decompress IN.mcap -o OUT.mcap` (the mcap CLI), \
-                 or record with `ros2 bag record --storage mcap --storage-preset-profile fastwrite`"
+                "chunk compression `{other}` is not supported by this build (supported: none, lz4, zstd); \
+                 decompress the bag first, e.g. `mcap decompress IN.mcap -o OUT.mcap` (the mcap CLI)"
             )))
         }
     };

@@ -41,7 +41,57 @@ pub trait Robot {
     fn intrinsics(&self) -> Intrinsics;
     /// Forward kinematics of the tool centre point for the current joints.
     fn tcp_pose(&mut self) -> Result<Iso3>;
+    /// Stops any motion in progress now (best effort: a live adapter cancels its goals). The
+    /// default does nothing: adapters whose moves return only once finished have none to stop.
+    fn stop(&mut self) -> Result<()> {
+        Ok(())
+    }
 }
+
+/// Forwards every call (with `stop`) to the robot behind the box or reference.
+macro_rules! forward_robot {
+    ($($t:ty),*) => {$(
+        impl<R: Robot + ?Sized> Robot for $t {
+            fn joint_state(&mut self) -> Result<JointState> {
+                (**self).joint_state()
+            }
+            fn move_joints(&mut self, target: &[f32], timeout: f64) -> Result<()> {
+                (**self).move_joints(target, timeout)
+            }
+            fn move_pose(&mut self, t_world_tcp: &Iso3, timeout: f64) -> Result<()> {
+                (**self).move_pose(t_world_tcp, timeout)
+            }
+            fn move_linear(&mut self, t_world_tcp: &Iso3, speed: f32, timeout: f64) -> Result<()> {
+                (**self).move_linear(t_world_tcp, speed, timeout)
+            }
+            fn open_gripper(&mut self, width: f32) -> Result<()> {
+                (**self).open_gripper(width)
+            }
+            fn close_gripper(&mut self, force: f32) -> Result<f32> {
+                (**self).close_gripper(force)
+            }
+            fn gripper_width(&mut self) -> Result<f32> {
+                (**self).gripper_width()
+            }
+            fn wait(&mut self, seconds: f64) -> Result<()> {
+                (**self).wait(seconds)
+            }
+            fn capture(&mut self) -> Result<DepthFrame> {
+                (**self).capture()
+            }
+            fn intrinsics(&self) -> Intrinsics {
+                (**self).intrinsics()
+            }
+            fn tcp_pose(&mut self) -> Result<Iso3> {
+                (**self).tcp_pose()
+            }
+            fn stop(&mut self) -> Result<()> {
+                (**self).stop()
+            }
+        }
+    )*};
+}
+forward_robot!(Box<R>, &mut R);
 
 pub mod bag;
 pub mod cdr;
@@ -49,6 +99,8 @@ pub mod config;
 pub mod lz4;
 pub mod mcap;
 pub mod replay;
+#[cfg(feature = "ros2")]
+pub mod ros2;
 pub mod ros_msgs;
 pub mod safety;
 pub mod watchdog;

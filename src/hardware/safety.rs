@@ -984,4 +984,9 @@ impl<R: Robot> Robot for Safe<R> {
         check_pose(&t, "tcp").map_err(|e| Error::Hardware(format!("inner tcp pose: {e}")))?;
         Ok(t)
     }
+
+    /// Always passed on, even when the layer is stopped.
+    fn stop(&mut self) -> Result<()> {
+        self.guarded("stop", self.limits.watchdog_s, |r| r.stop())
+    }
 }

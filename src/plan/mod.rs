@@ -9,6 +9,8 @@ use serde::Serialize;
 /// A scored grasp candidate in the world frame.
 #[derive(Clone, Debug, Serialize)]
 pub struct RankedGrasp {
+    /// Position in the ranking (0 = best score).
+    pub rank: usize,
     /// `T_world_grasp` as a row-major 4×4.
     #[serde(rename = "T_world_grasp")]
     pub pose_rows: [[f32; 4]; 4],
@@ -21,6 +23,10 @@ pub struct RankedGrasp {
     pub score: f32,
     /// Whether a collision-free, within-limits arm solution exists for pre-grasp and grasp.
     pub feasible: bool,
+    /// Why the grasp was not chosen: the failed feasibility check, or that it was not checked
+    /// because a better-ranked grasp was feasible. `None` for the chosen grasp.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
 }
 
 /// What a planner returns for one depth frame.
@@ -34,6 +40,11 @@ pub struct Plan {
     pub pt_s: f64,
     /// Time per stage (s), in order.
     pub stages: Vec<(String, f64)>,
+    /// The points above the table the candidates were sampled on (world frame), for display.
+    #[serde(skip)]
+    pub points: Vec<crate::math::Pt3>,
+    /// The fitted table plane's height (m), if one was found.
+    pub table_z: Option<f32>,
 }
 
 impl Plan {

@@ -5,7 +5,7 @@
 use crate::camera::deproject::deproject;
 use crate::camera::DepthFrame;
 use crate::error::Result;
-use crate::grasp::candidates::hand_collides;
+use crate::grasp::gripper::GraspBox;
 use crate::grasp::{Candidate, CandidateConfig, CandidateSampler, Cloud, GripperGeometry};
 use crate::math::{iso_to_rows, Iso3, Pt3, Vec3};
 use crate::plan::{GraspPlanner, Plan, RankedGrasp};
@@ -36,6 +36,24 @@ pub struct PlannerConfig {
     pub pregrasp: f32,
     /// Reject approaches pointing upward more than this (z component of the approach axis).
     pub max_approach_z: f32,
+    /// Extra opening beyond the width measured between the fingers (m); the collision check
+    /// uses this opening, so it must match the executor's `open_margin`.
+    pub open_margin: f32,
+    /// Clearance (m) the whole hand (fingers, palm, camera, flange) keeps from the view's points
+    /// at the grasp and along the approach from the pre-grasp pose.
+    pub hand_margin: f32,
+    /// Points inside the hand boxes (inflated by `hand_margin`) that make a collision.
+    pub collision_points: usize,
+    /// Lift height checked for reachability (m); matches the executor's `lift`.
+    pub lift: f32,
+    /// Height of the waypoint above the grasp the hand descends from to the pre-grasp pose (m);
+    /// matches the executor's `approach_height`.
+    pub approach_height: f32,
+    /// Re-ranking weight of a downward approach: rank by score + weight · (−approach z).
+    pub top_down_weight: f32,
+    /// Points within this margin (m) of the robot's own hand at the capture pose are dropped
+    /// (the wrist camera sees its own fingers).
+    pub self_filter_margin: f32,
     /// Seed of the sampling.
     pub seed: u64,
 }
@@ -52,6 +70,13 @@ impl Default for PlannerConfig {
             candidates: CandidateConfig::default(),
             pregrasp: 0.10,
             max_approach_z: 0.2,
+            open_margin: 0.016,
+            hand_margin: 0.003,
+            approach_height: 0.15,
+            collision_points: 2,
+            lift: 0.10,
+            top_down_weight: 0.3,
+            self_filter_margin: 0.01,
             seed: 0,
         }
     }
@@ -233,6 +258,119 @@ pub fn ransac_table(
     })
 }
 
+/// The hand's collision boxes in the grasp frame at opening `opening`: the two fingers, the palm
+/// (from [`GripperGeometry`]) and the rest of the hand and flange link (camera bracket and
+/// housing, flange cylinder), taken from the robot model's collision primitives, grown by
+/// `margin` except on the faces towards the object.
+pub fn hand_boxes(
+    model: &RobotModel,
+    gripper: &GripperGeometry,
+    opening: f32,
+    margin: f32,
+) -> Vec<GraspBox> {
+    let [f0, f1] = gripper.fingers(opening);
+    let mut boxes = vec![f0, f1, gripper.palm()];
+    let t_tcp_hand = model.t_hand_tcp().inverse();
+    let mut add = |t_tcp_link: Iso3, link: Option<&crate::robot::Link>| {
+        for prim in link.map(|l| l.collisions.as_slice()).unwrap_or_default() {
+            let h = match prim.shape {
+                crate::robot::Shape::Box { half_extents } => half_extents,
+                crate::robot::Shape::Cylinder {
+                    radius,
+                    half_length,
+                } => Vec3::new(radius, radius, half_length),
+                crate::robot::Shape::Sphere { radius } => Vec3::repeat(radius),
+            };
+            let t = t_tcp_link * prim.origin;
+            let (mut lo, mut hi) = (Vec3::repeat(f32::INFINITY), Vec3::repeat(f32::NEG_INFINITY));
+            for k in 0..8 {
+                let c = Vec3::new(
+                    if k & 1 == 0 { -h.x } else { h.x },
+                    if k & 2 == 0 { -h.y } else { h.y },
+                    if k & 4 == 0 { -h.z } else { h.z },
+                );
+                let p = t * Pt3::from(c);
+                lo = lo.inf(&p.coords);
+                hi = hi.sup(&p.coords);
+            }
+            boxes.push(GraspBox {
+                min: lo.into(),
+                max: hi.into(),
+            });
+        }
+    };
+    let hand = model.link(crate::robot::HAND_LINK);
+    // The palm primitive is the gripper geometry's palm; the fingers are separate links.
+    add(t_tcp_hand, hand);
+    add(
+        t_tcp_hand * model.t_link7_hand().inverse(),
+        model.link(model.last_arm_link()),
+    );
+    // Every box grows by `margin`, except the faces towards the object: the fingers' inner
+    // faces (their clearance is the opening margin) and the palm's front (the candidate sampler
+    // puts it as deep as the view allows).
+    for (i, b) in boxes.iter_mut().enumerate() {
+        let (lo, hi) = (b.min, b.max);
+        b.min -= Vec3::repeat(margin);
+        b.max += Vec3::repeat(margin);
+        match i {
+            0 => b.max.y = hi.y,
+            1 => b.min.y = lo.y,
+            2 => b.max.x = hi.x,
+            _ => {}
+        }
+    }
+    boxes
+}
+
+/// Why the hand at `pose` collides with the view: a box holding at least `min_points` points
+/// of `cloud`; `None` when clear.
+fn hand_hit(
+    cloud: &Cloud,
+    pose: &Iso3,
+    boxes: &[GraspBox],
+    min_points: usize,
+) -> Option<&'static str> {
+    for (i, b) in boxes.iter().enumerate() {
+        let mut n = 0;
+        cloud.visit_box(pose, b, |_, _| n += 1);
+        if n >= min_points.max(1) {
+            return Some(match i {
+                0 | 1 => "a finger hits the view's points",
+                2 => "the palm hits the view's points",
+                _ => "the wrist or camera hits the view's points",
+            });
+        }
+    }
+    None
+}
+
+/// Drops points within `margin` of the robot's own hand (fingers at full opening, palm,
+/// wrist) at the tcp pose `tcp`.
+fn self_filter(
+    pts: Vec<Pt3>,
+    nrm: Vec<Vec3>,
+    model: &RobotModel,
+    gripper: &GripperGeometry,
+    tcp: &Iso3,
+    margin: f32,
+) -> (Vec<Pt3>, Vec<Vec3>) {
+    let mut boxes = hand_boxes(model, gripper, gripper.max_opening, 0.0);
+    boxes.push(gripper.closing_region(gripper.max_opening));
+    for b in boxes.iter_mut() {
+        b.min -= Vec3::repeat(margin);
+        b.max += Vec3::repeat(margin);
+    }
+    let inv = tcp.inverse();
+    pts.into_iter()
+        .zip(nrm)
+        .filter(|(p, _)| {
+            let q = inv * p;
+            !boxes.iter().any(|b| b.contains(&q))
+        })
+        .unzip()
+}
+
 impl<S: Scorer> GraspPlanner for SingleViewPlanner<S> {
     fn name(&self) -> String {
         self.scorer.name()
@@ -250,6 +388,16 @@ impl<S: Scorer> GraspPlanner for SingleViewPlanner<S> {
         };
         let cfg = self.config.clone();
         let (pts, nrm) = preprocess(frame, &cfg);
+        // The capture's own joint reading places the hand the camera sees.
+        let q_cap: &[f32] = if frame.joints.len() == q_now.len() && !frame.joints.is_empty() {
+            &frame.joints
+        } else {
+            q_now
+        };
+        let (pts, nrm) = match model.tcp_pose(q_cap) {
+            Ok(tcp) => self_filter(pts, nrm, model, &self.gripper, &tcp, cfg.self_filter_margin),
+            Err(_) => (pts, nrm),
+        };
         lap("cloud", &mut stages);
         let table = ransac_table(
             &pts,
@@ -268,13 +416,17 @@ impl<S: Scorer> GraspPlanner for SingleViewPlanner<S> {
         };
         let table_z = table.map(|(n, d, _)| -d / n.z);
         lap("table", &mut stages);
-        let mut plan = Plan::default();
+        let mut plan = Plan {
+            table_z,
+            ..Plan::default()
+        };
         if above_p.is_empty() || pts.is_empty() {
             plan.pt_s = t0.elapsed().as_secs_f64();
             plan.stages = stages;
             return Ok(plan);
         }
         let full = Cloud::new(&pts, &nrm)?;
+        let above = Cloud::new(&above_p, &above_n)?;
         let sampler = CandidateSampler::new(&full, self.gripper, cfg.candidates, table_z)?;
         let (mut cands, _) = sampler.sample(&above_p, &above_n, cfg.samples, &mut self.rng);
         cands.retain(|c| (c.pose.rotation * Vec3::x()).z <= cfg.max_approach_z);
@@ -287,33 +439,38 @@ impl<S: Scorer> GraspPlanner for SingleViewPlanner<S> {
             .scorer
             .score(&full, &cands, &self.gripper, &mut self.rng)?;
         lap("score", &mut stages);
+        let key: Vec<f32> = cands
+            .iter()
+            .zip(&scores)
+            .map(|(c, s)| s - cfg.top_down_weight * (c.pose.rotation * Vec3::x()).z)
+            .collect();
         let mut order: Vec<usize> = (0..cands.len()).collect();
-        order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]));
-        let ik = IkOptions {
-            restarts: 4,
-            ..IkOptions::default()
-        };
+        order.sort_by(|&a, &b| key[b].total_cmp(&key[a]));
         for (rank, &i) in order.iter().enumerate() {
-            let c = &cands[i];
-            let width =
-                crate::grasp::close_fingers(&full, &c.pose, &self.gripper, &Default::default())
-                    .map_or(self.gripper.max_opening, |f| f.width);
+            let (pose, width) = self.centre(&above, &cands[i].pose);
             let mut ranked = RankedGrasp {
-                pose_rows: iso_to_rows(&c.pose),
-                pose: c.pose,
+                rank,
+                pose_rows: iso_to_rows(&pose),
+                pose,
                 width,
                 score: scores[i],
                 feasible: false,
+                reason: Some("not checked: a better-ranked grasp was chosen".into()),
             };
             if plan.chosen.is_none() {
-                ranked.feasible = self.feasible(model, &full, &c.pose, q_now, table_z, &ik);
-                if ranked.feasible {
-                    plan.chosen = Some(rank);
+                match self.feasible(model, &above, &pose, width, q_now, table_z) {
+                    Ok(()) => {
+                        ranked.feasible = true;
+                        ranked.reason = None;
+                        plan.chosen = Some(rank);
+                    }
+                    Err(why) => ranked.reason = Some(why),
                 }
             }
             plan.ranked.push(ranked);
         }
         lap("rank+ik", &mut stages);
+        plan.points = above_p;
         plan.pt_s = t0.elapsed().as_secs_f64();
         plan.stages = stages;
         Ok(plan)
@@ -321,35 +478,114 @@ impl<S: Scorer> GraspPlanner for SingleViewPlanner<S> {
 }
 
 impl<S: Scorer> SingleViewPlanner<S> {
-    /// IK within limits for the pre-grasp and the grasp, and a hand that clears the cloud along
-    /// the straight approach.
-    fn feasible(
+    /// Centres the grasp on the points between the fingers: shifts it along the closing axis to
+    /// the middle of their extent (the fingers close symmetrically) and returns the extent as the
+    /// width to open to (before the margin).
+    pub fn centre(&self, above: &Cloud, pose: &Iso3) -> (Iso3, f32) {
+        let region = self.gripper.closing_region(self.gripper.max_opening);
+        let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+        above.visit_box(pose, &region, |_, q| {
+            lo = lo.min(q.y);
+            hi = hi.max(q.y);
+        });
+        if lo > hi {
+            return (*pose, self.gripper.max_opening);
+        }
+        let shifted = pose * Iso3::translation(0.0, 0.5 * (lo + hi), 0.0);
+        (shifted, (hi - lo).max(0.002))
+    }
+
+    /// Whether the grasp can be executed: the whole hand at the planned opening clears the view's
+    /// points above the table and the table plane at the grasp and along the straight approach
+    /// from the pre-grasp pose; IK within limits reaches the pre-grasp pose, every step of the
+    /// straight approach and of the lift. `Err` says which check failed.
+    pub fn feasible(
         &self,
         model: &RobotModel,
-        cloud: &Cloud,
+        above: &Cloud,
         pose: &Iso3,
+        width: f32,
         q_now: &[f32],
         table_z: Option<f32>,
-        ik: &IkOptions,
-    ) -> bool {
-        let pre = self.gripper.retreat(pose, self.config.pregrasp);
-        for k in 1..=4 {
-            let p = self
-                .gripper
-                .retreat(pose, self.config.pregrasp * (1.0 - k as f32 / 4.0));
-            if hand_collides(
-                cloud,
-                &p,
-                &self.gripper,
-                table_z,
-                self.config.candidates.table_clearance,
-            ) {
-                return false;
+    ) -> std::result::Result<(), String> {
+        let cfg = &self.config;
+        let opening = (width + cfg.open_margin).min(self.gripper.max_opening);
+        let boxes = hand_boxes(model, &self.gripper, opening, cfg.hand_margin);
+        let bare = hand_boxes(model, &self.gripper, opening, 0.0);
+        let hit = |p: &Iso3| {
+            let t = table_z.and_then(|tz| {
+                let low = bare
+                    .iter()
+                    .map(|b| crate::grasp::cloud::world_aabb(p, b).0.z)
+                    .fold(f32::INFINITY, f32::min);
+                (low < tz + cfg.candidates.table_clearance - 1e-6)
+                    .then_some("the hand reaches below the table top")
+            });
+            t.or_else(|| hand_hit(above, p, &boxes, cfg.collision_points))
+        };
+        let steps = (cfg.pregrasp / 0.01).ceil().max(1.0) as usize;
+        for k in 0..=steps {
+            let back = cfg.pregrasp * k as f32 / steps as f32;
+            if let Some(why) = hit(&self.gripper.retreat(pose, back)) {
+                return Err(if k == 0 {
+                    format!("{why} at the grasp")
+                } else {
+                    format!("{why} {:.0} mm before the grasp", back * 1e3)
+                });
             }
         }
-        let Ok(q_pre) = model.ik(&pre, q_now, ik) else {
-            return false;
+        let pre = self.gripper.retreat(pose, cfg.pregrasp);
+        let wp = crate::trial::executor::waypoint(pose, &pre, cfg.approach_height);
+        let down = wp.map_or(0, |w| {
+            ((w.translation.vector.z - pre.translation.vector.z) / 0.01).ceil() as usize
+        });
+        let above_pre = |k: usize| {
+            let mut p = pre;
+            if let Some(w) = wp {
+                p.translation.vector.z +=
+                    (w.translation.vector.z - pre.translation.vector.z) * k as f32 / down as f32;
+            }
+            p
         };
-        model.ik(pose, &q_pre, ik).is_ok()
+        for k in 1..=down {
+            if let Some(why) = hit(&above_pre(k)) {
+                return Err(format!("{why} on the descent to the pre-grasp pose"));
+            }
+        }
+        let global = IkOptions {
+            restarts: 8,
+            ..IkOptions::default()
+        };
+        let local = IkOptions {
+            restarts: 0,
+            ..IkOptions::default()
+        };
+        let mut q = model
+            .ik(&above_pre(down), q_now, &global)
+            .map_err(|_| "pre-grasp pose (or the waypoint above it) unreachable".to_string())?
+            .to_vec();
+        for k in (0..down).rev() {
+            q = model
+                .ik(&above_pre(k), &q, &local)
+                .map_err(|_| "descent to the pre-grasp pose unreachable".to_string())?
+                .to_vec();
+        }
+        for k in 1..=steps {
+            let back = cfg.pregrasp * (1.0 - k as f32 / steps as f32);
+            q = model
+                .ik(&self.gripper.retreat(pose, back), &q, &local)
+                .map_err(|_| format!("approach unreachable {:.0} mm before the grasp", back * 1e3))?
+                .to_vec();
+        }
+        let lift_steps = (cfg.lift / 0.01).ceil() as usize;
+        for k in 1..=lift_steps {
+            let mut up = *pose;
+            up.translation.vector.z += cfg.lift * k as f32 / lift_steps as f32;
+            q = model
+                .ik(&up, &q, &local)
+                .map_err(|_| "lift unreachable".to_string())?
+                .to_vec();
+        }
+        Ok(())
     }
 }

@@ -592,8 +592,14 @@ impl TsdfVolume {
                         if ok[c] && (c & 1 == 0 || u1 > tu) && (c < 2 || r1 > tv) {
                             let (u, r) = (tu + (c & 1), tv + (c >> 1));
                             let dir = c2 + c1 * ((v0 + r) as f32 - k.cy) + c0 * (u as f32 - k.cx);
-                            if mark(dir, z[c] - near, z[c] + far, pad_px * 0.75, &mut last, marks)
-                            {
+                            if mark(
+                                dir,
+                                z[c] - near,
+                                z[c] + far,
+                                pad_px * 0.75,
+                                &mut last,
+                                marks,
+                            ) {
                                 pixels += 1;
                             }
                         }

@@ -241,6 +241,12 @@ impl RobotModel {
     pub fn t_hand_cam(&self) -> Iso3 {
         self.t_hand_cam
     }
+    /// The same model with the hand-eye calibration `T_hand_cam` replaced (e.g. from a robot
+    /// file's `[hand_eye]`; the URDF's camera mount is then unused).
+    pub fn with_hand_eye(mut self, t_hand_cam: Iso3) -> Self {
+        self.t_hand_cam = t_hand_cam;
+        self
+    }
     /// Lower position limits of the arm joints.
     pub fn lower(&self) -> ArmQ {
         std::array::from_fn(|i| self.joints[self.arm[i]].limits.lower)

@@ -30,8 +30,14 @@ pub struct ExecConfig {
     pub lift: f32,
     /// Hold time after lifting (s).
     pub hold: f64,
-    /// Approach and lift speed (m/s).
+    /// Approach speed (m/s).
     pub speed: f32,
+    /// Lift speed (m/s), slower than the approach so the object settles in the grip.
+    pub lift_speed: f32,
+    /// The hand first goes to a waypoint above the pre-grasp pose, this high above the grasp
+    /// (m), when that is higher than the pre-grasp pose, and descends to it in a straight line
+    /// (so the joint-space move does not sweep low over the neighbours). 0 turns it off.
+    pub approach_height: f32,
     /// Timeout of each motion (s).
     pub timeout: f64,
 }
@@ -40,11 +46,13 @@ impl Default for ExecConfig {
     fn default() -> Self {
         ExecConfig {
             pregrasp: 0.10,
-            open_margin: 0.01,
+            open_margin: 0.016,
             grip_force: 20.0,
             lift: 0.10,
             hold: 2.0,
             speed: 0.15,
+            lift_speed: 0.05,
+            approach_height: 0.15,
             timeout: 15.0,
         }
     }
@@ -68,6 +76,17 @@ pub enum Phase {
     Held,
 }
 
+/// The waypoint above the pre-grasp pose `pre` (same orientation, at `height` above the grasp),
+/// when that is more than 1 cm higher than `pre`.
+pub fn waypoint(grasp: &Iso3, pre: &Iso3, height: f32) -> Option<Iso3> {
+    let z = grasp.translation.vector.z + height;
+    (height > 0.0 && z > pre.translation.vector.z + 0.01).then(|| {
+        let mut wp = *pre;
+        wp.translation.vector.z = z;
+        wp
+    })
+}
+
 /// Runs the attempt; `observe` is called at the end of each phase (and through the hold), so a
 /// judge can watch without the executor knowing about it. Returns the closed width.
 pub fn execute<R: Robot + ?Sized>(
@@ -83,7 +102,18 @@ pub fn execute<R: Robot + ?Sized>(
     let open = (grasp.width + cfg.open_margin).min(gripper.max_opening);
     robot.open_gripper(open)?;
     let pre = gripper.retreat(&grasp.pose, cfg.pregrasp);
-    robot.move_pose(&pre, cfg.timeout)?;
+    match waypoint(&grasp.pose, &pre, cfg.approach_height) {
+        Some(wp) => {
+            // A straight line from where the hand is keeps the arm's configuration (and the
+            // hand high); where that line has no IK solution, a joint-space move.
+            match robot.move_linear(&wp, cfg.speed, cfg.timeout) {
+                Err(Error::Unreachable(_)) => robot.move_pose(&wp, cfg.timeout)?,
+                r => r?,
+            }
+            robot.move_linear(&pre, cfg.speed, cfg.timeout)?;
+        }
+        None => robot.move_pose(&pre, cfg.timeout)?,
+    }
     observe(Phase::PreGrasp, robot)?;
     robot.move_linear(&grasp.pose, cfg.speed, cfg.timeout)?;
     observe(Phase::Approached, robot)?;
@@ -91,7 +121,7 @@ pub fn execute<R: Robot + ?Sized>(
     observe(Phase::Closed, robot)?;
     let mut up = robot.tcp_pose()?;
     up.translation.vector.z += cfg.lift;
-    robot.move_linear(&up, cfg.speed, cfg.timeout)?;
+    robot.move_linear(&up, cfg.lift_speed, cfg.timeout)?;
     observe(Phase::Lifted, robot)?;
     let slices = (cfg.hold / 0.1).round().max(1.0) as usize;
     for _ in 0..slices {

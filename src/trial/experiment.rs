@@ -5,11 +5,13 @@ use crate::error::{Error, Result};
 use crate::hardware::Robot;
 use crate::plan::GraspPlanner;
 use crate::sim::cell::Cell;
+use crate::sim::record::{log_cell, log_frame, log_poses};
 use crate::sim::scene::{Category, ObjectLibrary, ObjectSelection, SceneSpec, Split};
 use crate::sim::sim_robot::{SimRobotConfig, SimTruth};
 use crate::sim::world::PhysicsParams;
 use crate::trial::executor::{ExecConfig, Grasp};
-use crate::trial::judge::{judge_attempt, Failure, Verdict};
+use crate::trial::judge::{judge_attempt_rec, Failure, Verdict};
+use crate::viz::{paths, pts, score_colour, Recorder};
 use serde::Serialize;
 use std::collections::BTreeMap;
 
@@ -128,12 +130,13 @@ fn category_name(c: Category) -> String {
     format!("{c:?}").to_lowercase()
 }
 
-/// One planning + execution attempt on the cell's current state.
+/// One planning + execution attempt on the cell's current state, logged to `rec`.
 fn attempt(
     cell: &mut Cell,
     planner: &mut dyn GraspPlanner,
     cfg: &ExperimentConfig,
     intended: Option<u32>,
+    rec: &Recorder,
 ) -> Result<(Verdict, f64)> {
     let robot = &mut cell.robot;
     let home = robot.model.home();
@@ -143,6 +146,45 @@ fn attempt(
     let q = robot.joint_state()?.positions;
     let plan = planner.plan(&frame, &robot.model, &q)?;
     let pt = plan.pt_s;
+    let gripper = robot.gripper;
+    if rec.is_enabled() {
+        rec.set_time(robot.world.time);
+        log_poses(rec, robot)?;
+        log_frame(rec, &frame)?;
+        rec.points(
+            &format!("{}/above_table", paths::GRASPS),
+            &pts(&plan.points),
+            &[[230, 230, 230, 255]],
+            0.0015,
+        )?;
+        let top: Vec<_> = plan.ranked.iter().take(30).collect();
+        let poses: Vec<_> = top.iter().map(|g| g.pose).collect();
+        let widths: Vec<f32> = top.iter().map(|g| g.width + cfg.exec.open_margin).collect();
+        let colours: Vec<[u8; 4]> = top.iter().map(|g| score_colour(g.score)).collect();
+        rec.grasps(paths::CANDIDATES, &poses, &widths, &gripper, &colours)?;
+        match plan.best() {
+            Some(b) => rec.grasp(
+                paths::CHOSEN,
+                &b.pose,
+                (b.width + cfg.exec.open_margin).min(gripper.max_opening),
+                &gripper,
+                [40, 120, 255, 255],
+            )?,
+            None => rec.clear(paths::CHOSEN)?,
+        }
+        rec.text(
+            paths::LOG,
+            &format!(
+                "plan: {} candidates, PT {:.2} s, {}",
+                plan.ranked.len(),
+                pt,
+                match plan.best() {
+                    Some(b) => format!("chose rank {} (score {:.3})", b.rank, b.score),
+                    None => "no feasible grasp (✗)".into(),
+                }
+            ),
+        )?;
+    }
     let Some(best) = plan.best() else {
         let v = Verdict {
             success: false,
@@ -152,15 +194,37 @@ fn attempt(
             closed_width: None,
             detail: String::new(),
         };
+        rec.text(paths::LOG, "verdict: fail (no_grasp)")?;
         return Ok((v, pt));
     };
     let g = Grasp {
         pose: best.pose,
         width: best.width,
     };
-    let gripper = robot.gripper;
-    let v = judge_attempt(robot, &g, &gripper, &cfg.exec, intended);
+    let v = judge_attempt_rec(robot, &g, &gripper, &cfg.exec, intended, rec);
+    if rec.is_enabled() {
+        rec.set_time(robot.world.time);
+        rec.text(
+            paths::LOG,
+            &format!(
+                "verdict: {}{} {}",
+                if v.success { "success" } else { "fail" },
+                v.failure.map(|f| format!(" ({f:?})")).unwrap_or_default(),
+                v.detail
+            ),
+        )?;
+    }
     Ok((v, pt))
+}
+
+/// Logs a freshly built cell (table, objects, arm) after clearing the previous one's objects.
+fn log_new_cell(rec: &Recorder, cell: &Cell) -> Result<()> {
+    if rec.is_enabled() {
+        rec.clear(paths::OBJECTS)?;
+        rec.set_time(cell.robot.world.time);
+        log_cell(rec, &cell.robot, &cell.placed)?;
+    }
+    Ok(())
 }
 
 fn summarise(
@@ -238,6 +302,19 @@ pub fn run_single(
     cfg: &ExperimentConfig,
     progress: &mut dyn FnMut(&Attempt),
 ) -> Result<Results> {
+    run_single_rec(base, lib, planner, cfg, progress, &Recorder::disabled())
+}
+
+/// As [`run_single`], logging every attempt (view, candidates, chosen grasp, the arm's motion,
+/// the verdict) to `rec` on the `attempt` timeline.
+pub fn run_single_rec(
+    base: &SceneSpec,
+    lib: &ObjectLibrary,
+    planner: &mut dyn GraspPlanner,
+    cfg: &ExperimentConfig,
+    progress: &mut dyn FnMut(&Attempt),
+    rec: &Recorder,
+) -> Result<Results> {
     let objects: Vec<_> = lib.with_split(cfg.split).into_iter().cloned().collect();
     if objects.is_empty() {
         return Err(Error::invalid(
@@ -273,8 +350,10 @@ pub fn run_single(
                     },
                 )?;
                 let id = cell.robot.world.objects.first().map(|o| o.id);
+                rec.set_step("attempt", log.len() as i64);
+                log_new_cell(rec, &cell)?;
                 let (verdict, pt_s) = match id {
-                    Some(id) => attempt(&mut cell, planner, cfg, Some(id))?,
+                    Some(id) => attempt(&mut cell, planner, cfg, Some(id), rec)?,
                     None => continue, // fell off the table while settling: not an attempt
                 };
                 let a = Attempt {
@@ -303,6 +382,18 @@ pub fn run_clutter(
     cfg: &ExperimentConfig,
     progress: &mut dyn FnMut(&Attempt),
 ) -> Result<Results> {
+    run_clutter_rec(base, lib, planner, cfg, progress, &Recorder::disabled())
+}
+
+/// As [`run_clutter`], logging every attempt to `rec` on the `attempt` timeline.
+pub fn run_clutter_rec(
+    base: &SceneSpec,
+    lib: &ObjectLibrary,
+    planner: &mut dyn GraspPlanner,
+    cfg: &ExperimentConfig,
+    progress: &mut dyn FnMut(&Attempt),
+    rec: &Recorder,
+) -> Result<Results> {
     let mut log = vec![];
     let (mut placed_total, mut removed_total) = (0usize, 0usize);
     for round in 0..cfg.rounds {
@@ -328,11 +419,14 @@ pub fn run_clutter(
             },
         )?;
         placed_total += cell.placed.len();
+        rec.set_step("attempt", log.len() as i64);
+        log_new_cell(rec, &cell)?;
         for k in 0..cfg.clutter_attempts {
             if cell.robot.world.objects.is_empty() {
                 break;
             }
-            let (verdict, pt_s) = attempt(&mut cell, planner, cfg, None)?;
+            rec.set_step("attempt", log.len() as i64);
+            let (verdict, pt_s) = attempt(&mut cell, planner, cfg, None, rec)?;
             let obj = verdict
                 .target
                 .and_then(|t| cell.placed.iter().find(|p| p.id == t));
@@ -343,6 +437,7 @@ pub fn run_clutter(
             if verdict.success {
                 if let Some(t) = verdict.target {
                     cell.robot.remove_object(t);
+                    rec.clear(&paths::object(t as usize))?;
                     removed_total += 1;
                 }
             }
@@ -350,6 +445,7 @@ pub fn run_clutter(
             for (id, pose) in cell.robot.object_poses() {
                 if !cell.spec.table.on_table(&pose) {
                     cell.robot.remove_object(id);
+                    rec.clear(&paths::object(id as usize))?;
                 }
             }
             let a = Attempt {

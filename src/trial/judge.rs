@@ -3,8 +3,10 @@
 
 use crate::error::Error;
 use crate::grasp::GripperGeometry;
+use crate::hardware::Robot;
 use crate::sim::sim_robot::{SimRobot, SimTruth};
 use crate::trial::executor::{execute, ExecConfig, Grasp, Phase};
+use crate::viz::Recorder;
 use serde::{Deserialize, Serialize};
 
 /// Why an attempt failed.
@@ -53,6 +55,18 @@ pub fn judge_attempt(
     cfg: &ExecConfig,
     intended: Option<u32>,
 ) -> Verdict {
+    judge_attempt_rec(robot, grasp, gripper, cfg, intended, &Recorder::disabled())
+}
+
+/// As [`judge_attempt`], logging the arm's and objects' poses to `rec` at the end of each phase.
+pub fn judge_attempt_rec(
+    robot: &mut SimRobot,
+    grasp: &Grasp,
+    gripper: &GripperGeometry,
+    cfg: &ExecConfig,
+    intended: Option<u32>,
+    rec: &Recorder,
+) -> Verdict {
     robot.reset_touches();
     let mut target: Option<u32> = None;
     let mut lifted = false;
@@ -60,14 +74,63 @@ pub fn judge_attempt(
     let mut approach_touch: Vec<u32> = vec![];
     let top_z = robot.world.table_top;
     let mut reached: Option<Phase> = None;
+    let mut notes: Vec<String> = vec![];
+    let start_poses = robot.object_poses();
+    let moved = |r: &SimRobot, since: &[(u32, crate::math::Iso3)]| -> Vec<(u32, f32)> {
+        r.object_poses()
+            .into_iter()
+            .filter_map(|(id, p)| {
+                let (_, p0) = since.iter().find(|(i, _)| *i == id)?;
+                let d = (p.translation.vector - p0.translation.vector).norm();
+                (d > 0.005).then_some((id, d))
+            })
+            .collect()
+    };
+    let mut pre_poses = start_poses.clone();
     let mut observe = |phase: Phase, r: &mut SimRobot| -> crate::Result<()> {
         reached = Some(phase);
+        if rec.is_enabled() {
+            rec.set_time(r.world.time);
+            crate::sim::record::log_poses(rec, r)?;
+            if phase != Phase::Holding {
+                rec.text(crate::viz::paths::LOG, &format!("phase {phase:?}"))?;
+            }
+        }
         match phase {
             Phase::PreGrasp => {
                 // Touches on the way to the pre-grasp pose count as approach collisions.
                 approach_touch.extend(r.touched());
+                let m = moved(r, &start_poses);
+                if !m.is_empty() {
+                    notes.push(format!("moved on the way to pre-grasp: {}", fmt_moved(&m)));
+                }
+                pre_poses = r.object_poses();
             }
             Phase::Approached => {
+                if let Ok(tcp) = r.tcp_pose() {
+                    let d = tcp.translation.vector - grasp.pose.translation.vector;
+                    notes.push(format!("tcp error at grasp {:.1} mm", d.norm() * 1e3));
+                }
+                let m = moved(r, &pre_poses);
+                if !m.is_empty() {
+                    notes.push(format!("pushed on approach: {}", fmt_moved(&m)));
+                }
+                let near = r
+                    .object_poses()
+                    .into_iter()
+                    .map(|(id, p)| {
+                        let d = grasp.pose.inverse() * crate::math::Pt3::from(p.translation.vector);
+                        (id, d)
+                    })
+                    .min_by(|a, b| a.1.coords.norm().total_cmp(&b.1.coords.norm()));
+                if let Some((id, d)) = near {
+                    notes.push(format!(
+                        "nearest object {id} centre in grasp frame ({:.0}, {:.0}, {:.0}) mm",
+                        d.x * 1e3,
+                        d.y * 1e3,
+                        d.z * 1e3
+                    ));
+                }
                 approach_touch.extend(r.touched());
                 approach_touch.sort_unstable();
                 approach_touch.dedup();
@@ -79,6 +142,11 @@ pub fn judge_attempt(
             }
             Phase::Closed => {
                 let between = both_fingers(r);
+                let [f0, f1] = per_finger(r);
+                notes.push(format!(
+                    "closed to {:.1} mm; finger 0 touches {f0:?}, finger 1 touches {f1:?}",
+                    r.gripper_width().unwrap_or(f32::NAN) * 1e3
+                ));
                 target = intended
                     .filter(|t| between.contains(t))
                     .or(between.first().copied());
@@ -97,6 +165,17 @@ pub fn judge_attempt(
                 let pose = r.world.object_pose(t);
                 let clear = !r.touches_table(t) && both_fingers(r).contains(&t);
                 lifted = clear && pose.is_some_and(|p| p.translation.vector.z > top_z);
+                let z0 = pre_poses
+                    .iter()
+                    .find(|(i, _)| *i == t)
+                    .map(|(_, p)| p.translation.vector.z);
+                notes.push(format!(
+                    "after lift: target rose {:.0} mm, on table {}, between fingers {}",
+                    pose.zip(z0)
+                        .map_or(f32::NAN, |(p, z0)| (p.translation.vector.z - z0) * 1e3),
+                    r.touches_table(t),
+                    both_fingers(r).contains(&t)
+                ));
                 if !lifted {
                     failure.get_or_insert(Failure::Slipped);
                     return Err(Error::Hardware(
@@ -116,7 +195,7 @@ pub fn judge_attempt(
     };
     let result = execute(robot, grasp, gripper, cfg, &mut observe);
     let (closed_width, detail) = match result {
-        Ok(w) => (Some(w), String::new()),
+        Ok(w) => (Some(w), notes.join("; ")),
         Err(e) => {
             if failure.is_none() {
                 let before_close = matches!(reached, None | Some(Phase::PreGrasp));
@@ -127,7 +206,8 @@ pub fn judge_attempt(
                     _ => Failure::MotionError,
                 });
             }
-            (None, e.to_string())
+            notes.insert(0, e.to_string());
+            (None, notes.join("; "))
         }
     };
     let keep = target.or(intended);
@@ -147,6 +227,25 @@ pub fn judge_attempt(
         closed_width,
         detail,
     }
+}
+
+fn fmt_moved(m: &[(u32, f32)]) -> String {
+    m.iter()
+        .map(|(id, d)| format!("{id} by {:.0} mm", d * 1e3))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// Objects touching each finger now (−y finger first).
+fn per_finger(r: &SimRobot) -> [Vec<u32>; 2] {
+    let Some(arm) = &r.world.arm else {
+        return [vec![], vec![]];
+    };
+    let n = arm.link_colliders.len();
+    [
+        r.world.objects_touching(&arm.link_colliders[n - 2]),
+        r.world.objects_touching(&arm.link_colliders[n - 1]),
+    ]
 }
 
 /// Objects touching both fingers now.

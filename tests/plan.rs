@@ -1,0 +1,122 @@
+//! `ssgrasp plan` end to end: a capture written by `ssgrasp scene` gives a ranked JSON, and bad
+//! input gets a clear error.
+
+use std::process::Command;
+
+fn ssgrasp() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_ssgrasp"))
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("ssgrasp-plan-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[test]
+fn plan_on_a_scene_capture_ranks_grasps_and_rejects_a_bad_frame() {
+    let dir = tmp("dir");
+    let caps = dir.join("caps");
+    let st = ssgrasp()
+        .args([
+            "scene", "--scene", "pile", "--views", "2", "--seed", "2", "--out",
+        ])
+        .arg(&caps)
+        .output()
+        .unwrap();
+    assert!(
+        st.status.success(),
+        "scene failed: {}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let json = dir.join("plan.json");
+    let st = ssgrasp()
+        .args(["plan", "--frame", "0", "--model", "geometric", "--captures"])
+        .arg(&caps)
+        .arg("--out")
+        .arg(&json)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&st.stdout);
+    assert!(
+        st.status.success(),
+        "plan failed: {}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    assert!(stdout.contains("PT "), "{stdout}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["planner"], "geometric");
+    assert_eq!(v["frame"], 0);
+    let grasps = v["grasps"].as_array().unwrap();
+    assert!(!grasps.is_empty(), "no ranked grasp: {v}");
+    // Ranked best first by score plus the planner's preference for downward approaches.
+    let w = ssgrasp::plan::single_view::PlannerConfig::default().top_down_weight as f64;
+    let keys: Vec<f64> = grasps
+        .iter()
+        .map(|g| {
+            let approach_z = g["T_world_grasp"][2][0].as_f64().unwrap();
+            g["score"].as_f64().unwrap() - w * approach_z
+        })
+        .collect();
+    assert!(keys.windows(2).all(|k| k[0] >= k[1] - 1e-5), "{keys:?}");
+    for (i, g) in grasps.iter().enumerate() {
+        assert_eq!(g["rank"].as_u64(), Some(i as u64));
+        let t = g["T_world_grasp"].as_array().unwrap();
+        assert_eq!(t.len(), 4);
+        assert_eq!(t[3][3].as_f64(), Some(1.0));
+        let w = g["width"].as_f64().unwrap();
+        assert!(w > 0.0 && w <= 0.0700001, "width {w}");
+        // Every grasp not chosen says why.
+        if g["feasible"] == false {
+            assert!(g["reason"].as_str().is_some_and(|r| !r.is_empty()), "{g}");
+        }
+    }
+    // The status agrees with the chosen grasp.
+    match v["chosen"].as_u64() {
+        Some(c) => {
+            assert_eq!(v["status"], "ok");
+            assert_eq!(grasps[c as usize]["feasible"], true);
+        }
+        None => assert_eq!(v["status"], "no feasible grasp"),
+    }
+    let stages: Vec<&str> = v["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["stage"].as_str().unwrap())
+        .collect();
+    assert_eq!(stages[0], "cloud");
+    assert!(v["pt_s"].as_f64().unwrap() > 0.0);
+
+    // A frame index past the end names the frame count; nothing is written.
+    let bad = dir.join("bad.json");
+    let st = ssgrasp()
+        .args(["plan", "--frame", "7", "--model", "geometric", "--captures"])
+        .arg(&caps)
+        .arg("--out")
+        .arg(&bad)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&st.stderr);
+    assert!(!st.status.success());
+    let n = v["frames"].as_u64().unwrap();
+    assert!(
+        err.contains("--frame 7") && err.contains(&format!("holds {n} frame")),
+        "{err}"
+    );
+    assert!(!bad.exists());
+
+    // A model file that does not exist is an error naming it.
+    let st = ssgrasp()
+        .args(["plan", "--model", "/nonexistent/m.bin", "--captures"])
+        .arg(&caps)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&st.stderr);
+    assert!(
+        !st.status.success() && err.contains("/nonexistent/m.bin"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

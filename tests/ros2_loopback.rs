@@ -1,0 +1,431 @@
+//! The live ROS 2 adapter (feature `ros2`) against a fake arm node on loopback: a second DDS
+//! participant in this process plays a ros2_control robot (joint_trajectory_controller topic,
+//! forward_command_controller gripper, joint_state_broadcaster, depth camera), and the adapter
+//! drives it from a robot file through the safety layer.
+//!
+//! `cargo test --release --features ros2 --test ros2_loopback`
+
+use ros2_client::{
+    Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher,
+    QosProfile, Subscription,
+};
+use ssgrasp::error::Error;
+use ssgrasp::hardware::config::RobotConfig;
+use ssgrasp::hardware::ros2::msg::*;
+use ssgrasp::hardware::ros2::now_s;
+use ssgrasp::hardware::Robot;
+use ssgrasp::math::Iso3;
+use ssgrasp::robot::{RobotModel, DOF};
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// Width at which the fake gripper's fingers stall on an object (m).
+const OBJECT_WIDTH: f32 = 0.03;
+/// Fake depth camera: 32×24, 0.5 m everywhere but pixel 0 (no return).
+const W: u32 = 32;
+const H: u32 = 24;
+
+#[derive(Default)]
+struct Seen {
+    trajectories: Vec<JointTrajectoryMsg>,
+    gripper: Vec<Float64MultiArray>,
+}
+
+struct Fake {
+    seen: Arc<Mutex<Seen>>,
+    /// Ignore trajectories (a stuck arm).
+    freeze: Arc<AtomicBool>,
+    quit: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Drop for Fake {
+    fn drop(&mut self) {
+        self.quit.store(true, Ordering::SeqCst);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+fn topic(node: &Node, name: &str, pkg: &str, ty: &str) -> ros2_client::dds::rustdds::Topic {
+    node.create_topic(
+        &Name::parse(name).unwrap(),
+        MessageTypeName::new(pkg, ty),
+        &QosProfile::publisher_default(),
+    )
+    .unwrap()
+}
+
+/// Linear motion from `from` (at `t0`) through the trajectory's points.
+struct Motion {
+    t0: f64,
+    from: Vec<f64>,
+    points: Vec<(f64, Vec<f64>)>,
+}
+
+impl Motion {
+    fn at(&self, t: f64) -> Vec<f64> {
+        let dt = t - self.t0;
+        let (mut pt, mut pq) = (0.0, &self.from);
+        for (ti, qi) in &self.points {
+            if dt < *ti {
+                let s = ((dt - pt) / (ti - pt)).clamp(0.0, 1.0);
+                return pq.iter().zip(qi).map(|(a, b)| a + s * (b - a)).collect();
+            }
+            (pt, pq) = (*ti, qi);
+        }
+        pq.clone()
+    }
+}
+
+/// Starts the fake arm node on `domain` with topics under `ns`.
+fn start_fake(domain: u16, ns: &str, model: &RobotModel) -> Fake {
+    let ctx = Context::with_options(ContextOptions::new().domain_id(domain)).unwrap();
+    let mut node = ctx
+        .new_node(NodeName::new("/", "fake_arm").unwrap(), NodeOptions::new())
+        .unwrap();
+    let t_traj = topic(
+        &node,
+        &format!("{ns}/arm_controller/joint_trajectory"),
+        "trajectory_msgs",
+        "JointTrajectory",
+    );
+    let t_grip = topic(
+        &node,
+        &format!("{ns}/gripper_controller/commands"),
+        "std_msgs",
+        "Float64MultiArray",
+    );
+    let t_js = topic(
+        &node,
+        &format!("{ns}/joint_states"),
+        "sensor_msgs",
+        "JointState",
+    );
+    let t_img = topic(&node, &format!("{ns}/camera/depth"), "sensor_msgs", "Image");
+    let t_info = topic(
+        &node,
+        &format!("{ns}/camera/info"),
+        "sensor_msgs",
+        "CameraInfo",
+    );
+    let traj: Subscription<JointTrajectoryMsg> = node.create_subscription(&t_traj, None).unwrap();
+    let grip: Subscription<Float64MultiArray> = node.create_subscription(&t_grip, None).unwrap();
+    let js: Publisher<JointStateMsg> = node.create_publisher(&t_js, None).unwrap();
+    let img: Publisher<ImageMsg> = node.create_publisher(&t_img, None).unwrap();
+    let info: Publisher<CameraInfoMsg> = node.create_publisher(&t_info, None).unwrap();
+    let seen = Arc::new(Mutex::new(Seen::default()));
+    let freeze = Arc::new(AtomicBool::new(false));
+    let quit = Arc::new(AtomicBool::new(false));
+    let arm_names = model.arm_joint_names();
+    let finger_names: Vec<String> = model
+        .finger_joints()
+        .iter()
+        .map(|j| j.name.clone())
+        .collect();
+    let home: Vec<f64> = model.home().iter().map(|&v| v as f64).collect();
+    let open = model.open_finger_positions();
+    let stall = model.finger_positions_for_width(OBJECT_WIDTH);
+    let thread = {
+        let (seen, freeze, quit) = (seen.clone(), freeze.clone(), quit.clone());
+        std::thread::spawn(move || {
+            let _node = node;
+            let mut motion = Motion {
+                t0: now_s(),
+                from: home.clone(),
+                points: vec![],
+            };
+            let mut fingers = [open[0] as f64, open[1] as f64];
+            let mut finger_goal = fingers;
+            let (mut last_js, mut last_img) = (0.0, 0.0);
+            let mut last_tick = now_s();
+            while !quit.load(Ordering::SeqCst) {
+                let now = now_s();
+                while let Ok(Some((m, _))) = traj.take() {
+                    let q = motion.at(now);
+                    if !freeze.load(Ordering::SeqCst) || m.points.is_empty() {
+                        motion = Motion {
+                            t0: now,
+                            from: q,
+                            points: m
+                                .points
+                                .iter()
+                                .map(|p| (p.time_from_start.secs(), p.positions.clone()))
+                                .collect(),
+                        };
+                    }
+                    seen.lock().unwrap().trajectories.push(m);
+                }
+                while let Ok(Some((m, _))) = grip.take() {
+                    finger_goal = [m.data[0], m.data[1]];
+                    seen.lock().unwrap().gripper.push(m);
+                }
+                // Fingers at 0.1 m/s each, stopped by the object when closing past it.
+                let step = 0.1 * (now - last_tick);
+                last_tick = now;
+                for i in 0..2 {
+                    let d = (finger_goal[i] - fingers[i]).clamp(-step, step);
+                    fingers[i] = (fingers[i] + d).max(if finger_goal[i] < stall[i] as f64 {
+                        stall[i] as f64
+                    } else {
+                        f64::MIN
+                    });
+                }
+                let stamp = Time::from_secs(now);
+                if now - last_js >= 0.01 {
+                    last_js = now;
+                    // The arm and the gripper publish separately (merged by name).
+                    let q = motion.at(now);
+                    let _ = js.publish(JointStateMsg {
+                        header: Header {
+                            stamp,
+                            frame_id: String::new(),
+                        },
+                        name: arm_names.clone(),
+                        position: q,
+                        velocity: vec![],
+                        effort: vec![],
+                    });
+                    let _ = js.publish(JointStateMsg {
+                        header: Header {
+                            stamp,
+                            frame_id: String::new(),
+                        },
+                        name: finger_names.clone(),
+                        position: fingers.to_vec(),
+                        velocity: vec![],
+                        effort: vec![],
+                    });
+                }
+                if now - last_img >= 1.0 / 30.0 {
+                    last_img = now;
+                    let header = Header {
+                        stamp,
+                        frame_id: "camera_optical".into(),
+                    };
+                    let mut k = [0.0; 9];
+                    (k[0], k[2], k[4], k[5], k[8]) = (27.0, 15.5, 27.0, 11.5, 1.0);
+                    let _ = info.publish(CameraInfoMsg {
+                        header: header.clone(),
+                        height: H,
+                        width: W,
+                        distortion_model: "plumb_bob".into(),
+                        d: vec![0.0; 5],
+                        k,
+                        ..Default::default()
+                    });
+                    let mut data: Vec<u8> = (0..W * H).flat_map(|_| 500u16.to_le_bytes()).collect();
+                    data[0] = 0;
+                    data[1] = 0;
+                    let _ = img.publish(ImageMsg {
+                        header,
+                        height: H,
+                        width: W,
+                        encoding: "16UC1".into(),
+                        is_bigendian: 0,
+                        step: W * 2,
+                        data,
+                    });
+                }
+                std::thread::sleep(Duration::from_millis(2));
+            }
+        })
+    };
+    Fake {
+        seen,
+        freeze,
+        quit,
+        thread: Some(thread),
+    }
+}
+
+fn robot_file(domain: u16, ns: &str) -> String {
+    format!(
+        r#"adapter = "ros2"
+[safety]
+velocity_scale = 0.5
+max_joint_step = 1.0
+[topics]
+domain_id = {domain}
+node_name = "ssgrasp_loopback"
+joint_states = "{ns}/joint_states"
+trajectory = "{ns}/arm_controller/joint_trajectory"
+gripper_command = "{ns}/gripper_controller/commands"
+depth = "{ns}/camera/depth"
+camera_info = "{ns}/camera/info"
+connect_timeout_s = 30.0
+joint_tolerance = 0.002
+"#
+    )
+}
+
+fn close(a: &[f32], b: &[f32], tol: f32) -> bool {
+    a.iter().zip(b).all(|(x, y)| (x - y).abs() <= tol)
+}
+
+#[test]
+fn live_adapter_drives_a_fake_arm_on_loopback() {
+    let pid = std::process::id();
+    let domain = (100 + pid % 100) as u16;
+    let ns = format!("/loop{pid}");
+    let model = RobotModel::default_arm();
+    let fake = start_fake(domain, &ns, &model);
+    let config =
+        RobotConfig::from_toml_str(&robot_file(domain, &ns), Path::new("loopback.toml")).unwrap();
+    let t_connect = Instant::now();
+    let mut robot = config.open(None).unwrap_or_else(|e| panic!("connect: {e}"));
+    eprintln!("connected in {:.2} s", t_connect.elapsed().as_secs_f64());
+    let limits = robot.limits().clone();
+
+    // Joint states come in, merged from the arm's and the gripper's messages.
+    let home = model.home();
+    let s = robot.joint_state().unwrap();
+    assert_eq!(s.names, model.arm_joint_names());
+    assert!(
+        close(&s.positions, &home, 1e-5),
+        "{:?} vs {home:?}",
+        s.positions
+    );
+    assert!((robot.gripper_width().unwrap() - model.max_opening()).abs() < 1e-4);
+
+    // A joint move: one rest-to-rest point timed within the limits, arrived on /joint_states.
+    let mut target = home;
+    target[0] += 0.2;
+    target[3] -= 0.1;
+    robot.move_joints(&target, 5.0).unwrap();
+    let s = robot.joint_state().unwrap();
+    assert!(close(&s.positions, &target, 0.002), "{:?}", s.positions);
+    {
+        let seen = fake.seen.lock().unwrap();
+        assert_eq!(seen.trajectories.len(), 1);
+        let m = &seen.trajectories[0];
+        assert_eq!(m.joint_names, model.arm_joint_names());
+        assert_eq!(m.points.len(), 1);
+        let p = &m.points[0];
+        assert!(close(
+            &p.positions.iter().map(|&v| v as f32).collect::<Vec<_>>(),
+            &target,
+            1e-6
+        ));
+        let min = limits.min_duration(&home, &target).0 as f64;
+        assert!(
+            p.time_from_start.secs() >= min - 1e-6,
+            "{:?} < {min}",
+            p.time_from_start
+        );
+        assert!(p.velocities.iter().all(|v| *v == 0.0));
+    }
+
+    // A capture: the image after the call, posed by FK(joints) × hand-eye.
+    let f = robot.capture().unwrap();
+    assert_eq!((f.intrinsics.width, f.intrinsics.height), (W, H));
+    assert_eq!(f.intrinsics.fx, 27.0);
+    assert_eq!(f.depth[0], 0.0);
+    assert!(f.depth[1..].iter().all(|d| (d - 0.5).abs() < 1e-6));
+    let want = model.camera_pose(&f.joints).unwrap();
+    assert!((f.t_world_cam.translation.vector - want.translation.vector).norm() < 1e-6);
+    assert!(close(&f.joints, &target, 0.002));
+    assert!((f.timestamp - now_s()).abs() < 5.0);
+
+    // A refused command never reaches the arm.
+    let mut bad = target;
+    bad[1] = limits.upper[1] + 0.1;
+    match robot.move_joints(&bad, 5.0) {
+        Err(Error::Limit { joint, .. }) => assert_eq!(joint, limits.joint_names[1]),
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(fake.seen.lock().unwrap().trajectories.len(), 1);
+
+    // Pose and linear moves.
+    let tcp = robot.tcp_pose().unwrap();
+    let down = Iso3::translation(0.0, 0.0, -0.03) * tcp;
+    robot.move_pose(&down, 5.0).unwrap();
+    let got = robot.tcp_pose().unwrap();
+    assert!((got.translation.vector - down.translation.vector).norm() < 0.002);
+    let side = Iso3::translation(0.02, 0.0, 0.0) * got;
+    robot.move_linear(&side, 0.05, 5.0).unwrap();
+    let got = robot.tcp_pose().unwrap();
+    assert!((got.translation.vector - side.translation.vector).norm() < 0.002);
+    {
+        let seen = fake.seen.lock().unwrap();
+        let line = seen.trajectories.last().unwrap();
+        assert!(line.points.len() >= 4, "{} waypoints", line.points.len());
+        assert!(line
+            .points
+            .windows(2)
+            .all(|w| w[1].time_from_start.secs() > w[0].time_from_start.secs()));
+        // 2 cm at 0.05 m/s: at least 0.4 s.
+        assert!(line.points.last().unwrap().time_from_start.secs() >= 0.4 - 1e-6);
+    }
+
+    // Gripper: positions for the width; closing stalls on the object.
+    robot.open_gripper(0.06).unwrap();
+    assert!((robot.gripper_width().unwrap() - 0.06).abs() < 0.002);
+    let w = robot.close_gripper(20.0).unwrap();
+    assert!((w - OBJECT_WIDTH).abs() < 0.002, "stalled at {w}");
+    {
+        let seen = fake.seen.lock().unwrap();
+        let open = model.finger_positions_for_width(0.06);
+        assert_eq!(seen.gripper.len(), 2);
+        assert!(close(
+            &seen.gripper[0]
+                .data
+                .iter()
+                .map(|&v| v as f32)
+                .collect::<Vec<_>>(),
+            &open,
+            1e-6
+        ));
+    }
+    assert!(matches!(
+        robot.close_gripper(500.0),
+        Err(Error::Limit { .. })
+    ));
+    assert_eq!(fake.seen.lock().unwrap().gripper.len(), 2);
+
+    // A stuck arm: the move times out and the adapter stops it (an empty trajectory).
+    fake.freeze.store(true, Ordering::SeqCst);
+    let n = fake.seen.lock().unwrap().trajectories.len();
+    let q = robot.joint_state().unwrap().positions;
+    let mut t2 = [0.0; DOF];
+    t2.copy_from_slice(&q);
+    t2[6] += 0.3;
+    let e = robot.move_joints(&t2, 1.5).unwrap_err();
+    assert!(matches!(e, Error::Timeout(_)), "{e}");
+    assert!(e.to_string().contains(&limits.joint_names[6]), "{e}");
+    // The stop message is in flight: wait for it to arrive (at most 2 s).
+    let t = Instant::now();
+    while fake.seen.lock().unwrap().trajectories.len() < n + 2 && t.elapsed().as_secs() < 2 {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let seen = fake.seen.lock().unwrap();
+    assert_eq!(seen.trajectories.len(), n + 2);
+    assert!(seen.trajectories[n + 1].points.is_empty());
+    let stats = robot.stats();
+    assert_eq!(stats.refused, 2);
+    eprintln!(
+        "{} commands passed, {} refused",
+        stats.passed, stats.refused
+    );
+}
+
+#[test]
+fn connect_names_what_is_missing() {
+    let pid = std::process::id();
+    let domain = (100 + (pid + 50) % 100) as u16;
+    let mut text = robot_file(domain, &format!("/nobody{pid}"));
+    text = text.replace("connect_timeout_s = 30.0", "connect_timeout_s = 1.0");
+    let config = RobotConfig::from_toml_str(&text, Path::new("nobody.toml")).unwrap();
+    let e = config
+        .open(None)
+        .err()
+        .expect("no robot on this domain")
+        .to_string();
+    assert!(
+        e.contains("joint_states") && e.contains("camera/info") && e.contains("ROS_DOMAIN_ID"),
+        "{e}"
+    );
+}
