@@ -645,7 +645,7 @@ pub fn arrangement(
     })
 }
 
-/// Labelled candidates: green good, red bad (at most 150 each).
+/// Labelled candidates: green good, red bad (at most 25 each, so the objects stay visible).
 fn log_candidates(
     rec: &Recorder,
     cfg: &CollectConfig,
@@ -664,7 +664,7 @@ fn log_candidates(
             .filter(|g| g.quality.label == label)
             .map(|g| g.candidate.pose)
             .collect();
-        let step = all.len().div_ceil(150).max(1);
+        let step = all.len().div_ceil(25).max(1);
         let shown: Vec<Iso3> = all.into_iter().step_by(step).collect();
         rec.grasps(
             &format!("{}/{name}", paths::CANDIDATES),
