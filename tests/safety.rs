@@ -729,3 +729,55 @@ fn robot_flag_opens_the_sim_behind_the_layer_with_the_files_limits_and_hand_eye(
     assert!(e.contains("sim.toml") && e.contains("urdf"), "{e}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn views_refused_as_one_move_are_reached_through_checked_waypoints() {
+    use ssgrasp::collect::capture::{move_camera, WAYPOINT_STEP};
+    use ssgrasp::hardware::config::open_robot;
+    use ssgrasp::recon::views::ViewSphere;
+    // A joint step limit just above the waypoint size: big view changes are refused as one
+    // command and must arrive through waypoints the layer checks again.
+    let dir = std::env::temp_dir().join(format!("ssgrasp-waypoints-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("sim.toml");
+    let limit = WAYPOINT_STEP + 0.05;
+    std::fs::write(
+        &file,
+        format!("adapter = \"sim\"\n[safety]\nmax_joint_step = {limit}\n"),
+    )
+    .unwrap();
+    let mut r = open_robot(file.to_str().unwrap(), Some(box_robot())).unwrap();
+    let model = r.model().clone();
+    let views = ViewSphere::default().views(12);
+    let (mut reached, mut skipped) = (0, 0);
+    for v in &views {
+        match move_camera(&mut r, &model, v, 10.0) {
+            Ok(()) => {
+                reached += 1;
+                let f = r.capture().unwrap();
+                let d = (f.t_world_cam.translation.vector - v.translation.vector).norm();
+                assert!(d < 0.01, "camera {d} m from the view");
+                // The optical axis points where the view looks (any roll about it is allowed).
+                let (za, zb) = (f.t_world_cam.rotation * Vec3::z(), v.rotation * Vec3::z());
+                assert!(
+                    za.dot(&zb) > 0.995,
+                    "optical axis off by {}",
+                    za.dot(&zb).acos()
+                );
+            }
+            Err(Error::Unreachable(_) | Error::Limit { .. }) => skipped += 1,
+            Err(e) => panic!("{e}"),
+        }
+    }
+    let refused = r.stats().refused;
+    assert!(
+        refused > 0,
+        "no view needed waypoints under a {limit} rad step limit"
+    );
+    assert!(
+        reached >= 6,
+        "{reached} of {} views reached ({skipped} skipped, {refused} single moves refused)",
+        views.len()
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
