@@ -30,6 +30,7 @@ fn one_arrangement(c: &mut Criterion) {
         push: Default::default(),
         robot: Default::default(),
         max_arrangements: u64::MAX,
+        truth_labels: false,
     };
     let mut cell = Cell::build(
         spec.clone(),

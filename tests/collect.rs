@@ -154,3 +154,46 @@ fn collect_runs_and_resumes_after_kill() {
     std::fs::remove_dir_all(&a).unwrap();
     std::fs::remove_dir_all(&b).unwrap();
 }
+
+#[test]
+fn truth_labels_label_on_the_true_surfaces() {
+    // Same loop with labels from the simulator's object surfaces (the perfect-model column):
+    // exact count, recorded in the manifest, no agreement figure (nothing to compare with),
+    // and a resume with the other labelling source is refused.
+    let t = tmp("truth");
+    let mut a: Vec<String> = args(&t);
+    a[2] = "200".into();
+    a.push("--truth-labels".into());
+    let st = ssgrasp().args(&a).output().unwrap();
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(t.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(m["config"]["collect"]["truth_labels"], true);
+    let count = |s: &str| {
+        m["counts"][s]["good"].as_u64().unwrap() + m["counts"][s]["bad"].as_u64().unwrap()
+    };
+    assert_eq!(count("train") + count("test"), 200);
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(t.join("collect_report.json")).unwrap())
+            .unwrap();
+    let agreement = r["label_agreement"].as_array().unwrap();
+    assert!(
+        !agreement.is_empty() && agreement.iter().all(|v| v.is_null()),
+        "{agreement:?}"
+    );
+    // Refused on resume with the other labelling source.
+    let mut b = args(&t);
+    b[2] = "200".into();
+    b.push("--resume".into());
+    let st = ssgrasp().args(&b).output().unwrap();
+    let err = String::from_utf8_lossy(&st.stderr);
+    assert!(
+        !st.status.success() && err.contains("truth_labels"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&t);
+}

@@ -43,6 +43,10 @@ pub struct CollectArgs {
     /// Continue a killed run in --out (with the same arguments).
     #[arg(long)]
     pub resume: bool,
+    /// Label on the simulator's true object surfaces instead of the reconstruction (the
+    /// paper's perfect-model comparison); crops still come from the single views.
+    #[arg(long)]
+    pub truth_labels: bool,
     /// acc_Match (a measurement, not needed for labels) on every n-th pixel of each view in
     /// both directions; 1 = every pixel, as `ssgrasp reconstruct`.
     #[arg(long, default_value_t = 2)]
@@ -81,6 +85,7 @@ pub fn run(a: &CollectArgs) -> anyhow::Result<()> {
         push: Default::default(),
         robot: Default::default(),
         max_arrangements: 1000,
+        truth_labels: a.truth_labels,
     };
     let rec = match &a.rerun {
         Some(p) => Recorder::to_file(p)?,

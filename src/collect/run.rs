@@ -71,6 +71,9 @@ pub struct CollectConfig {
     /// Give up after this many arrangements in one process (guards against a scene that
     /// yields nothing).
     pub max_arrangements: u64,
+    /// Label on the simulator's true object surfaces instead of the reconstruction (the
+    /// paper's perfect-object-model comparison); crops still come from the single views.
+    pub truth_labels: bool,
 }
 
 impl CollectConfig {
@@ -116,6 +119,7 @@ pub fn manifest_config(base: &SceneSpec, cfg: &CollectConfig) -> Result<serde_js
         "recon": serde_json::to_value(&cfg.recon).map_err(enc)?,
         "push": serde_json::to_value(&cfg.push).map_err(enc)?,
         "robot": serde_json::to_value(&cfg.robot).map_err(enc)?,
+        "truth_labels": cfg.truth_labels,
     });
     match v.as_object_mut() {
         Some(o) => {
@@ -525,7 +529,7 @@ pub struct Arrangement {
 /// One arrangement of the loop on the cell as it stands: multi-view capture, TSDF fusion,
 /// segmentation, candidate labelling on the complete cloud, crops from the single views, one
 /// scene appended to `writer` (labelling seed `cfg.seed ^ k`). Simulator truth is used only
-/// for the agreement figure and the grasp targets in the record.
+/// for the agreement figure and the grasp targets in the record, unless `cfg.truth_labels`.
 pub fn arrangement(
     c: &mut Cell,
     lib: &ObjectLibrary,
@@ -583,14 +587,27 @@ pub fn arrangement(
         .map(|f| view_cloud(f, false))
         .collect::<Result<Vec<_>>>()?;
     let name = format!("arrangement {k} (episode {episode}, push {step})");
-    let src = SceneSource {
-        complete: &complete,
-        seeds: (&sp, &sn),
-        table_z,
-        views: &view_clouds,
-        truth: Some(&truth),
-        recon: &name,
-        captures: &name,
+    let src = if cfg.truth_labels {
+        // Labels from the true surfaces: nothing left to compare them with.
+        SceneSource {
+            complete: &truth,
+            seeds: (truth.points(), truth.normals()),
+            table_z: Some(c.spec.table.top_z),
+            views: &view_clouds,
+            truth: None,
+            recon: &name,
+            captures: &name,
+        }
+    } else {
+        SceneSource {
+            complete: &complete,
+            seeds: (&sp, &sn),
+            table_z,
+            views: &view_clouds,
+            truth: Some(&truth),
+            recon: &name,
+            captures: &name,
+        }
     };
     let outcome = add_scene(writer, &src, &cfg.label, cfg.seed ^ k, None)?;
     sec.label = t.elapsed().as_secs_f64();
