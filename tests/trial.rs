@@ -2,10 +2,13 @@
 
 use rapier3d::parry::shape::SharedShape;
 use ssgrasp::math::{frame_from_xy, Iso3, Vec3};
+use ssgrasp::plan::single_view::{GeometricScorer, PlannerConfig, SingleViewPlanner};
 use ssgrasp::robot::RobotModel;
 use ssgrasp::sim::sim_robot::{SimRobot, SimRobotConfig};
 use ssgrasp::sim::world::{PhysicsParams, World};
+use ssgrasp::trial::experiment::{run_clutter, ExperimentConfig, Results};
 use ssgrasp::trial::{judge_attempt, ExecConfig, Failure, Grasp};
+use ssgrasp::viz::Recorder;
 
 /// A top-down grasp at `p`: approach −z, closing along world y.
 fn top_down(p: Vec3, width: f32) -> Grasp {
@@ -63,6 +66,7 @@ fn known_good_box_grasp_succeeds() {
         &g,
         &ExecConfig::default(),
         Some(1),
+        &Recorder::disabled(),
     );
     assert!(v.success, "{v:?}");
     assert_eq!(v.target, Some(1));
@@ -74,7 +78,14 @@ fn grasp_needing_more_friction_than_the_sim_has_fails() {
     // μ = 0.1 < tan 14° = 0.25: the wedge is squeezed out of the fingers.
     let mut low = robot_with(&[(wedge(), Iso3::translation(0.5, 0.0, 0.0))], 0.1);
     let g = low.gripper;
-    let v = judge_attempt(&mut low, &grasp, &g, &ExecConfig::default(), Some(1));
+    let v = judge_attempt(
+        &mut low,
+        &grasp,
+        &g,
+        &ExecConfig::default(),
+        Some(1),
+        &Recorder::disabled(),
+    );
     assert!(!v.success, "μ = 0.1 should not hold the wedge: {v:?}");
     assert!(
         matches!(
@@ -85,7 +96,14 @@ fn grasp_needing_more_friction_than_the_sim_has_fails() {
     );
     // μ = 0.6 > 0.25: the same grasp holds.
     let mut high = robot_with(&[(wedge(), Iso3::translation(0.5, 0.0, 0.0))], 0.6);
-    let v = judge_attempt(&mut high, &grasp, &g, &ExecConfig::default(), Some(1));
+    let v = judge_attempt(
+        &mut high,
+        &grasp,
+        &g,
+        &ExecConfig::default(),
+        Some(1),
+        &Recorder::disabled(),
+    );
     assert!(v.success, "μ = 0.6 should hold the wedge: {v:?}");
 }
 
@@ -110,6 +128,7 @@ fn judge_flags_contact_with_a_neighbour() {
         &g,
         &ExecConfig::default(),
         Some(1),
+        &Recorder::disabled(),
     );
     assert!(!v.success, "{v:?}");
     assert!(
@@ -121,10 +140,14 @@ fn judge_flags_contact_with_a_neighbour() {
     );
 }
 
-#[test]
-fn short_clutter_round_runs_end_to_end() {
-    use ssgrasp::plan::single_view::{GeometricScorer, PlannerConfig, SingleViewPlanner};
-    use ssgrasp::trial::experiment::{results_markdown, run_clutter, ExperimentConfig};
+/// One clutter round on the pile with the geometric planner, logged to `rec`.
+fn clutter_round(
+    objects: usize,
+    attempts: usize,
+    seed: u64,
+    progress: &mut dyn FnMut(&ssgrasp::trial::experiment::Attempt),
+    rec: &Recorder,
+) -> Results {
     let (base, lib) = ssgrasp::sim::cell::load_scene("pile").unwrap();
     let mut planner = SingleViewPlanner::new(
         PlannerConfig::default(),
@@ -133,13 +156,19 @@ fn short_clutter_round_runs_end_to_end() {
     );
     let cfg = ExperimentConfig {
         rounds: 1,
-        clutter_objects: 3,
-        clutter_attempts: 3,
-        seed: 5,
+        clutter_objects: objects,
+        clutter_attempts: attempts,
+        seed,
         ..Default::default()
     };
+    run_clutter(&base, &lib, &mut planner, &cfg, progress, rec).unwrap()
+}
+
+#[test]
+fn short_clutter_round_runs_end_to_end() {
+    use ssgrasp::trial::experiment::results_markdown;
     let mut seen = 0;
-    let r = run_clutter(&base, &lib, &mut planner, &cfg, &mut |_| seen += 1).unwrap();
+    let r = clutter_round(3, 3, 5, &mut |_| seen += 1, &Recorder::disabled());
     assert!(r.attempts >= 1 && r.attempts <= 3);
     assert_eq!(seen, r.attempts);
     assert_eq!(
@@ -161,24 +190,9 @@ fn short_clutter_round_runs_end_to_end() {
 #[cfg(feature = "rerun")]
 #[test]
 fn clutter_attempts_are_recorded_for_rerun() {
-    use ssgrasp::plan::single_view::{GeometricScorer, PlannerConfig, SingleViewPlanner};
-    use ssgrasp::trial::experiment::{run_clutter_rec, ExperimentConfig};
-    let (base, lib) = ssgrasp::sim::cell::load_scene("pile").unwrap();
-    let mut planner = SingleViewPlanner::new(
-        PlannerConfig::default(),
-        ssgrasp::grasp::GripperGeometry::default(),
-        GeometricScorer::default(),
-    );
-    let cfg = ExperimentConfig {
-        rounds: 1,
-        clutter_objects: 2,
-        clutter_attempts: 1,
-        seed: 3,
-        ..Default::default()
-    };
     let path = std::env::temp_dir().join(format!("ssgrasp-trial-{}.rrd", std::process::id()));
-    let rec = ssgrasp::viz::Recorder::to_file(&path).unwrap();
-    let r = run_clutter_rec(&base, &lib, &mut planner, &cfg, &mut |_| {}, &rec).unwrap();
+    let rec = Recorder::to_file(&path).unwrap();
+    let r = clutter_round(2, 1, 3, &mut |_| {}, &rec);
     rec.finish().unwrap();
     assert_eq!(r.attempts, 1);
     // The view (depth image and cloud) alone is hundreds of kB.

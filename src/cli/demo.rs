@@ -86,30 +86,26 @@ pub fn run(a: &DemoArgs) -> anyhow::Result<()> {
         out("model/pointnet.bpk"),
         "--quiet".into(),
     ])?;
-    step(&[
-        "trial".into(),
-        "--mode".into(),
-        "clutter".into(),
-        "--rounds".into(),
-        a.rounds.to_string(),
-        "--seed".into(),
-        seed.clone(),
-        "--model".into(),
-        out("model/pointnet.bpk"),
-        "--out".into(),
-        out("trial_pointnet"),
-    ])?;
-    step(&[
-        "trial".into(),
-        "--mode".into(),
-        "clutter".into(),
-        "--rounds".into(),
-        a.rounds.to_string(),
-        "--seed".into(),
-        seed,
-        "--out".into(),
-        out("trial_geometric"),
-    ])?;
+    // The same clutter protocol for the learned planner and the no-learning baseline.
+    let trial = |model: Option<String>, dir: &str| {
+        let mut args: Vec<String> = vec![
+            "trial".into(),
+            "--mode".into(),
+            "clutter".into(),
+            "--rounds".into(),
+            a.rounds.to_string(),
+            "--seed".into(),
+            seed.clone(),
+            "--out".into(),
+            out(dir),
+        ];
+        if let Some(m) = model {
+            args.extend(["--model".into(), m]);
+        }
+        step(&args)
+    };
+    trial(Some(out("model/pointnet.bpk")), "trial_pointnet")?;
+    trial(None, "trial_geometric")?;
     let pn = std::fs::read_to_string(a.out.join("trial_pointnet/results.md"))?;
     let geo = std::fs::read_to_string(a.out.join("trial_geometric/results.md"))?;
     println!("\n== ssgrasp demo: clutter trials (simulation, unknown objects)\n\n{pn}\n{geo}");

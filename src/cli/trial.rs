@@ -3,7 +3,7 @@
 use crate::plan::single_view::PlannerConfig;
 use crate::sim::cell::load_scene;
 use crate::trial::experiment::{
-    results_markdown, run_clutter_rec, run_single_rec, Attempt, ExperimentConfig,
+    results_markdown, run_clutter, run_single, Attempt, ExperimentConfig,
 };
 use crate::viz::Recorder;
 use anyhow::Context;
@@ -141,8 +141,8 @@ pub fn run(a: &TrialArgs) -> anyhow::Result<()> {
         );
     };
     let results = match a.mode {
-        Mode::Single => run_single_rec(&base, &lib, planner.as_mut(), &cfg, &mut progress, &rec)?,
-        Mode::Clutter => run_clutter_rec(&base, &lib, planner.as_mut(), &cfg, &mut progress, &rec)?,
+        Mode::Single => run_single(&base, &lib, planner.as_mut(), &cfg, &mut progress, &rec)?,
+        Mode::Clutter => run_clutter(&base, &lib, planner.as_mut(), &cfg, &mut progress, &rec)?,
     };
     rec.finish()?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;

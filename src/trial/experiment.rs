@@ -10,7 +10,7 @@ use crate::sim::scene::{Category, ObjectLibrary, ObjectSelection, SceneSpec, Spl
 use crate::sim::sim_robot::{SimRobotConfig, SimTruth};
 use crate::sim::world::PhysicsParams;
 use crate::trial::executor::{ExecConfig, Grasp};
-use crate::trial::judge::{judge_attempt_rec, Failure, Verdict};
+use crate::trial::judge::{judge_attempt, Failure, Verdict};
 use crate::viz::{paths, pts, score_colour, Recorder};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -201,7 +201,7 @@ fn attempt(
         pose: best.pose,
         width: best.width,
     };
-    let v = judge_attempt_rec(robot, &g, &gripper, &cfg.exec, intended, rec);
+    let v = judge_attempt(robot, &g, &gripper, &cfg.exec, intended, rec);
     if rec.is_enabled() {
         rec.set_time(robot.world.time);
         rec.text(
@@ -294,20 +294,10 @@ fn summarise(
 
 /// Single-target experiment: each object of the split alone in a random pose, `attempts_per_object`
 /// attempts each per set (a fresh random pose per attempt), `rounds` sets. `base` gives the table
-/// and the arrangement (a `single` scene); its object selection is replaced.
+/// and the arrangement (a `single` scene); its object selection is replaced. Every attempt (view,
+/// candidates, chosen grasp, the arm's motion, the verdict) is logged to `rec` on the `attempt`
+/// timeline.
 pub fn run_single(
-    base: &SceneSpec,
-    lib: &ObjectLibrary,
-    planner: &mut dyn GraspPlanner,
-    cfg: &ExperimentConfig,
-    progress: &mut dyn FnMut(&Attempt),
-) -> Result<Results> {
-    run_single_rec(base, lib, planner, cfg, progress, &Recorder::disabled())
-}
-
-/// As [`run_single`], logging every attempt (view, candidates, chosen grasp, the arm's motion,
-/// the verdict) to `rec` on the `attempt` timeline.
-pub fn run_single_rec(
     base: &SceneSpec,
     lib: &ObjectLibrary,
     planner: &mut dyn GraspPlanner,
@@ -375,18 +365,8 @@ pub fn run_single_rec(
 /// Clutter experiment: `clutter_objects` objects of the split piled on the table, up to
 /// `clutter_attempts` attempts a round or until cleared; a grasped object is removed. `base` gives
 /// the table and the arrangement (e.g. the `pile` scene); its object selection is replaced.
+/// Every attempt is logged to `rec` on the `attempt` timeline.
 pub fn run_clutter(
-    base: &SceneSpec,
-    lib: &ObjectLibrary,
-    planner: &mut dyn GraspPlanner,
-    cfg: &ExperimentConfig,
-    progress: &mut dyn FnMut(&Attempt),
-) -> Result<Results> {
-    run_clutter_rec(base, lib, planner, cfg, progress, &Recorder::disabled())
-}
-
-/// As [`run_clutter`], logging every attempt to `rec` on the `attempt` timeline.
-pub fn run_clutter_rec(
     base: &SceneSpec,
     lib: &ObjectLibrary,
     planner: &mut dyn GraspPlanner,

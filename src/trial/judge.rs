@@ -46,20 +46,10 @@ pub struct Verdict {
     pub detail: String,
 }
 
-/// Executes `grasp` on the simulated robot and judges it. `intended` is the object the planner
-/// aimed at, when known (contacts with it on approach are then not "other objects").
+/// Executes `grasp` on the simulated robot and judges it, logging the arm's and objects' poses
+/// to `rec` at the end of each phase. `intended` is the object the planner aimed at, when known
+/// (contacts with it on approach are then not "other objects").
 pub fn judge_attempt(
-    robot: &mut SimRobot,
-    grasp: &Grasp,
-    gripper: &GripperGeometry,
-    cfg: &ExecConfig,
-    intended: Option<u32>,
-) -> Verdict {
-    judge_attempt_rec(robot, grasp, gripper, cfg, intended, &Recorder::disabled())
-}
-
-/// As [`judge_attempt`], logging the arm's and objects' poses to `rec` at the end of each phase.
-pub fn judge_attempt_rec(
     robot: &mut SimRobot,
     grasp: &Grasp,
     gripper: &GripperGeometry,

@@ -5,4 +5,4 @@ pub mod experiment;
 pub mod judge;
 
 pub use executor::{execute, ExecConfig, Grasp, Phase};
-pub use judge::{judge_attempt, judge_attempt_rec, Failure, Verdict};
+pub use judge::{judge_attempt, Failure, Verdict};
