@@ -120,3 +120,81 @@ fn plan_on_a_scene_capture_ranks_grasps_and_rejects_a_bad_frame() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn plan_live_captures_from_the_robot_file_and_uses_its_model() {
+    let dir = tmp("live");
+    std::fs::create_dir_all(&dir).unwrap();
+    let bag = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/session.mcap");
+    let robot = dir.join("replay.toml");
+    std::fs::write(
+        &robot,
+        format!("adapter = \"replay\"\n[replay]\nbag = {bag:?}\n"),
+    )
+    .unwrap();
+    let caps = dir.join("caps");
+    let json = dir.join("live.json");
+    let st = ssgrasp()
+        .args(["plan", "--live", "--robot"])
+        .arg(&robot)
+        .arg("--save-capture")
+        .arg(&caps)
+        .arg("--out")
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(
+        st.status.success(),
+        "plan --live failed: {}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let live: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(live["frames"], 1);
+    assert_eq!(live["captures"], caps.display().to_string());
+    assert!(!live["grasps"].as_array().unwrap().is_empty(), "{live}");
+    // The saved frame plans offline to the same ranking.
+    let again = dir.join("again.json");
+    let st = ssgrasp()
+        .args(["plan", "--frame", "0", "--robot"])
+        .arg(&robot)
+        .arg("--captures")
+        .arg(&caps)
+        .arg("--out")
+        .arg(&again)
+        .output()
+        .unwrap();
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let offline: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&again).unwrap()).unwrap();
+    assert_eq!(offline["grasps"], live["grasps"]);
+    assert_eq!(offline["chosen"], live["chosen"]);
+
+    // The robot file's URDF is the model: a missing one is an error naming it.
+    let bad = dir.join("bad_urdf.toml");
+    std::fs::write(&bad, "urdf = \"no_such_arm.urdf\"\n").unwrap();
+    let st = ssgrasp()
+        .args(["plan", "--robot"])
+        .arg(&bad)
+        .arg("--captures")
+        .arg(&caps)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&st.stderr);
+    assert!(
+        !st.status.success() && err.contains("no_such_arm.urdf"),
+        "{err}"
+    );
+    // --live needs a robot that is not the simulator.
+    let st = ssgrasp().args(["plan", "--live"]).output().unwrap();
+    let err = String::from_utf8_lossy(&st.stderr);
+    assert!(
+        !st.status.success() && err.contains("--robot FILE.toml"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,8 +1,13 @@
 //! `ssgrasp plan`: plans grasps on one frame of a capture directory (the paper's Figure 12
-//! pipeline), prints the ranking and writes it as JSON.
+//! pipeline), prints the ranking and writes it as JSON. With `--robot FILE.toml` the file's
+//! arm model (URDF and hand-eye) plans; with `--live` the frame is captured from that robot
+//! now (the arm is not moved).
 
-use crate::camera::capture_io::Captures;
+use crate::camera::capture_io::{write_captures, Captures};
+use crate::camera::DepthFrame;
 use crate::grasp::GripperGeometry;
+use crate::hardware::config::{AdapterKind, RobotConfig};
+use crate::hardware::Robot;
 use crate::plan::single_view::{GeometricScorer, PlannerConfig, SingleViewPlanner};
 use crate::plan::{GraspPlanner, Plan};
 use crate::robot::RobotModel;
@@ -15,8 +20,8 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, Args)]
 pub struct PlanArgs {
     /// Capture directory (camera.json + depth PNGs, as written by `ssgrasp scene`).
-    #[arg(long)]
-    pub captures: PathBuf,
+    #[arg(long, required_unless_present = "live")]
+    pub captures: Option<PathBuf>,
     /// Index of the frame to plan on (0-based, in camera.json order).
     #[arg(long, default_value_t = 0)]
     pub frame: usize,
@@ -32,6 +37,17 @@ pub struct PlanArgs {
     /// JSON file to write the ranking to (nothing is written without it).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// `sim` (the embedded arm) or a robot file (TOML) whose arm model (URDF, hand-eye) plans.
+    #[arg(long, default_value = "sim")]
+    pub robot: String,
+    /// Capture one frame from the --robot (a `ros2` or `replay` adapter) where it stands now and
+    /// plan on it instead of reading --captures; the arm is not moved.
+    #[arg(long, conflicts_with_all = ["captures", "frame"])]
+    pub live: bool,
+    /// With --live: also write the frame as a capture directory (camera.json + one depth PNG),
+    /// so the plan can be re-run offline with `--captures DIR --frame 0`.
+    #[arg(long, requires = "live")]
+    pub save_capture: Option<PathBuf>,
 }
 
 /// One stage's time in the JSON.
@@ -75,26 +91,66 @@ pub fn make_planner(model: &str, cfg: PlannerConfig) -> anyhow::Result<Box<dyn G
     crate::plan::learned::planner(path, cfg).with_context(|| format!("loading model {model}"))
 }
 
+/// Captures one frame from the robot file's adapter where the arm stands (no motion) and,
+/// with `save`, writes it as a one-frame capture directory.
+fn capture_live(config: &RobotConfig, save: Option<&Path>) -> anyhow::Result<DepthFrame> {
+    if config.adapter == AdapterKind::Sim {
+        anyhow::bail!(
+            "--live captures from a real or replayed arm: pass --robot FILE.toml with adapter \
+             \"ros2\" or \"replay\" (for the simulated cell, capture with `ssgrasp scene` and \
+             plan with --captures)"
+        );
+    }
+    let mut robot = config.open(None)?;
+    let mut frame = robot.capture()?;
+    if frame.joints.is_empty() {
+        frame.joints = robot.joint_state()?.positions;
+    }
+    if let Some(dir) = save {
+        write_captures(dir, std::slice::from_ref(&frame))?;
+        eprintln!("wrote the frame to {}", dir.display());
+    }
+    Ok(frame)
+}
+
 /// Runs `ssgrasp plan`.
 pub fn run(a: &PlanArgs) -> anyhow::Result<()> {
-    let caps = Captures::load(&a.captures)
-        .with_context(|| format!("reading captures {}", a.captures.display()))?;
-    let n = caps.frames.len();
-    let Some(frame) = caps.frames.get(a.frame) else {
-        anyhow::bail!(
-            "--frame {}: {} holds {n} frame{} (valid: 0..={})",
-            a.frame,
-            a.captures.display(),
-            if n == 1 { "" } else { "s" },
-            n.saturating_sub(1)
-        );
+    let config = RobotConfig::from_arg(&a.robot)?;
+    let model: RobotModel = config.model()?;
+    // The frame, the file its errors name, the frames there, its index, and its name in the JSON.
+    let (frame, source, n, frame_index, label) = match &a.captures {
+        Some(dir) if !a.live => {
+            let mut caps = Captures::load(dir)
+                .with_context(|| format!("reading captures {}", dir.display()))?;
+            let n = caps.frames.len();
+            if a.frame >= n {
+                anyhow::bail!(
+                    "--frame {}: {} holds {n} frame{} (valid: 0..={})",
+                    a.frame,
+                    dir.display(),
+                    if n == 1 { "" } else { "s" },
+                    n.saturating_sub(1)
+                );
+            }
+            let frame = caps.frames.swap_remove(a.frame);
+            let label = dir.display().to_string();
+            (frame, dir.join("camera.json"), n, a.frame, label)
+        }
+        _ => {
+            let frame = capture_live(&config, a.save_capture.as_deref())?;
+            let label = match &a.save_capture {
+                Some(dir) => dir.display().to_string(),
+                None => format!("live:{}", a.robot),
+            };
+            (frame, PathBuf::from(&a.robot), 1, 0, label)
+        }
     };
-    let model = RobotModel::default_arm();
+    let frame = &frame;
     if frame.joints.len() != model.arm_joints().len() {
         anyhow::bail!(
             "{}: frame {} has {} joint values, the arm has {}",
-            a.captures.join("camera.json").display(),
-            a.frame,
+            source.display(),
+            frame_index,
             frame.joints.len(),
             model.arm_joints().len()
         );
@@ -108,8 +164,8 @@ pub fn run(a: &PlanArgs) -> anyhow::Result<()> {
     print_plan(&plan, &planner.name(), a.top);
     if let Some(out) = &a.out {
         let file = PlanFile {
-            captures: a.captures.display().to_string(),
-            frame: a.frame,
+            captures: label.clone(),
+            frame: frame_index,
             frames: n,
             planner: planner.name(),
             status: if plan.chosen.is_some() {
