@@ -1,10 +1,16 @@
 //! `ssgrasp trial`: the paper's grasp experiments in simulation (single target or clutter).
+//! With `--robot FILE.toml` naming a live adapter, the same protocols run on that arm behind
+//! the safety layer and the operator judges each attempt on the console
+//! ([`crate::trial::operator`]).
 
+use crate::grasp::GripperGeometry;
+use crate::hardware::config::{AdapterKind, RobotConfig};
 use crate::plan::single_view::PlannerConfig;
 use crate::sim::cell::load_scene;
 use crate::trial::experiment::{
     results_markdown, run_clutter, run_single, Attempt, ExperimentConfig,
 };
+use crate::trial::operator::{run_operator_trial, Console, Ended, OperatorConfig};
 use crate::viz::Recorder;
 use anyhow::Context;
 use clap::{Args, ValueEnum};
@@ -66,15 +72,35 @@ pub struct TrialArgs {
     /// Lift speed (m/s).
     #[arg(long)]
     pub lift_speed: Option<f32>,
+    /// `sim` (the simulated cell, judged by simulator truth) or a robot file (TOML): with a
+    /// `ros2` adapter the attempts run on that arm and the operator judges them on the console;
+    /// --scene and --rerun do not apply.
+    #[arg(long, default_value = "sim")]
+    pub robot: String,
+    /// Real arm: where the gripper opens after an attempt, `x,y,z` of the tcp in the robot base
+    /// frame (m), reached pointing down (default: at the home pose).
+    #[arg(long, value_parser = parse_xyz)]
+    pub drop_pose: Option<[f32; 3]>,
 }
 
-/// Runs `ssgrasp trial`.
-pub fn run(a: &TrialArgs) -> anyhow::Result<()> {
-    let scene = a.scene.clone().unwrap_or_else(|| match a.mode {
-        Mode::Single => "single".into(),
-        Mode::Clutter => "pile".into(),
-    });
-    let (base, lib) = load_scene(&scene)?;
+/// Parses `x,y,z` (metres).
+fn parse_xyz(s: &str) -> Result<[f32; 3], String> {
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f32>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("{s:?}: expected x,y,z in metres ({e})"))?;
+    match v.as_slice() {
+        [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok([*x, *y, *z]),
+        _ => Err(format!(
+            "{s:?}: expected three finite numbers x,y,z in metres"
+        )),
+    }
+}
+
+/// The experiment and planner settings from the command line (the planner checks what the
+/// executor will do).
+fn configs(a: &TrialArgs) -> (ExperimentConfig, PlannerConfig) {
     let mut cfg = ExperimentConfig {
         rounds: a.rounds,
         attempts_per_object: a.attempts,
@@ -109,10 +135,37 @@ pub fn run(a: &TrialArgs) -> anyhow::Result<()> {
     pcfg.approach_height = e.approach_height;
     pcfg.pregrasp = e.pregrasp;
     pcfg.lift = e.lift;
-    let model = a
-        .model
-        .as_ref()
-        .map_or("geometric".to_string(), |p| p.display().to_string());
+    (cfg, pcfg)
+}
+
+/// Runs `ssgrasp trial`.
+pub fn run(a: &TrialArgs) -> anyhow::Result<()> {
+    let robot = RobotConfig::from_arg(&a.robot)?;
+    if robot.adapter != AdapterKind::Sim {
+        return run_operator(a, &robot);
+    }
+    if a.drop_pose.is_some() {
+        eprintln!("warning: --drop-pose applies to a real arm only; ignored");
+    }
+    let scene = a.scene.clone().unwrap_or_else(|| match a.mode {
+        Mode::Single => "single".into(),
+        Mode::Clutter => "pile".into(),
+    });
+    let (base, lib) = load_scene(&scene)?;
+    let (mut cfg, pcfg) = configs(a);
+    if robot.source.is_some() {
+        // A robot file for the simulator: its [sim] settings; the trial builds the embedded arm
+        // for every cell, so a hand-eye override or another URDF cannot apply.
+        if robot.urdf.is_some() || robot.hand_eye.is_some() {
+            anyhow::bail!(
+                "--robot {}: the simulated trial builds the embedded arm with its own camera \
+                 mount; leave `urdf` and `[hand_eye]` out (or use a `ros2` adapter)",
+                a.robot
+            );
+        }
+        cfg.robot = robot.sim_config();
+    }
+    let model = planner_name(a);
     let mut planner = super::plan::make_planner(&model, pcfg)?;
     let rec = match &a.rerun {
         Some(p) => Recorder::to_file(p)?,
@@ -153,5 +206,73 @@ pub fn run(a: &TrialArgs) -> anyhow::Result<()> {
     let md = results_markdown(&results);
     crate::error::write_atomic(&a.out.join("results.md"), md.as_bytes())?;
     println!("{md}");
+    Ok(())
+}
+
+/// The planner argument of `make_planner`: the model file, or `geometric`.
+fn planner_name(a: &TrialArgs) -> String {
+    a.model
+        .as_ref()
+        .map_or("geometric".to_string(), |p| p.display().to_string())
+}
+
+/// `ssgrasp trial --robot FILE.toml` with a live adapter: the same protocol on that arm behind
+/// the safety layer, judged by the operator on the console (stdin), results rewritten in --out
+/// after every attempt.
+fn run_operator(a: &TrialArgs, config: &RobotConfig) -> anyhow::Result<()> {
+    if a.scene.is_some() || a.rerun.is_some() {
+        eprintln!("warning: --scene and --rerun apply to the simulated cell only; ignored");
+    }
+    if config.adapter == AdapterKind::Replay {
+        anyhow::bail!(
+            "--robot {}: the replay adapter plays a recording and cannot move the arm; a trial \
+             needs a live arm (adapter = \"ros2\")",
+            a.robot
+        );
+    }
+    let (cfg, pcfg) = configs(a);
+    let mut planner = super::plan::make_planner(&planner_name(a), pcfg)?;
+    let ocfg = OperatorConfig {
+        clutter: matches!(a.mode, Mode::Clutter),
+        rounds: a.rounds,
+        attempts: match a.mode {
+            Mode::Single => cfg.attempts_per_object,
+            Mode::Clutter => cfg.clutter_attempts,
+        },
+        exec: cfg.exec.clone(),
+        drop_position: a.drop_pose,
+        seed: a.seed,
+        ..Default::default()
+    };
+    let mut robot = config.open(None)?;
+    let stdin = std::io::stdin();
+    let mut console = Console::new(stdin.lock(), std::io::stderr());
+    let run = run_operator_trial(
+        &mut robot,
+        planner.as_mut(),
+        &GripperGeometry::default(),
+        &ocfg,
+        &mut console,
+        Some(&a.out),
+    )
+    .with_context(|| {
+        format!(
+            "trial on {} (results so far in {})",
+            a.robot,
+            a.out.display()
+        )
+    })?;
+    let stats = robot.stats();
+    eprintln!(
+        "{} ({} commands passed, {} refused by the safety layer); wrote {}",
+        match run.ended {
+            Ended::Done => "done",
+            Ended::Quit => "quit by the operator",
+        },
+        stats.passed,
+        stats.refused,
+        a.out.join("results.json").display()
+    );
+    println!("{}", results_markdown(&run.results));
     Ok(())
 }

@@ -56,7 +56,7 @@ pub const WAYPOINT_STEP: f32 = 0.75;
 
 /// Moves to the IK solution for `tcp` (seeded at the current joints) along straight joint-space
 /// waypoints no joint of which moves more than [`WAYPOINT_STEP`].
-fn move_in_steps<R: Robot + ?Sized>(
+pub fn move_in_steps<R: Robot + ?Sized>(
     robot: &mut R,
     model: &RobotModel,
     tcp: &Iso3,
@@ -64,6 +64,33 @@ fn move_in_steps<R: Robot + ?Sized>(
 ) -> Result<()> {
     let q0 = robot.joint_state()?.positions;
     let q1 = model.ik(tcp, &q0, &Default::default())?;
+    steps_from(robot, &q0, &q1, timeout)
+}
+
+/// Moves to the joint positions `q1` along straight joint-space waypoints no joint of which
+/// moves more than [`WAYPOINT_STEP`] (each one a separate command a safety layer checks).
+pub fn move_joints_in_steps<R: Robot + ?Sized>(
+    robot: &mut R,
+    q1: &[f32],
+    timeout: f64,
+) -> Result<()> {
+    let q0 = robot.joint_state()?.positions;
+    if q0.len() != q1.len() {
+        return Err(Error::invalid(
+            "joint target",
+            format!("{} values for {} joints", q1.len(), q0.len()),
+        ));
+    }
+    steps_from(robot, &q0, q1, timeout)
+}
+
+/// The waypoints of [`move_joints_in_steps`] from `q0`, where the arm is.
+fn steps_from<R: Robot + ?Sized>(
+    robot: &mut R,
+    q0: &[f32],
+    q1: &[f32],
+    timeout: f64,
+) -> Result<()> {
     let span = q0
         .iter()
         .zip(q1.iter())

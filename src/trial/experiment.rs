@@ -227,7 +227,7 @@ fn log_new_cell(rec: &Recorder, cell: &Cell) -> Result<()> {
     Ok(())
 }
 
-fn summarise(
+pub(crate) fn summarise(
     mode: &str,
     planner: &str,
     cfg: &ExperimentConfig,

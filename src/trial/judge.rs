@@ -27,6 +27,8 @@ pub enum Failure {
     TouchedOther,
     /// A motion timed out or the simulator failed.
     MotionError,
+    /// The safety layer refused a command (it was not sent); the message is in the detail.
+    Refused,
 }
 
 /// The judge's verdict on one attempt.
