@@ -1,9 +1,14 @@
-//! `ssgrasp collect`: the self-supervised collection loop into dataset shards.
+//! `ssgrasp collect`: the self-supervised collection loop into dataset shards. With
+//! `--robot FILE.toml` naming a live adapter, the loop runs on that arm
+//! ([`crate::collect::live`]) and the operator re-arranges the scene when asked.
 
+use crate::collect::live::{collect_live, LiveConfig};
 use crate::collect::run::{collect, shard_quota, CollectConfig};
 use crate::grasp::pipeline::LabelConfig;
+use crate::hardware::config::{AdapterKind, RobotConfig};
 use crate::recon::pipeline::ReconstructConfig;
 use crate::sim::cell::load_scene;
+use crate::trial::operator::Console;
 use crate::viz::Recorder;
 use anyhow::Context;
 use clap::Args;
@@ -55,10 +60,27 @@ pub struct CollectArgs {
     /// red bad), push arrows; one `arrangement` step each.
     #[arg(long)]
     pub rerun: Option<PathBuf>,
+    /// `sim` (the simulated cell) or a robot file (TOML): with a `ros2` adapter the loop runs on
+    /// that arm, --pushes is the number of pushes between two re-arrangements by the operator
+    /// (asked on the console, also after a push that changed nothing), and --scene gives only
+    /// the table (its centre is where pushes aim).
+    #[arg(long, default_value = "sim")]
+    pub robot: String,
 }
 
 /// Runs `ssgrasp collect`.
 pub fn run(a: &CollectArgs) -> anyhow::Result<()> {
+    let robot = RobotConfig::from_arg(&a.robot)?;
+    if robot.adapter != AdapterKind::Sim {
+        return run_live(a, &robot);
+    }
+    if robot.source.is_some() {
+        anyhow::bail!(
+            "--robot {}: the simulated collection builds its own cells; use --robot sim (or a \
+             `ros2` robot file)",
+            a.robot
+        );
+    }
     let (spec, lib) = load_scene(&a.scene)?;
     let shard = parse_shard(&a.shard)?;
     if a.out.join("manifest.json").exists() && !a.resume {
@@ -139,4 +161,78 @@ fn parse_shard(s: &str) -> anyhow::Result<(u64, u64)> {
         anyhow::bail!("--shard {s}: need 0 ≤ I < N");
     }
     Ok((i, n))
+}
+
+/// `ssgrasp collect --robot FILE.toml` with a live adapter.
+fn run_live(a: &CollectArgs, config: &RobotConfig) -> anyhow::Result<()> {
+    if config.adapter == AdapterKind::Replay {
+        anyhow::bail!(
+            "--robot {}: the replay adapter cannot move the arm; collection needs a live arm \
+             (adapter = \"ros2\")",
+            a.robot
+        );
+    }
+    if a.shard != "0/1" || a.truth_labels || a.rerun.is_some() {
+        anyhow::bail!(
+            "--shard, --truth-labels and --rerun apply to the simulated cell only (one real \
+             cell, no truth)"
+        );
+    }
+    if a.out.join("manifest.json").exists() && !a.resume {
+        anyhow::bail!(
+            "{}: already holds a dataset; pass --resume to continue it",
+            a.out.display()
+        );
+    }
+    let (spec, _) = load_scene(&a.scene)?;
+    let cfg = LiveConfig {
+        samples: a.samples,
+        seed: a.seed,
+        views: a.views,
+        rearrange_every: a.pushes,
+        recon: ReconstructConfig {
+            single_view_stride: a.acc_stride,
+            ..Default::default()
+        },
+        label: LabelConfig {
+            grasps: a.grasps,
+            max_views: a.max_views,
+            ..Default::default()
+        },
+        push: Default::default(),
+        workspace_center: spec.table.center,
+        max_arrangements: 1000,
+        move_timeout: 15.0,
+    };
+    let mut robot = config.open(None)?;
+    let stdin = std::io::stdin();
+    let mut console = Console::new(stdin.lock(), std::io::stderr());
+    let mut report = collect_live(
+        &mut robot,
+        &a.out,
+        &cfg,
+        a.resume,
+        &mut console,
+        &mut |n, target| eprintln!("[{n:>6}/{target} samples]"),
+    )?;
+    report.robot = a.robot.clone();
+    let path = a.out.join("collect_report.json");
+    crate::error::write_atomic(&path, serde_json::to_string_pretty(&report)?.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))?;
+    eprintln!(
+        "{} of {} samples in {} ({} arrangements, {} this run; pushes {}/{} changed){}",
+        report.samples,
+        report.target_samples,
+        a.out.display(),
+        report.arrangements,
+        report.arrangements_this_run,
+        report.pushes_changed,
+        report.pushes_changed + report.pushes_unchanged,
+        if report.quit {
+            "; quit by the operator, continue with --resume"
+        } else {
+            ""
+        }
+    );
+    Ok(())
 }

@@ -350,7 +350,7 @@ fn episode_seed(seed: u64, episode: u64) -> u64 {
     Rng::new(seed).fork(0xE915_0DE0 + episode).next_u64()
 }
 
-fn total(m: &Manifest) -> u64 {
+pub(crate) fn total(m: &Manifest) -> u64 {
     m.counts.train.total() + m.counts.test.total()
 }
 
@@ -926,7 +926,7 @@ fn build_report(m: &Manifest, log: &Log, shard: (u64, u64), quota: u64) -> Colle
 }
 
 /// Names of the top-level (and `collect.*`) keys whose values differ.
-fn differing_keys(a: &serde_json::Value, b: &serde_json::Value) -> Vec<String> {
+pub(crate) fn differing_keys(a: &serde_json::Value, b: &serde_json::Value) -> Vec<String> {
     let mut out = Vec::new();
     let (Some(ao), Some(bo)) = (a.as_object(), b.as_object()) else {
         return vec!["config".into()];
@@ -950,7 +950,7 @@ fn differing_keys(a: &serde_json::Value, b: &serde_json::Value) -> Vec<String> {
 
 /// Removes the shards of a scene whose manifest entry was never written (a kill between the
 /// scene's last shard and its entry), so a resume redoes that scene under the same id.
-fn drop_incomplete_scene(dir: &Path) -> Result<()> {
+pub(crate) fn drop_incomplete_scene(dir: &Path) -> Result<()> {
     let mut m = Manifest::load(dir)?;
     let ids: HashSet<u32> = m.scenes.iter().map(|s| s.id).collect();
     let (keep, drop): (Vec<_>, Vec<_>) = m.shards.drain(..).partition(|s| ids.contains(&s.scene));
@@ -983,7 +983,7 @@ fn remove_if_exists(p: &Path) -> Result<()> {
 /// Cuts the last samples (from the end of the last shards) so the dataset holds exactly `n`;
 /// idempotent, so a kill part-way is repaired by running it again: every shard's new length
 /// follows from the manifest alone.
-fn cut_to(dir: &Path, n: u64) -> Result<()> {
+pub(crate) fn cut_to(dir: &Path, n: u64) -> Result<()> {
     let mut m = Manifest::load(dir)?;
     let mut excess = total(&m).saturating_sub(n);
     if excess == 0 {
@@ -1060,7 +1060,7 @@ fn prefix(s: &Shard, n: usize) -> Shard {
 
 /// Removes shard files the manifest does not list (written just before a kill, then cut or
 /// never reached again) and temporary files of interrupted writes.
-fn remove_strays(dir: &Path) -> Result<()> {
+pub(crate) fn remove_strays(dir: &Path) -> Result<()> {
     let m = Manifest::load(dir)?;
     let listed: HashSet<&str> = m.shards.iter().map(|s| s.file.as_str()).collect();
     let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;

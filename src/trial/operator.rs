@@ -54,6 +54,9 @@ impl Outcome {
     }
 }
 
+/// An object the operator placed: its name and, optionally, its category (fruit, box, column).
+pub type NamedObject = (String, Option<String>);
+
 /// What the trial loop asks and tells the person at the cell.
 pub trait Operator {
     /// Tells the operator something (progress, automatic verdicts).
@@ -64,7 +67,7 @@ pub trait Operator {
     fn count(&mut self, question: &str, default: Option<usize>) -> Result<Reply<usize>>;
     /// The object placed for a single-target set: `name [category]`, or `None` (an empty
     /// answer) when there are no more objects in this set.
-    fn object(&mut self, set: usize) -> Result<Reply<Option<(String, Option<String>)>>>;
+    fn object(&mut self, set: usize) -> Result<Reply<Option<NamedObject>>>;
     /// Waits until the operator has done what `prompt` asks (an empty answer).
     fn confirm(&mut self, prompt: &str) -> Result<Reply<()>>;
 }
@@ -154,7 +157,7 @@ impl<B: BufRead, W: Write> Operator for Console<B, W> {
         })
     }
 
-    fn object(&mut self, set: usize) -> Result<Reply<Option<(String, Option<String>)>>> {
+    fn object(&mut self, set: usize) -> Result<Reply<Option<NamedObject>>> {
         let q = format!(
             "set {set}: place one object alone on the table and name it (`name [fruit|box|column]`; \
              empty: end of the set; q: quit):"
