@@ -10,6 +10,7 @@ pub mod merge;
 pub mod plan;
 pub mod reconstruct;
 pub mod scene;
+pub mod table;
 pub mod train;
 pub mod trial;
 
@@ -51,6 +52,8 @@ pub enum Command {
     Plan(plan::PlanArgs),
     /// Grasp experiments in simulation: single target or clutter, SR / CR / PT.
     Trial(trial::TrialArgs),
+    /// The comparison table: two datasets × three classifiers + the baseline, same trials.
+    Table(table::TableArgs),
 }
 
 /// Runs a parsed command line.
@@ -68,5 +71,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(a) => eval::run(&a),
         Command::Plan(a) => plan::run(&a),
         Command::Trial(a) => trial::run(&a),
+        Command::Table(a) => table::run(&a),
     }
 }

@@ -61,5 +61,6 @@ pub trait GraspPlanner {
     /// Plans grasps on `frame`; `q_now` seeds the arm's IK for feasibility checks.
     fn plan(&mut self, frame: &DepthFrame, model: &RobotModel, q_now: &[f32]) -> Result<Plan>;
 }
+pub mod arm_clearance;
 pub mod learned;
 pub mod single_view;

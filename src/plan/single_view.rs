@@ -8,6 +8,7 @@ use crate::error::Result;
 use crate::grasp::gripper::GraspBox;
 use crate::grasp::{Candidate, CandidateConfig, CandidateSampler, Cloud, GripperGeometry};
 use crate::math::{iso_to_rows, Iso3, Pt3, Vec3};
+use crate::plan::arm_clearance::ArmShapes;
 use crate::plan::{GraspPlanner, Plan, RankedGrasp};
 use crate::rng::Rng;
 use crate::robot::{IkOptions, RobotModel};
@@ -42,8 +43,12 @@ pub struct PlannerConfig {
     /// Clearance (m) the whole hand (fingers, palm, camera, flange) keeps from the view's points
     /// at the grasp and along the approach from the pre-grasp pose.
     pub hand_margin: f32,
-    /// Points inside the hand boxes (inflated by `hand_margin`) that make a collision.
+    /// Points inside the hand boxes (inflated by `hand_margin`) or an arm link's primitive
+    /// (grown by `arm_margin`) that make a collision.
     pub collision_points: usize,
+    /// Clearance (m) the arm's links above the hand (upper arm, forearm, wrist) keep from the
+    /// view's points along the executor's path to the grasp.
+    pub arm_margin: f32,
     /// Lift height checked for reachability (m); matches the executor's `lift`.
     pub lift: f32,
     /// Height of the waypoint above the grasp the hand descends from to the pre-grasp pose (m);
@@ -74,6 +79,7 @@ impl Default for PlannerConfig {
             hand_margin: 0.003,
             approach_height: 0.15,
             collision_points: 2,
+            arm_margin: 0.01,
             lift: 0.10,
             top_down_weight: 0.3,
             self_filter_margin: 0.01,
@@ -560,15 +566,54 @@ impl<S: Scorer> SingleViewPlanner<S> {
             restarts: 0,
             ..IkOptions::default()
         };
-        let mut q = model
-            .ik(&above_pre(down), q_now, &global)
-            .map_err(|_| "pre-grasp pose (or the waypoint above it) unreachable".to_string())?
-            .to_vec();
+        // The arm's links (not only the hand) keep clear of the view along the path the
+        // executor takes: a straight line from where the hand is to the first waypoint (else a
+        // joint-space move), down to the pre-grasp pose, and the approach.
+        let arm = ArmShapes::new(model);
+        let arm_clear = |q: &[f32], stage: &str| match arm.hit(
+            model,
+            q,
+            above,
+            cfg.arm_margin,
+            cfg.collision_points,
+        ) {
+            Some(link) => Err(format!("the arm ({link}) hits the view's points {stage}")),
+            None => Ok(()),
+        };
+        let first = above_pre(down);
+        let mut q = match straight_line(model, q_now, &first, &local) {
+            Some(path) => {
+                for q in &path {
+                    arm_clear(q, "on the way to the approach waypoint")?;
+                }
+                path.last().cloned().unwrap_or_else(|| q_now.to_vec())
+            }
+            None => {
+                let goal = model
+                    .ik(&first, q_now, &global)
+                    .map_err(|_| {
+                        "pre-grasp pose (or the waypoint above it) unreachable".to_string()
+                    })?
+                    .to_vec();
+                let n = 20;
+                for k in 1..=n {
+                    let s = k as f32 / n as f32;
+                    let qk: Vec<f32> = q_now
+                        .iter()
+                        .zip(&goal)
+                        .map(|(a, b)| a + (b - a) * s)
+                        .collect();
+                    arm_clear(&qk, "on the joint move to the approach waypoint")?;
+                }
+                goal
+            }
+        };
         for k in (0..down).rev() {
             q = model
                 .ik(&above_pre(k), &q, &local)
                 .map_err(|_| "descent to the pre-grasp pose unreachable".to_string())?
                 .to_vec();
+            arm_clear(&q, "on the descent to the pre-grasp pose")?;
         }
         for k in 1..=steps {
             let back = cfg.pregrasp * (1.0 - k as f32 / steps as f32);
@@ -576,6 +621,7 @@ impl<S: Scorer> SingleViewPlanner<S> {
                 .ik(&self.gripper.retreat(pose, back), &q, &local)
                 .map_err(|_| format!("approach unreachable {:.0} mm before the grasp", back * 1e3))?
                 .to_vec();
+            arm_clear(&q, &format!("{:.0} mm before the grasp", back * 1e3))?;
         }
         let lift_steps = (cfg.lift / 0.01).ceil() as usize;
         for k in 1..=lift_steps {
@@ -588,4 +634,31 @@ impl<S: Scorer> SingleViewPlanner<S> {
         }
         Ok(())
     }
+}
+
+/// The joint path of a straight tcp line from `q_start`'s pose to `goal` in 1 cm / 0.1 rad steps
+/// (local IK from each step to the next, as the executor moves), or `None` where it breaks.
+fn straight_line(
+    model: &RobotModel,
+    q_start: &[f32],
+    goal: &Iso3,
+    local: &IkOptions,
+) -> Option<Vec<Vec<f32>>> {
+    let start = model.tcp_pose(q_start).ok()?;
+    let dist = (goal.translation.vector - start.translation.vector).norm();
+    let ang = start.rotation.angle_to(&goal.rotation);
+    let steps = ((dist / 0.01).max(ang / 0.1).ceil() as usize).max(1);
+    let mut q = q_start.to_vec();
+    let mut path = Vec::with_capacity(steps);
+    for k in 1..=steps {
+        let s = k as f32 / steps as f32;
+        let p = start.translation.vector.lerp(&goal.translation.vector, s);
+        let r = start.rotation.slerp(&goal.rotation, s);
+        q = model
+            .ik(&Iso3::from_parts(p.into(), r), &q, local)
+            .ok()?
+            .to_vec();
+        path.push(q.clone());
+    }
+    Some(path)
 }

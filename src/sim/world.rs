@@ -247,6 +247,10 @@ impl World {
         };
         let o = self.objects.remove(i);
         self.phys.remove_body_with_colliders(o.body, true);
+        // What rested on it must be free to fall.
+        for o in &self.objects {
+            self.phys.bodies[o.body].wake_up(true);
+        }
         true
     }
 

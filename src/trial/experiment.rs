@@ -421,6 +421,9 @@ pub fn run_clutter(
                     removed_total += 1;
                 }
             }
+            // The rest settles before the next view, as it would while a real arm goes home
+            // (what leaned on a removed object falls, what was pushed comes to rest).
+            cell.robot.world.settle_below(3.0, 0.001, 0.02, 0.25);
             // Objects knocked off the table are gone for this round.
             for (id, pose) in cell.robot.object_poses() {
                 if !cell.spec.table.on_table(&pose) {
