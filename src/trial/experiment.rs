@@ -421,8 +421,14 @@ pub fn run_clutter(
                     removed_total += 1;
                 }
             }
-            // The rest settles before the next view, as it would while a real arm goes home
-            // (what leaned on a removed object falls, what was pushed comes to rest).
+            // A failed attempt may still hold its object (lifted, but touching another one):
+            // let go of it here. Then the rest settles before the next view, as it would
+            // while a real arm goes home (what was dropped or pushed, or leaned on a removed
+            // object, comes to rest).
+            if !verdict.success {
+                let open = cell.robot.gripper.max_opening;
+                cell.robot.open_gripper(open)?;
+            }
             cell.robot.world.settle_below(3.0, 0.001, 0.02, 0.25);
             // Objects knocked off the table are gone for this round.
             for (id, pose) in cell.robot.object_poses() {

@@ -94,7 +94,11 @@ pub fn judge_attempt(
                 approach_touch.extend(r.touched());
                 let m = moved(r, &start_poses);
                 if !m.is_empty() {
-                    notes.push(format!("moved on the way to pre-grasp: {}", fmt_moved(&m)));
+                    notes.push(format!(
+                        "moved on the way to pre-grasp: {} (touched by the robot: {:?})",
+                        fmt_moved(&m),
+                        r.touched()
+                    ));
                 }
                 pre_poses = r.object_poses();
             }
@@ -143,6 +147,15 @@ pub fn judge_attempt(
                     .filter(|t| between.contains(t))
                     .or(between.first().copied());
                 let Some(t) = target else {
+                    // Closing on nothing after knocking objects on the way in is the
+                    // collision's fault, not a slip.
+                    if !approach_touch.is_empty() {
+                        failure.get_or_insert(Failure::CollisionOnApproach);
+                        return Err(Error::Hardware(format!(
+                            "nothing between the fingers after touching {approach_touch:?} on \
+                             the way in"
+                        )));
+                    }
                     failure.get_or_insert(Failure::Slipped);
                     return Err(Error::Hardware("nothing between the fingers".into()));
                 };
