@@ -5,6 +5,7 @@
 use crate::collect::live::{collect_live, LiveConfig};
 use crate::collect::run::{collect, shard_quota, CollectConfig};
 use crate::grasp::pipeline::LabelConfig;
+use crate::grasp::Thresholds;
 use crate::hardware::config::{AdapterKind, RobotConfig};
 use crate::recon::pipeline::ReconstructConfig;
 use crate::sim::cell::load_scene;
@@ -42,6 +43,14 @@ pub struct CollectArgs {
     /// Single views cropped per grasp (the paper: up to 50).
     #[arg(long, default_value_t = 6)]
     pub max_views: usize,
+    /// Label threshold: a grasp whose force closure holds at this μ or lower is good (the
+    /// paper's th_good).
+    #[arg(long, default_value_t = 0.45)]
+    pub good_mu: f32,
+    /// Label threshold: a grasp that needs this μ or more, or never closes, is bad (the paper's
+    /// th_bad).
+    #[arg(long, default_value_t = 0.75)]
+    pub bad_mu: f32,
     /// This process's part `I/N` of the arrangements (parallel jobs).
     #[arg(long, default_value = "0/1")]
     pub shard: String,
@@ -102,6 +111,10 @@ pub fn run(a: &CollectArgs) -> anyhow::Result<()> {
         label: LabelConfig {
             grasps: a.grasps,
             max_views: a.max_views,
+            thresholds: Thresholds {
+                good: a.good_mu,
+                bad: a.bad_mu,
+            },
             ..Default::default()
         },
         push: Default::default(),
@@ -197,6 +210,10 @@ fn run_live(a: &CollectArgs, config: &RobotConfig) -> anyhow::Result<()> {
         label: LabelConfig {
             grasps: a.grasps,
             max_views: a.max_views,
+            thresholds: Thresholds {
+                good: a.good_mu,
+                bad: a.bad_mu,
+            },
             ..Default::default()
         },
         push: Default::default(),
