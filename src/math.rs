@@ -76,6 +76,25 @@ pub fn rotation_angle(a: &UnitQuaternion<f32>, b: &UnitQuaternion<f32>) -> f32 {
     a.angle_to(b)
 }
 
+/// The poses along a straight tcp line from `start` to `goal` (positions interpolated,
+/// rotations slerped), at most `lin_step` m and `ang_step` rad apart, each with its fraction of
+/// the way; `start` itself is left out and the last pose is `goal` (fraction 1).
+pub fn line_poses(start: &Iso3, goal: &Iso3, lin_step: f32, ang_step: f32) -> Vec<(f32, Iso3)> {
+    let dist = (goal.translation.vector - start.translation.vector).norm();
+    let ang = start.rotation.angle_to(&goal.rotation);
+    let steps = ((dist / lin_step).max(ang / ang_step).ceil() as usize).max(1);
+    (1..=steps)
+        .map(|k| {
+            let s = k as f32 / steps as f32;
+            let p = start.translation.vector.lerp(&goal.translation.vector, s);
+            (
+                s,
+                Iso3::from_parts(p.into(), start.rotation.slerp(&goal.rotation, s)),
+            )
+        })
+        .collect()
+}
+
 /// Converts to rapier's pose type (glam) at the physics boundary.
 pub fn to_pose(t: &Iso3) -> rapier3d::math::Pose {
     (*t).into()
@@ -126,5 +145,27 @@ mod tests {
         let q = frame_from_xy(&Vec3::new(0.0, 0.0, -1.0), &Vec3::new(0.0, 1.0, 0.0));
         let z = q * Vec3::z();
         assert!((z - Vec3::new(1.0, 0.0, 0.0)).norm() < 1e-6);
+    }
+
+    #[test]
+    fn line_poses_end_at_the_goal_in_bounded_steps() {
+        let a = Iso3::translation(0.5, 0.0, 0.3);
+        let b = Iso3::from_parts(
+            Vec3::new(0.5, 0.1, 0.2).into(),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.3),
+        );
+        let line = line_poses(&a, &b, 0.005, 0.05);
+        // 0.141 m in 5 mm steps (29) outnumbers 0.3 rad in 0.05 rad steps (6).
+        assert_eq!(line.len(), 29);
+        assert_eq!(line.last().unwrap().0, 1.0);
+        assert!((line.last().unwrap().1.translation.vector - b.translation.vector).norm() < 1e-6);
+        let mut prev = a;
+        for (_, p) in &line {
+            let d = (p.translation.vector - prev.translation.vector).norm();
+            assert!(d <= 0.005 + 1e-6 && p.rotation.angle_to(&prev.rotation) <= 0.05 + 1e-6);
+            prev = *p;
+        }
+        // A null move is one step: the goal.
+        assert_eq!(line_poses(&a, &a, 0.005, 0.05).len(), 1);
     }
 }

@@ -77,6 +77,27 @@ pub struct CollectArgs {
     pub robot: String,
 }
 
+/// The reconstruction settings of the command line.
+fn recon_config(a: &CollectArgs) -> ReconstructConfig {
+    ReconstructConfig {
+        single_view_stride: a.acc_stride,
+        ..Default::default()
+    }
+}
+
+/// The labelling settings of the command line.
+fn label_config(a: &CollectArgs) -> LabelConfig {
+    LabelConfig {
+        grasps: a.grasps,
+        max_views: a.max_views,
+        thresholds: Thresholds {
+            good: a.good_mu,
+            bad: a.bad_mu,
+        },
+        ..Default::default()
+    }
+}
+
 /// Runs `ssgrasp collect`.
 pub fn run(a: &CollectArgs) -> anyhow::Result<()> {
     let robot = RobotConfig::from_arg(&a.robot)?;
@@ -104,19 +125,8 @@ pub fn run(a: &CollectArgs) -> anyhow::Result<()> {
         views: a.views,
         pushes: a.pushes,
         shard,
-        recon: ReconstructConfig {
-            single_view_stride: a.acc_stride,
-            ..Default::default()
-        },
-        label: LabelConfig {
-            grasps: a.grasps,
-            max_views: a.max_views,
-            thresholds: Thresholds {
-                good: a.good_mu,
-                bad: a.bad_mu,
-            },
-            ..Default::default()
-        },
+        recon: recon_config(a),
+        label: label_config(a),
         push: Default::default(),
         robot: Default::default(),
         max_arrangements: 1000,
@@ -203,19 +213,8 @@ fn run_live(a: &CollectArgs, config: &RobotConfig) -> anyhow::Result<()> {
         seed: a.seed,
         views: a.views,
         rearrange_every: a.pushes,
-        recon: ReconstructConfig {
-            single_view_stride: a.acc_stride,
-            ..Default::default()
-        },
-        label: LabelConfig {
-            grasps: a.grasps,
-            max_views: a.max_views,
-            thresholds: Thresholds {
-                good: a.good_mu,
-                bad: a.bad_mu,
-            },
-            ..Default::default()
-        },
+        recon: recon_config(a),
+        label: label_config(a),
         push: Default::default(),
         workspace_center: spec.table.center,
         max_arrangements: 1000,

@@ -28,7 +28,8 @@ pub struct DemoArgs {
     pub no_rerun: bool,
 }
 
-fn step(args: &[String]) -> anyhow::Result<()> {
+/// Runs one `ssgrasp` command line (without the program name) in this process, echoing it.
+pub(super) fn step(args: &[String]) -> anyhow::Result<()> {
     eprintln!("\n$ ssgrasp {}", args.join(" "));
     let cli = super::Cli::try_parse_from(
         std::iter::once("ssgrasp".to_string()).chain(args.iter().cloned()),

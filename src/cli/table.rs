@@ -4,8 +4,9 @@
 //! `results.md` in the form of the paper's Tables 1 and 3. Finished steps are kept, so an
 //! interrupted run continues where it stopped.
 
+use super::demo::step;
 use anyhow::{bail, Context};
-use clap::{Args, Parser};
+use clap::Args;
 use serde_json::Value;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -54,14 +55,6 @@ const DATASETS: [(&str, &str); 2] = [
     ("self", "self-supervised (reconstruction)"),
     ("truth", "true object surfaces"),
 ];
-
-fn step(args: &[String]) -> anyhow::Result<()> {
-    eprintln!("\n$ ssgrasp {}", args.join(" "));
-    let cli = super::Cli::try_parse_from(
-        std::iter::once("ssgrasp".to_string()).chain(args.iter().cloned()),
-    )?;
-    super::run(cli)
-}
 
 fn read_json(path: &Path) -> anyhow::Result<Value> {
     let text =
@@ -473,6 +466,7 @@ mod tests {
 
     impl TableArgs {
         fn try_parse_from_args(out: &Path) -> TableArgs {
+            use clap::Parser;
             #[derive(Parser)]
             struct W {
                 #[command(flatten)]

@@ -15,16 +15,13 @@
 use crate::collect::capture::{capture_views, move_joints_in_steps};
 use crate::collect::push::{depth_change, execute_push, plan_pushes, PushConfig};
 use crate::collect::run::{
-    cut_to, differing_keys, drop_incomplete_scene, remove_strays, total, ArrangementRecord,
-    PushRecord, StageTimes, LOG,
+    cut_to, open_dataset, remove_strays, total, ArrangementRecord, LabelInputs, PushRecord,
+    StageTimes, LOG,
 };
-use crate::dataset::build::{add_scene, SceneSource};
-use crate::dataset::merge::json_close;
-use crate::dataset::{DatasetWriter, Manifest, MANIFEST};
+use crate::dataset::build::add_scene;
+use crate::dataset::Manifest;
 use crate::error::{Error, Result};
-use crate::grasp::cloud::Cloud;
 use crate::grasp::pipeline::LabelConfig;
-use crate::grasp::views::view_cloud;
 use crate::hardware::safety::Safe;
 use crate::hardware::Robot;
 use crate::math::Pt3;
@@ -165,34 +162,7 @@ pub fn collect_live<R: Robot>(
         .map_err(|m| Error::invalid("collect recon", m))?;
     cfg.label.validate()?;
     let config = manifest_config(cfg)?;
-    let exists = out.join(MANIFEST).exists();
-    let mut writer = if exists {
-        if !resume {
-            return Err(Error::invalid(
-                "collect",
-                format!(
-                    "{} already holds a dataset; resume it or choose another directory",
-                    out.display()
-                ),
-            ));
-        }
-        let m = Manifest::load(out)?;
-        if !json_close(&m.config, &config) {
-            return Err(Error::parse(
-                out.join(MANIFEST),
-                format!(
-                    "config differs from this run's in {}; resume with the arguments it was \
-                     started with",
-                    differing_keys(&m.config, &config).join(", ")
-                ),
-            ));
-        }
-        drop_incomplete_scene(out)?;
-        DatasetWriter::append(out)?
-    } else {
-        let m = Manifest::new(cfg.seed, 0.2, cfg.label.crop.points, false, 1024, config);
-        DatasetWriter::create(out, m)?
-    };
+    let mut writer = open_dataset(out, config, cfg.seed, &cfg.label, resume)?;
     let mut report = LiveReport {
         target_samples: cfg.samples,
         ..Default::default()
@@ -235,28 +205,9 @@ pub fn collect_live<R: Robot>(
         sec.acc_match = r.timings.acc_match;
         sec.reconstruct = (t.elapsed().as_secs_f64() - sec.acc_match).max(0.0);
         let t = Instant::now();
-        let complete = Cloud::new(&r.complete.points, &r.complete.normals)?;
-        let (sp, sn): (Vec<Pt3>, Vec<_>) = r
-            .objects
-            .iter()
-            .flat_map(|o| o.points.iter().copied().zip(o.normals.iter().copied()))
-            .unzip();
-        let table_z = -r.segmentation.plane.offset / r.segmentation.plane.normal.z;
-        let view_clouds = cap
-            .frames
-            .iter()
-            .map(|f| view_cloud(f, false))
-            .collect::<Result<Vec<_>>>()?;
+        let inputs = LabelInputs::new(&r, &cap.frames)?;
         let name = format!("live arrangement {k} (re-arranged {episode}, push {step})");
-        let src = SceneSource {
-            complete: &complete,
-            seeds: (&sp, &sn),
-            table_z: Some(table_z),
-            views: &view_clouds,
-            truth: None,
-            recon: &name,
-            captures: &name,
-        };
+        let src = inputs.source(&name);
         let outcome = add_scene(&mut writer, &src, &cfg.label, cfg.seed ^ k, None)?;
         sec.label = t.elapsed().as_secs_f64();
         let record = ArrangementRecord {
@@ -298,7 +249,13 @@ pub fn collect_live<R: Robot>(
         let mut rng = Rng::new(cfg.seed).fork(0x9054 + k);
         let push = if since_rearrange < cfg.rearrange_every {
             Some(push_once(
-                robot, cfg, &mut rng, &objects, table_z, k, operator,
+                robot,
+                cfg,
+                &mut rng,
+                &objects,
+                inputs.table_z,
+                k,
+                operator,
             )?)
         } else {
             None

@@ -12,6 +12,7 @@
 //! counts, agreement, acc_Match, stage times, the object each sample's grasp targets), from
 //! which [`CollectReport`] is built, so a resumed run reports on the whole dataset.
 
+use crate::camera::DepthFrame;
 use crate::collect::capture::capture_views;
 use crate::collect::push::{depth_change, execute_push, plan_pushes, Push, PushConfig};
 use crate::dataset::build::{add_scene, SceneSource};
@@ -25,8 +26,8 @@ use crate::grasp::pipeline::LabelConfig;
 use crate::grasp::quality::{truth_cloud, TruthScene};
 use crate::grasp::views::view_cloud;
 use crate::hardware::Robot;
-use crate::math::{Iso3, Pt3};
-use crate::recon::pipeline::{reconstruct, ReconstructConfig, RERUN_ROOT};
+use crate::math::{Iso3, Pt3, Vec3};
+use crate::recon::pipeline::{reconstruct, ReconstructConfig, Reconstruction, RERUN_ROOT};
 use crate::recon::views::ViewSphere;
 use crate::rng::Rng;
 use crate::sim::cell::Cell;
@@ -350,6 +351,84 @@ fn episode_seed(seed: u64, episode: u64) -> u64 {
     Rng::new(seed).fork(0xE915_0DE0 + episode).next_u64()
 }
 
+/// Opens the dataset in `out`: a new one holding `config`, or (with `resume`) the one there,
+/// whose manifest must hold the same `config`; its half-written last scene is dropped.
+pub(crate) fn open_dataset(
+    out: &Path,
+    config: serde_json::Value,
+    seed: u64,
+    label: &LabelConfig,
+    resume: bool,
+) -> Result<DatasetWriter> {
+    if !out.join(MANIFEST).exists() {
+        let m = Manifest::new(seed, 0.2, label.crop.points, false, 1024, config);
+        return DatasetWriter::create(out, m);
+    }
+    if !resume {
+        return Err(Error::invalid(
+            "collect",
+            format!(
+                "{} already holds a dataset; resume it or choose another directory",
+                out.display()
+            ),
+        ));
+    }
+    let m = Manifest::load(out)?;
+    if !json_close(&m.config, &config) {
+        return Err(Error::parse(
+            out.join(MANIFEST),
+            format!(
+                "config differs from this run's in {}; resume with the arguments it was started with",
+                differing_keys(&m.config, &config).join(", ")
+            ),
+        ));
+    }
+    drop_incomplete_scene(out)?;
+    DatasetWriter::append(out)
+}
+
+/// What labelling takes from one arrangement: the fused cloud, the segmented objects' points
+/// as sample seeds, the fitted table height and the single views' clouds.
+pub(crate) struct LabelInputs {
+    complete: Cloud,
+    seeds: (Vec<Pt3>, Vec<Vec3>),
+    /// Height of the fitted table plane (m).
+    pub(crate) table_z: f32,
+    views: Vec<Cloud>,
+}
+
+impl LabelInputs {
+    /// The inputs from a reconstruction and the frames it fused.
+    pub(crate) fn new(r: &Reconstruction, frames: &[DepthFrame]) -> Result<Self> {
+        Ok(LabelInputs {
+            complete: Cloud::new(&r.complete.points, &r.complete.normals)?,
+            seeds: r
+                .objects
+                .iter()
+                .flat_map(|o| o.points.iter().copied().zip(o.normals.iter().copied()))
+                .unzip(),
+            table_z: -r.segmentation.plane.offset / r.segmentation.plane.normal.z,
+            views: frames
+                .iter()
+                .map(|f| view_cloud(f, false))
+                .collect::<Result<Vec<_>>>()?,
+        })
+    }
+
+    /// The labelling source (no truth to compare with) named `name`.
+    pub(crate) fn source<'a>(&'a self, name: &'a str) -> SceneSource<'a> {
+        SceneSource {
+            complete: &self.complete,
+            seeds: (&self.seeds.0, &self.seeds.1),
+            table_z: Some(self.table_z),
+            views: &self.views,
+            truth: None,
+            recon: name,
+            captures: name,
+        }
+    }
+}
+
 pub(crate) fn total(m: &Manifest) -> u64 {
     m.counts.train.total() + m.counts.test.total()
 }
@@ -371,32 +450,7 @@ pub fn collect(
     let quota = shard_quota(cfg.samples, cfg.shard);
     let config = manifest_config(base, cfg)?;
     let exists = out.join(MANIFEST).exists();
-    let mut writer = if exists {
-        if !resume {
-            return Err(Error::invalid(
-                "collect",
-                format!(
-                    "{} already holds a dataset; resume it or choose another directory",
-                    out.display()
-                ),
-            ));
-        }
-        let m = Manifest::load(out)?;
-        if !json_close(&m.config, &config) {
-            return Err(Error::parse(
-                out.join(MANIFEST),
-                format!(
-                    "config differs from this run's in {}; resume with the arguments it was started with",
-                    differing_keys(&m.config, &config).join(", ")
-                ),
-            ));
-        }
-        drop_incomplete_scene(out)?;
-        DatasetWriter::append(out)?
-    } else {
-        let m = Manifest::new(cfg.seed, 0.2, cfg.label.crop.points, false, 1024, config);
-        DatasetWriter::create(out, m)?
-    };
+    let mut writer = open_dataset(out, config, cfg.seed, &cfg.label, resume)?;
     let mut log = Log::open(
         out,
         exists,
@@ -574,18 +628,7 @@ pub fn arrangement(
     sec.truth = t.elapsed().as_secs_f64();
     // Label and crop.
     let t = Instant::now();
-    let complete = Cloud::new(&r.complete.points, &r.complete.normals)?;
-    let (sp, sn): (Vec<Pt3>, Vec<_>) = r
-        .objects
-        .iter()
-        .flat_map(|o| o.points.iter().copied().zip(o.normals.iter().copied()))
-        .unzip();
-    let table_z = Some(-r.segmentation.plane.offset / r.segmentation.plane.normal.z);
-    let view_clouds = cap
-        .frames
-        .iter()
-        .map(|f| view_cloud(f, false))
-        .collect::<Result<Vec<_>>>()?;
+    let inputs = LabelInputs::new(&r, &cap.frames)?;
     let name = format!("arrangement {k} (episode {episode}, push {step})");
     let src = if cfg.truth_labels {
         // Labels from the true surfaces: nothing left to compare them with.
@@ -593,20 +636,15 @@ pub fn arrangement(
             complete: &truth,
             seeds: (truth.points(), truth.normals()),
             table_z: Some(c.spec.table.top_z),
-            views: &view_clouds,
+            views: &inputs.views,
             truth: None,
             recon: &name,
             captures: &name,
         }
     } else {
         SceneSource {
-            complete: &complete,
-            seeds: (&sp, &sn),
-            table_z,
-            views: &view_clouds,
             truth: Some(&truth),
-            recon: &name,
-            captures: &name,
+            ..inputs.source(&name)
         }
     };
     let outcome = add_scene(writer, &src, &cfg.label, cfg.seed ^ k, None)?;

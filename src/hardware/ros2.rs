@@ -29,7 +29,7 @@ use super::watchdog::StopHook;
 use super::{JointState, Robot};
 use crate::camera::{DepthFrame, Intrinsics};
 use crate::error::{Error, Result};
-use crate::math::Iso3;
+use crate::math::{line_poses, Iso3};
 use crate::robot::{ArmQ, IkOptions, RobotModel, DOF};
 use ros2_client::{
     Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher,
@@ -740,8 +740,8 @@ impl Robot for Ros2Robot {
         let mut q = self.current()?;
         let start = self.model.tcp_pose(&q)?;
         let dist = (t_world_tcp.translation.vector - start.translation.vector).norm();
-        let ang = start.rotation.angle_to(&t_world_tcp.rotation);
-        let steps = ((dist / 0.005).max(ang / 0.05).ceil() as usize).max(1);
+        let line = line_poses(&start, t_world_tcp, 0.005, 0.05);
+        let steps = line.len();
         let local = IkOptions {
             restarts: 0,
             ..self.ik.clone()
@@ -750,19 +750,10 @@ impl Robot for Ros2Robot {
         let mut points = Vec::with_capacity(steps);
         let mut prev = q;
         let mut t = 0.0;
-        for k in 1..=steps {
-            let s = k as f32 / steps as f32;
-            let p = start
-                .translation
-                .vector
-                .lerp(&t_world_tcp.translation.vector, s);
-            let r = start.rotation.slerp(&t_world_tcp.rotation, s);
-            q = self
-                .model
-                .ik(&Iso3::from_parts(p.into(), r), &q, &local)
-                .map_err(|e| {
-                    Error::Unreachable(format!("linear move, waypoint {k}/{steps}: {e}"))
-                })?;
+        for (k, (s, pose)) in (1..).zip(line) {
+            q = self.model.ik(&pose, &q, &local).map_err(|e| {
+                Error::Unreachable(format!("linear move, waypoint {k}/{steps}: {e}"))
+            })?;
             // Each waypoint no sooner than its share of the line, nor than the joint limits allow.
             let seg = self.limits.min_duration(&prev, &q).0 as f64;
             t = (t + seg).max(total * s as f64);

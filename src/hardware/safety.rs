@@ -46,7 +46,7 @@ use super::watchdog::{Overrun, StopHook, Watchdog};
 use super::{JointState, Robot};
 use crate::camera::{DepthFrame, Intrinsics};
 use crate::error::{Error, Result};
-use crate::math::{Iso3, Vec3};
+use crate::math::{line_poses, Iso3, Vec3};
 use crate::robot::{ArmQ, IkOptions, RobotModel, DOF, TCP_LINK};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -760,7 +760,8 @@ impl<R: Robot> Safe<R> {
         )?;
         let dist = (target.translation.vector - start.translation.vector).norm();
         let ang = start.rotation.angle_to(&target.rotation);
-        let steps = ((dist / LINE_STEP_M).max(ang / LINE_STEP_RAD).ceil() as usize).max(1);
+        let line = line_poses(&start, target, LINE_STEP_M, LINE_STEP_RAD);
+        let steps = line.len();
         let dt = (dist / steps as f32 / speed).max(ang / steps as f32 / l.max_tcp_angular_speed);
         let local = IkOptions {
             restarts: 0,
@@ -768,19 +769,13 @@ impl<R: Robot> Safe<R> {
         };
         let mut q: ArmQ = std::array::from_fn(|i| from[i]);
         let mut path = Vec::with_capacity(steps);
-        for k in 1..=steps {
-            let s = k as f32 / steps as f32;
-            let p = start.translation.vector.lerp(&target.translation.vector, s);
-            let r = start.rotation.slerp(&target.rotation, s);
-            let next = self
-                .model
-                .ik(&Iso3::from_parts(p.into(), r), &q, &local)
-                .map_err(|e| {
-                    Error::Unreachable(format!(
-                        "straight line blocked at {:.0} % of the way: {e}",
-                        s * 100.0
-                    ))
-                })?;
+        for (s, pose) in line {
+            let next = self.model.ik(&pose, &q, &local).map_err(|e| {
+                Error::Unreachable(format!(
+                    "straight line blocked at {:.0} % of the way: {e}",
+                    s * 100.0
+                ))
+            })?;
             for i in 0..DOF {
                 let name = &l.joint_names[i];
                 if next[i] < l.lower[i] || next[i] > l.upper[i] {

@@ -7,7 +7,7 @@ use crate::camera::DepthFrame;
 use crate::error::Result;
 use crate::grasp::gripper::GraspBox;
 use crate::grasp::{Candidate, CandidateConfig, CandidateSampler, Cloud, GripperGeometry};
-use crate::math::{iso_to_rows, Iso3, Pt3, Vec3};
+use crate::math::{iso_to_rows, line_poses, Iso3, Pt3, Vec3};
 use crate::plan::arm_clearance::ArmShapes;
 use crate::plan::{GraspPlanner, Plan, RankedGrasp};
 use crate::rng::Rng;
@@ -645,19 +645,10 @@ fn straight_line(
     local: &IkOptions,
 ) -> Option<Vec<Vec<f32>>> {
     let start = model.tcp_pose(q_start).ok()?;
-    let dist = (goal.translation.vector - start.translation.vector).norm();
-    let ang = start.rotation.angle_to(&goal.rotation);
-    let steps = ((dist / 0.01).max(ang / 0.1).ceil() as usize).max(1);
     let mut q = q_start.to_vec();
-    let mut path = Vec::with_capacity(steps);
-    for k in 1..=steps {
-        let s = k as f32 / steps as f32;
-        let p = start.translation.vector.lerp(&goal.translation.vector, s);
-        let r = start.rotation.slerp(&goal.rotation, s);
-        q = model
-            .ik(&Iso3::from_parts(p.into(), r), &q, local)
-            .ok()?
-            .to_vec();
+    let mut path = vec![];
+    for (_, pose) in line_poses(&start, goal, 0.01, 0.1) {
+        q = model.ik(&pose, &q, local).ok()?.to_vec();
         path.push(q.clone());
     }
     Some(path)

@@ -7,7 +7,7 @@ use crate::camera::{DepthFrame, Intrinsics};
 use crate::error::{Error, Result};
 use crate::grasp::GripperGeometry;
 use crate::hardware::{JointState, Robot};
-use crate::math::{Iso3, Vec3};
+use crate::math::{line_poses, Iso3, Vec3};
 use crate::rng::Rng;
 use crate::robot::{IkOptions, RobotModel};
 use crate::sim::arm_build::{arm_build, ArmBuild};
@@ -320,17 +320,11 @@ impl Robot for SimRobot {
         };
         let dist = (t_world_tcp.translation.vector - start.translation.vector).norm();
         let ang = start.rotation.angle_to(&t_world_tcp.rotation);
-        let steps = ((dist / 0.005).max(ang / 0.05).ceil() as usize).max(1);
+        let line = line_poses(&start, t_world_tcp, 0.005, 0.05);
+        let steps = line.len();
         // Solve the whole path first, so an unreachable point refuses the move before it starts.
         let mut path = Vec::with_capacity(steps);
-        for k in 1..=steps {
-            let s = k as f32 / steps as f32;
-            let p = start
-                .translation
-                .vector
-                .lerp(&t_world_tcp.translation.vector, s);
-            let r = start.rotation.slerp(&t_world_tcp.rotation, s);
-            let pose = Iso3::from_parts(p.into(), r);
+        for (s, pose) in line {
             q = self
                 .model
                 .ik(&pose, &q, &local)
