@@ -21,8 +21,13 @@ use std::time::Instant;
 pub struct PlannerConfig {
     /// Depth range kept (m): the paper's 0–0.6.
     pub depth_range: [f32; 2],
-    /// Workspace box in the world frame (min, max corners, m).
+    /// Workspace box in the world frame (min, max corners, m): grasps are sampled on the points
+    /// inside it.
     pub workspace: [[f32; 3]; 2],
+    /// Points up to this far (m) outside the workspace box in x and y are still obstacles to
+    /// the hand and arm, and part of the crops (an object across the box's edge is whole to
+    /// the collision checks).
+    pub obstacle_margin: f32,
     /// RANSAC iterations for the table plane.
     pub ransac_iterations: usize,
     /// RANSAC inlier distance (m); points closer than this to the plane are the table.
@@ -31,7 +36,7 @@ pub struct PlannerConfig {
     pub samples: usize,
     /// Most candidates scored (a random subset beyond that).
     pub max_candidates: usize,
-    /// Candidate sampler settings.
+    /// Candidate sampler settings (the labeller's, with an odd count of hand rotations).
     pub candidates: CandidateConfig,
     /// Pre-grasp distance for the feasibility check (m).
     pub pregrasp: f32,
@@ -68,11 +73,20 @@ impl Default for PlannerConfig {
         PlannerConfig {
             depth_range: [0.0, 0.6],
             workspace: [[0.3, -0.2, -0.02], [0.7, 0.2, 0.3]],
+            obstacle_margin: 0.15,
             ransac_iterations: 200,
             ransac_threshold: 0.004,
             samples: 150,
             max_candidates: 256,
-            candidates: CandidateConfig::default(),
+            // An odd count of hand rotations includes φ = 0, the approach straight along the
+            // surface normal: on a flat object's top face, that is the vertical grasp with both
+            // fingertips at the same height. With the sampler's 8 (±11.25° at best), one finger
+            // of every grasp on the 16 mm wafer reached only its top 2 mm (3 of 12 lifted,
+            // 11 of 12 with 9).
+            candidates: CandidateConfig {
+                rotations: 9,
+                ..CandidateConfig::default()
+            },
             pregrasp: 0.10,
             max_approach_z: 0.2,
             open_margin: 0.016,
@@ -160,6 +174,21 @@ impl<S: Scorer> SingleViewPlanner<S> {
 /// Points (world) and normals of a frame within the depth range and workspace box; normals from
 /// the organised neighbours, facing the camera.
 pub fn preprocess(frame: &DepthFrame, cfg: &PlannerConfig) -> (Vec<Pt3>, Vec<Vec3>) {
+    let (pts, nrm, inside) = preprocess_wide(frame, cfg);
+    pts.into_iter()
+        .zip(nrm)
+        .zip(inside)
+        .filter(|(_, i)| *i)
+        .map(|(pn, _)| pn)
+        .unzip()
+}
+
+/// [`preprocess`] over the workspace box grown by `obstacle_margin` in x and y, with a flag per
+/// point: inside the workspace box itself.
+pub fn preprocess_wide(
+    frame: &DepthFrame,
+    cfg: &PlannerConfig,
+) -> (Vec<Pt3>, Vec<Vec3>, Vec<bool>) {
     let org = deproject(frame);
     let (w, h) = (org.width as i64, org.height as i64);
     let get = |u: i64, v: i64| -> Option<Pt3> {
@@ -169,8 +198,10 @@ pub fn preprocess(frame: &DepthFrame, cfg: &PlannerConfig) -> (Vec<Pt3>, Vec<Vec
         org.get(u as u32, v as u32)
     };
     let t = frame.t_world_cam;
-    let (lo, hi) = (Pt3::from(cfg.workspace[0]), Pt3::from(cfg.workspace[1]));
-    let (mut pts, mut nrm) = (vec![], vec![]);
+    let (ws_lo, ws_hi) = (Pt3::from(cfg.workspace[0]), Pt3::from(cfg.workspace[1]));
+    let grow = Vec3::new(cfg.obstacle_margin, cfg.obstacle_margin, 0.0);
+    let (lo, hi) = (ws_lo - grow, ws_hi + grow);
+    let (mut pts, mut nrm, mut inside) = (vec![], vec![], vec![]);
     for v in 0..h {
         for u in 0..w {
             let Some(p) = get(u, v) else { continue };
@@ -203,9 +234,10 @@ pub fn preprocess(frame: &DepthFrame, cfg: &PlannerConfig) -> (Vec<Pt3>, Vec<Vec
             }
             pts.push(pw);
             nrm.push(t.rotation * n);
+            inside.push(pw.x >= ws_lo.x && pw.y >= ws_lo.y && pw.x <= ws_hi.x && pw.y <= ws_hi.y);
         }
     }
-    (pts, nrm)
+    (pts, nrm, inside)
 }
 
 /// RANSAC plane among points whose normals are near vertical: returns (unit normal pointing up, d)
@@ -356,11 +388,12 @@ fn hand_hit(
 fn self_filter(
     pts: Vec<Pt3>,
     nrm: Vec<Vec3>,
+    inside: Vec<bool>,
     model: &RobotModel,
     gripper: &GripperGeometry,
     tcp: &Iso3,
     margin: f32,
-) -> (Vec<Pt3>, Vec<Vec3>) {
+) -> (Vec<Pt3>, Vec<Vec3>, Vec<bool>) {
     let mut boxes = hand_boxes(model, gripper, gripper.max_opening, 0.0);
     boxes.push(gripper.closing_region(gripper.max_opening));
     for b in boxes.iter_mut() {
@@ -368,13 +401,16 @@ fn self_filter(
         b.max += Vec3::repeat(margin);
     }
     let inv = tcp.inverse();
-    pts.into_iter()
-        .zip(nrm)
-        .filter(|(p, _)| {
-            let q = inv * p;
-            !boxes.iter().any(|b| b.contains(&q))
-        })
-        .unzip()
+    let (mut out_p, mut out_n, mut out_i) = (vec![], vec![], vec![]);
+    for ((p, n), i) in pts.into_iter().zip(nrm).zip(inside) {
+        let q = inv * p;
+        if !boxes.iter().any(|b| b.contains(&q)) {
+            out_p.push(p);
+            out_n.push(n);
+            out_i.push(i);
+        }
+    }
+    (out_p, out_n, out_i)
 }
 
 impl<S: Scorer> GraspPlanner for SingleViewPlanner<S> {
@@ -393,16 +429,24 @@ impl<S: Scorer> GraspPlanner for SingleViewPlanner<S> {
             }
         };
         let cfg = self.config.clone();
-        let (pts, nrm) = preprocess(frame, &cfg);
+        let (pts, nrm, inside) = preprocess_wide(frame, &cfg);
         // The capture's own joint reading places the hand the camera sees.
         let q_cap: &[f32] = if frame.joints.len() == q_now.len() && !frame.joints.is_empty() {
             &frame.joints
         } else {
             q_now
         };
-        let (pts, nrm) = match model.tcp_pose(q_cap) {
-            Ok(tcp) => self_filter(pts, nrm, model, &self.gripper, &tcp, cfg.self_filter_margin),
-            Err(_) => (pts, nrm),
+        let (pts, nrm, inside) = match model.tcp_pose(q_cap) {
+            Ok(tcp) => self_filter(
+                pts,
+                nrm,
+                inside,
+                model,
+                &self.gripper,
+                &tcp,
+                cfg.self_filter_margin,
+            ),
+            Err(_) => (pts, nrm, inside),
         };
         lap("cloud", &mut stages);
         let table = ransac_table(
@@ -411,22 +455,28 @@ impl<S: Scorer> GraspPlanner for SingleViewPlanner<S> {
             cfg.ransac_threshold,
             &mut self.rng,
         );
-        let (above_p, above_n): (Vec<Pt3>, Vec<Vec3>) = match table {
-            Some((n, d, _)) => pts
-                .iter()
-                .zip(&nrm)
-                .filter(|(p, _)| n.dot(&p.coords) + d > cfg.ransac_threshold)
-                .map(|(p, n)| (*p, *n))
-                .unzip(),
-            None => (pts.clone(), nrm.clone()),
-        };
+        let is_above =
+            |p: &Pt3| table.is_none_or(|(n, d, _)| n.dot(&p.coords) + d > cfg.ransac_threshold);
+        // Above the table: all of them are obstacles; those inside the workspace are where
+        // grasps are sampled.
+        let (mut above_p, mut above_n, mut ws_p, mut ws_n) = (vec![], vec![], vec![], vec![]);
+        for ((p, n), i) in pts.iter().zip(&nrm).zip(&inside) {
+            if is_above(p) {
+                above_p.push(*p);
+                above_n.push(*n);
+                if *i {
+                    ws_p.push(*p);
+                    ws_n.push(*n);
+                }
+            }
+        }
         let table_z = table.map(|(n, d, _)| -d / n.z);
         lap("table", &mut stages);
         let mut plan = Plan {
             table_z,
             ..Plan::default()
         };
-        if above_p.is_empty() || pts.is_empty() {
+        if ws_p.is_empty() || pts.is_empty() {
             plan.pt_s = t0.elapsed().as_secs_f64();
             plan.stages = stages;
             return Ok(plan);
@@ -434,7 +484,7 @@ impl<S: Scorer> GraspPlanner for SingleViewPlanner<S> {
         let full = Cloud::new(&pts, &nrm)?;
         let above = Cloud::new(&above_p, &above_n)?;
         let sampler = CandidateSampler::new(&full, self.gripper, cfg.candidates, table_z)?;
-        let (mut cands, _) = sampler.sample(&above_p, &above_n, cfg.samples, &mut self.rng);
+        let (mut cands, _) = sampler.sample(&ws_p, &ws_n, cfg.samples, &mut self.rng);
         cands.retain(|c| (c.pose.rotation * Vec3::x()).z <= cfg.max_approach_z);
         if cands.len() > cfg.max_candidates {
             self.rng.shuffle(&mut cands);
@@ -476,7 +526,7 @@ impl<S: Scorer> GraspPlanner for SingleViewPlanner<S> {
             plan.ranked.push(ranked);
         }
         lap("rank+ik", &mut stages);
-        plan.points = above_p;
+        plan.points = ws_p;
         plan.pt_s = t0.elapsed().as_secs_f64();
         plan.stages = stages;
         Ok(plan)

@@ -77,6 +77,9 @@ pub struct Results {
     pub per_category: BTreeMap<String, Tally>,
     /// Failure reasons and their counts.
     pub failures: BTreeMap<String, usize>,
+    /// Clutter: how the rounds ended (`cleared`, `attempt_limit`, `no_grasp`, `view_clear`)
+    /// and their counts.
+    pub round_ends: BTreeMap<String, usize>,
     /// Every attempt.
     pub log: Vec<Attempt>,
 }
@@ -130,14 +133,15 @@ fn category_name(c: Category) -> String {
     format!("{c:?}").to_lowercase()
 }
 
-/// One planning + execution attempt on the cell's current state, logged to `rec`.
+/// One planning + execution attempt on the cell's current state, logged to `rec`: the verdict,
+/// the preparation time, and whether the view held no points above the table.
 fn attempt(
     cell: &mut Cell,
     planner: &mut dyn GraspPlanner,
     cfg: &ExperimentConfig,
     intended: Option<u32>,
     rec: &Recorder,
-) -> Result<(Verdict, f64)> {
+) -> Result<(Verdict, f64, bool)> {
     let robot = &mut cell.robot;
     let home = robot.model.home();
     robot.teleport(&home, robot.gripper.max_opening)?;
@@ -146,6 +150,7 @@ fn attempt(
     let q = robot.joint_state()?.positions;
     let plan = planner.plan(&frame, &robot.model, &q)?;
     let pt = plan.pt_s;
+    let view_clear = plan.points.is_empty();
     let gripper = robot.gripper;
     if rec.is_enabled() {
         rec.set_time(robot.world.time);
@@ -195,7 +200,7 @@ fn attempt(
             detail: String::new(),
         };
         rec.text(paths::LOG, "verdict: fail (no_grasp)")?;
-        return Ok((v, pt));
+        return Ok((v, pt, view_clear));
     };
     let g = Grasp {
         pose: best.pose,
@@ -214,7 +219,7 @@ fn attempt(
             ),
         )?;
     }
-    Ok((v, pt))
+    Ok((v, pt, false))
 }
 
 /// Logs a freshly built cell (table, objects, arm) after clearing the previous one's objects.
@@ -288,6 +293,7 @@ pub(crate) fn summarise(
         per_object,
         per_category,
         failures,
+        round_ends: BTreeMap::new(),
         log,
     }
 }
@@ -342,7 +348,7 @@ pub fn run_single(
                 let id = cell.robot.world.objects.first().map(|o| o.id);
                 rec.set_step("attempt", log.len() as i64);
                 log_new_cell(rec, &cell)?;
-                let (verdict, pt_s) = match id {
+                let (verdict, pt_s, _) = match id {
                     Some(id) => attempt(&mut cell, planner, cfg, Some(id), rec)?,
                     None => continue, // fell off the table while settling: not an attempt
                 };
@@ -365,7 +371,11 @@ pub fn run_single(
 /// Clutter experiment: `clutter_objects` objects of the split piled on the table, up to
 /// `clutter_attempts` attempts a round or until cleared; a grasped object is removed. `base` gives
 /// the table and the arrangement (e.g. the `pile` scene); its object selection is replaced.
-/// Every attempt is logged to `rec` on the `attempt` timeline.
+/// A round also ends at a ✗ (no feasible grasp: counted as a failed attempt; the scene has not
+/// changed, so planning it again gives the same answer), and when the view holds nothing above
+/// the table although objects remain elsewhere on it (the robot sees a clear workspace: not an
+/// attempt). Objects left count against CR either way. Every attempt is logged to `rec` on the
+/// `attempt` timeline.
 pub fn run_clutter(
     base: &SceneSpec,
     lib: &ObjectLibrary,
@@ -375,6 +385,7 @@ pub fn run_clutter(
     rec: &Recorder,
 ) -> Result<Results> {
     let mut log = vec![];
+    let mut round_ends: BTreeMap<String, usize> = BTreeMap::new();
     let (mut placed_total, mut removed_total) = (0usize, 0usize);
     for round in 0..cfg.rounds {
         let seed = cfg.seed.wrapping_mul(1_000_003).wrapping_add(round as u64);
@@ -401,12 +412,26 @@ pub fn run_clutter(
         placed_total += cell.placed.len();
         rec.set_step("attempt", log.len() as i64);
         log_new_cell(rec, &cell)?;
+        let mut end = "attempt_limit";
         for k in 0..cfg.clutter_attempts {
             if cell.robot.world.objects.is_empty() {
+                end = "cleared";
                 break;
             }
             rec.set_step("attempt", log.len() as i64);
-            let (verdict, pt_s) = attempt(&mut cell, planner, cfg, None, rec)?;
+            let (verdict, pt_s, view_clear) = attempt(&mut cell, planner, cfg, None, rec)?;
+            if view_clear {
+                end = "view_clear";
+                rec.text(
+                    paths::LOG,
+                    &format!(
+                        "round ends: nothing above the table in view, {} object(s) left outside it",
+                        cell.robot.world.objects.len()
+                    ),
+                )?;
+                break;
+            }
+            let no_grasp = verdict.failure == Some(Failure::NoGrasp);
             let obj = verdict
                 .target
                 .and_then(|t| cell.placed.iter().find(|p| p.id == t));
@@ -447,14 +472,24 @@ pub fn run_clutter(
             };
             progress(&a);
             log.push(a);
+            if no_grasp {
+                end = "no_grasp";
+                break;
+            }
         }
+        if end == "attempt_limit" && cell.robot.world.objects.is_empty() {
+            end = "cleared";
+        }
+        *round_ends.entry(end.to_string()).or_default() += 1;
     }
     let cr = if placed_total == 0 {
         None
     } else {
         Some(removed_total as f64 / placed_total as f64)
     };
-    Ok(summarise("clutter", &planner.name(), cfg, log, cr))
+    let mut r = summarise("clutter", &planner.name(), cfg, log, cr);
+    r.round_ends = round_ends;
+    Ok(r)
 }
 
 /// The results as a Markdown table in the form of the paper's Tables 1 and 3.
@@ -496,6 +531,16 @@ pub fn results_markdown(r: &Results) -> String {
         s += " Failures: ";
         s += &r
             .failures
+            .iter()
+            .map(|(k, v)| format!("{k} {v}"))
+            .collect::<Vec<_>>()
+            .join(", ");
+        s += ".";
+    }
+    if !r.round_ends.is_empty() {
+        s += " Rounds ended: ";
+        s += &r
+            .round_ends
             .iter()
             .map(|(k, v)| format!("{k} {v}"))
             .collect::<Vec<_>>()
