@@ -200,3 +200,66 @@ fn clutter_attempts_are_recorded_for_rerun() {
     assert!(len > 100_000, "recording only {len} bytes");
     let _ = std::fs::remove_file(&path);
 }
+
+/// A planner that never finds a grasp; with `sees` it still sees points above the table.
+struct Blind {
+    sees: bool,
+    calls: usize,
+}
+
+impl ssgrasp::plan::GraspPlanner for Blind {
+    fn name(&self) -> String {
+        "blind".into()
+    }
+    fn plan(
+        &mut self,
+        _frame: &ssgrasp::camera::DepthFrame,
+        _model: &RobotModel,
+        _q: &[f32],
+    ) -> ssgrasp::Result<ssgrasp::plan::Plan> {
+        self.calls += 1;
+        let mut plan = ssgrasp::plan::Plan::default();
+        if self.sees {
+            plan.points = vec![ssgrasp::math::Pt3::new(0.5, 0.0, 0.02)];
+        }
+        Ok(plan)
+    }
+}
+
+#[test]
+fn a_clutter_round_ends_at_a_no_grasp_and_at_a_clear_view() {
+    let (base, lib) = ssgrasp::sim::cell::load_scene("pile").unwrap();
+    let cfg = ExperimentConfig {
+        rounds: 2,
+        clutter_objects: 2,
+        clutter_attempts: 10,
+        seed: 4,
+        ..Default::default()
+    };
+    let run = |sees: bool| {
+        let mut planner = Blind { sees, calls: 0 };
+        let r = run_clutter(
+            &base,
+            &lib,
+            &mut planner,
+            &cfg,
+            &mut |_| {},
+            &Recorder::disabled(),
+        )
+        .unwrap();
+        (r, planner.calls)
+    };
+    // A ✗ on a scene that did not change is one failed attempt, and the round ends.
+    let (r, calls) = run(true);
+    assert_eq!((r.attempts, r.successes, calls), (2, 0, 2));
+    assert_eq!(r.failures.get("no_grasp"), Some(&2));
+    assert_eq!(r.round_ends.get("no_grasp"), Some(&2));
+    assert_eq!(r.cr, Some(0.0));
+    // Nothing in view: not an attempt; the objects left count against CR.
+    let (r, calls) = run(false);
+    assert_eq!((r.attempts, calls), (0, 2));
+    assert_eq!(r.round_ends.get("view_clear"), Some(&2));
+    assert_eq!(r.cr, Some(0.0));
+    let md = ssgrasp::trial::experiment::results_markdown(&r);
+    assert!(md.contains("Rounds ended: view_clear 2."), "{md}");
+}

@@ -54,6 +54,10 @@ pub struct PlannerConfig {
     /// Clearance (m) the arm's links above the hand (upper arm, forearm, wrist) keep from the
     /// view's points along the executor's path to the grasp.
     pub arm_margin: f32,
+    /// How far (m) the fingertips may reach past the deepest view point between the fingers:
+    /// below that the view has seen nothing, and in clutter it is often another object, hidden
+    /// under the one grasped.
+    pub finger_reach: f32,
     /// Lift height checked for reachability (m); matches the executor's `lift`.
     pub lift: f32,
     /// Height of the waypoint above the grasp the hand descends from to the pre-grasp pose (m);
@@ -95,6 +99,7 @@ impl Default for PlannerConfig {
             collision_points: 2,
             arm_margin: 0.01,
             lift: 0.10,
+            finger_reach: 0.015,
             top_down_weight: 0.3,
             self_filter_margin: 0.01,
             seed: 0,
@@ -535,18 +540,24 @@ impl<S: Scorer> GraspPlanner for SingleViewPlanner<S> {
 
 impl<S: Scorer> SingleViewPlanner<S> {
     /// Centres the grasp on the points between the fingers: shifts it along the closing axis to
-    /// the middle of their extent (the fingers close symmetrically) and returns the extent as the
-    /// width to open to (before the margin).
+    /// the middle of their extent (the fingers close symmetrically), and back along the approach
+    /// so the fingertips reach at most `finger_reach` past the deepest of those points (what
+    /// lies further down is unseen). Returns the pose and the extent as the width to open to
+    /// (before the margin).
     pub fn centre(&self, above: &Cloud, pose: &Iso3) -> (Iso3, f32) {
         let region = self.gripper.closing_region(self.gripper.max_opening);
+        let mut deep = f32::NEG_INFINITY;
+        above.visit_box(pose, &region, |_, q| deep = deep.max(q.x));
+        if deep == f32::NEG_INFINITY {
+            return (*pose, self.gripper.max_opening);
+        }
+        let back = (region.max.x - deep - self.config.finger_reach).max(0.0);
+        let pose = pose * Iso3::translation(-back, 0.0, 0.0);
         let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
-        above.visit_box(pose, &region, |_, q| {
+        above.visit_box(&pose, &region, |_, q| {
             lo = lo.min(q.y);
             hi = hi.max(q.y);
         });
-        if lo > hi {
-            return (*pose, self.gripper.max_opening);
-        }
         let shifted = pose * Iso3::translation(0.0, 0.5 * (lo + hi), 0.0);
         (shifted, (hi - lo).max(0.002))
     }
@@ -702,4 +713,127 @@ fn straight_line(
         path.push(q.clone());
     }
     Some(path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Intrinsics;
+    use crate::math::frame_from_xy;
+
+    fn planner() -> SingleViewPlanner<GeometricScorer> {
+        SingleViewPlanner::new(
+            PlannerConfig::default(),
+            GripperGeometry::default(),
+            GeometricScorer::default(),
+        )
+    }
+
+    /// A square grid of points (1 mm apart, side `side`) at height `z` around (x, y), normals up.
+    fn patch(x: f32, y: f32, z: f32, side: f32) -> (Vec<Pt3>, Vec<Vec3>) {
+        let n = (side / 0.001).round() as i32;
+        let mut pts = vec![];
+        for i in 0..=n {
+            for j in 0..=n {
+                let (u, v) = (i as f32 * 0.001 - side / 2.0, j as f32 * 0.001 - side / 2.0);
+                pts.push(Pt3::new(x + u, y + v, z));
+            }
+        }
+        let nrm = vec![Vec3::z(); pts.len()];
+        (pts, nrm)
+    }
+
+    #[test]
+    fn fingertips_reach_at_most_finger_reach_past_the_deepest_seen_point() {
+        let p = planner();
+        let reach = p.config.finger_reach;
+        // The top face of a block, 5 cm up; a top-down grasp whose fingertips go 4.5 cm lower.
+        let (pts, nrm) = patch(0.5, 0.0, 0.05, 0.03);
+        let cloud = Cloud::new(&pts, &nrm).unwrap();
+        let down = frame_from_xy(&-Vec3::z(), &Vec3::y());
+        let deep = Iso3::from_parts(Vec3::new(0.5, 0.004, 0.03).into(), down);
+        let (pose, width) = p.centre(&cloud, &deep);
+        let tip = pose * Pt3::new(p.gripper.finger_length * 0.5, 0.0, 0.0);
+        assert!(
+            (tip.z - (0.05 - reach)).abs() < 1e-4,
+            "fingertips at {}",
+            tip.z
+        );
+        // Centred on the patch along the closing axis, opened to its width.
+        assert!(pose.translation.vector.y.abs() < 1e-4);
+        assert!((width - 0.03).abs() < 1e-4, "width {width}");
+        // A grasp that already stops within reach keeps its depth.
+        let shallow = Iso3::from_parts(Vec3::new(0.5, 0.0, 0.07).into(), down);
+        let (pose, _) = p.centre(&cloud, &shallow);
+        assert!((pose.translation.vector.z - 0.07).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_planner_samples_the_grasp_straight_down_a_flat_top() {
+        // A 16 mm thick slab's top face, 4 cm across, on a table at z = 0.
+        let (pts, nrm) = patch(0.5, 0.0, 0.016, 0.04);
+        let cloud = Cloud::new(&pts, &nrm).unwrap();
+        let steepest = |candidates: CandidateConfig| {
+            let sampler =
+                CandidateSampler::new(&cloud, GripperGeometry::default(), candidates, Some(0.0))
+                    .unwrap();
+            let (cands, _) = sampler.sample(&pts, &nrm, 40, &mut Rng::new(3));
+            assert!(!cands.is_empty());
+            cands
+                .iter()
+                .map(|c| (c.pose.rotation * Vec3::x()).z)
+                .fold(f32::INFINITY, f32::min)
+        };
+        // The planner's odd rotation count includes the approach along the normal ...
+        let planner = PlannerConfig::default().candidates;
+        assert_eq!(planner.rotations % 2, 1);
+        assert!(steepest(planner) < -0.9999);
+        // ... which an even count misses: its best is 11.25° off, one fingertip 1 cm higher.
+        let even = CandidateConfig {
+            rotations: 8,
+            ..planner
+        };
+        assert!(steepest(even) > -0.99);
+    }
+
+    /// A camera 0.4 m above the table looking straight down at (0.5, 0, 0), seeing the table.
+    fn table_frame() -> DepthFrame {
+        let intrinsics = Intrinsics::default();
+        let (w, h) = (intrinsics.width as usize, intrinsics.height as usize);
+        // Optical frame: z forward (down), x right (world −y), y down (world −x).
+        let rot = frame_from_xy(&-Vec3::y(), &-Vec3::x());
+        let cam = Iso3::from_parts(Vec3::new(0.5, 0.0, 0.4).into(), rot);
+        DepthFrame {
+            intrinsics,
+            depth: vec![0.4; w * h],
+            t_world_cam: cam,
+            timestamp: 0.0,
+            joints: vec![],
+        }
+    }
+
+    #[test]
+    fn points_just_outside_the_workspace_are_kept_as_obstacles() {
+        let frame = table_frame();
+        let cfg = PlannerConfig {
+            workspace: [[0.45, -0.05, -0.02], [0.55, 0.05, 0.3]],
+            obstacle_margin: 0.05,
+            ..PlannerConfig::default()
+        };
+        let (pts, _, inside) = preprocess_wide(&frame, &cfg);
+        let (ws, _) = preprocess(&frame, &cfg);
+        assert!(!pts.is_empty());
+        assert_eq!(ws.len(), inside.iter().filter(|i| **i).count());
+        for (p, i) in pts.iter().zip(&inside) {
+            let in_ws = (0.45..=0.55).contains(&p.x) && (-0.05..=0.05).contains(&p.y);
+            assert_eq!(*i, in_ws, "{p:?}");
+            assert!(
+                p.x >= 0.4 - 1e-4 && p.x <= 0.6 + 1e-4,
+                "{p:?} beyond the margin"
+            );
+        }
+        // Both sides of the box's edge are there: inside it and within the margin.
+        assert!(pts.iter().any(|p| p.x > 0.57));
+        assert!(ws.iter().all(|p| p.x <= 0.55 + 1e-6));
+    }
 }

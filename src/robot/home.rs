@@ -4,8 +4,11 @@ use super::ik::IkOptions;
 use super::model::{ArmQ, RobotModel};
 use crate::math::{frame_from_xy, Iso3, Vec3};
 
-/// Where the home pose puts the tcp, in metres in the world frame.
-pub const HOME_TCP_POSITION: [f32; 3] = [0.5, 0.0, 0.3];
+/// Where the home pose puts the tcp, in metres in the world frame: high enough that the wrist
+/// camera (0.43 m over the table) sees the table from x 0.30 to 0.70 m and y ±0.29 m, the
+/// planner's whole default workspace box (from 0.3 m up it saw x 0.36–0.67 only, and objects
+/// pushed to the box's edges left the view).
+pub const HOME_TCP_POSITION: [f32; 3] = [0.465, 0.0, 0.4];
 
 /// A nominal home for the default arm (elbow up, q1 = q3 = q5 = q7 = 0), refined by IK.
 const NOMINAL_HOME: ArmQ = [0.0, 0.446, 0.0, -1.737, 0.0, 0.959, 0.0];
