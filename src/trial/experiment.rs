@@ -527,25 +527,11 @@ pub fn results_markdown(r: &Results) -> String {
         "\n{} attempts, {} successes, seed {}.",
         r.attempts, r.successes, r.seed
     );
-    if !r.failures.is_empty() {
-        s += " Failures: ";
-        s += &r
-            .failures
-            .iter()
-            .map(|(k, v)| format!("{k} {v}"))
-            .collect::<Vec<_>>()
-            .join(", ");
-        s += ".";
-    }
-    if !r.round_ends.is_empty() {
-        s += " Rounds ended: ";
-        s += &r
-            .round_ends
-            .iter()
-            .map(|(k, v)| format!("{k} {v}"))
-            .collect::<Vec<_>>()
-            .join(", ");
-        s += ".";
+    for (label, counts) in [("Failures", &r.failures), ("Rounds ended", &r.round_ends)] {
+        if !counts.is_empty() {
+            let list: Vec<String> = counts.iter().map(|(k, v)| format!("{k} {v}")).collect();
+            s += &format!(" {label}: {}.", list.join(", "));
+        }
     }
     s.push('\n');
     s
