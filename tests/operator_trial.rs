@@ -8,6 +8,7 @@ use ssgrasp::grasp::GripperGeometry;
 use ssgrasp::hardware::config::{RobotConfig, SafeRobot};
 use ssgrasp::hardware::Robot;
 use ssgrasp::plan::single_view::{GeometricScorer, PlannerConfig, SingleViewPlanner};
+use ssgrasp::plan::GraspPlanner;
 use ssgrasp::sim::cell::{load_scene, Cell};
 use ssgrasp::sim::sim_robot::SimRobotConfig;
 use ssgrasp::sim::world::PhysicsParams;
@@ -69,12 +70,23 @@ fn run(
     script: &str,
     out: &Path,
 ) -> (OperatorRun, String) {
-    let mut p = planner(cfg);
+    run_with(robot, &mut planner(cfg), cfg, script, out)
+}
+
+/// Runs the trial with `planner`, the operator's answers from `script`; returns the run and
+/// what the console said.
+fn run_with(
+    robot: &mut SafeRobot,
+    planner: &mut dyn GraspPlanner,
+    cfg: &OperatorConfig,
+    script: &str,
+    out: &Path,
+) -> (OperatorRun, String) {
     let mut said = vec![];
     let mut console = Console::new(Cursor::new(script.as_bytes().to_vec()), &mut said);
     let run = run_operator_trial(
         robot,
-        &mut p,
+        planner,
         &GripperGeometry::default(),
         cfg,
         &mut console,
@@ -206,4 +218,56 @@ fn single_target_sets_name_the_object_and_count_its_attempts() {
     let md = std::fs::read_to_string(out.join("results.md")).unwrap();
     assert!(md.contains("| Fruit | Box | Column |"), "{md}");
     let _ = std::fs::remove_dir_all(&out);
+}
+
+/// A planner that never finds a feasible grasp (the paper's ✗).
+struct Blind {
+    calls: usize,
+    new_scenes: usize,
+}
+
+impl GraspPlanner for Blind {
+    fn name(&self) -> String {
+        "blind".into()
+    }
+    fn plan(
+        &mut self,
+        _frame: &ssgrasp::camera::DepthFrame,
+        _model: &ssgrasp::robot::RobotModel,
+        _q: &[f32],
+    ) -> ssgrasp::Result<ssgrasp::plan::Plan> {
+        self.calls += 1;
+        Ok(ssgrasp::plan::Plan::default())
+    }
+    fn new_scene(&mut self) {
+        self.new_scenes += 1;
+    }
+}
+
+#[test]
+fn a_no_grasp_ends_the_operators_clutter_round() {
+    let out = tmp("no-grasp");
+    let mut robot = open_cell("pile", 3, "");
+    let cfg = OperatorConfig {
+        clutter: true,
+        rounds: 2,
+        attempts: 10,
+        drop_position: DROP,
+        ..Default::default()
+    };
+    let mut blind = Blind {
+        calls: 0,
+        new_scenes: 0,
+    };
+    // Each round: six on the table, and at its end the default count (six left).
+    let (run, said) = run_with(&mut robot, &mut blind, &cfg, "6\n\n6\n\n", &out);
+    // One ✗ per round, counted as a failed attempt; then the round's end is asked.
+    assert_eq!(blind.calls, 2, "{said}");
+    assert_eq!(blind.new_scenes, 2);
+    let r = &run.results;
+    assert_eq!(r.attempts, 2);
+    assert_eq!(r.failures.get("no_grasp"), Some(&2));
+    assert_eq!(r.log.iter().map(|a| a.round).collect::<Vec<_>>(), [0, 1]);
+    assert!(said.contains("the round ends"), "{said}");
+    assert_eq!(r.cr, Some(0.0));
 }

@@ -66,6 +66,26 @@ pub struct TrialArgs {
     /// Clearance of the wrist and camera from the view's points (m).
     #[arg(long)]
     pub hand_margin: Option<f32>,
+    /// Largest dip of the surface between the fingers (m): deeper is a gap between two objects.
+    #[arg(long)]
+    pub max_valley: Option<f32>,
+    /// Angle (degrees) between closing axes within which a grasp near a failed one is alike
+    /// (90 = any).
+    #[arg(long)]
+    pub failed_angle: Option<f32>,
+    /// Surface points the planner samples candidates on.
+    #[arg(long)]
+    pub samples: Option<usize>,
+    /// Most candidates the planner scores.
+    #[arg(long)]
+    pub max_candidates: Option<usize>,
+    /// Largest unseen fraction of a finger's volume at the grasp (0–1; 1 = off).
+    #[arg(long)]
+    pub max_unseen: Option<f32>,
+    /// A grasp this close (m) to one that failed on the same scene, alike in closing axis, is
+    /// not chosen again (0 = off).
+    #[arg(long)]
+    pub failed_radius: Option<f32>,
     /// Height above the grasp of the waypoint the hand descends from (m; 0 = off).
     #[arg(long)]
     pub approach_height: Option<f32>,
@@ -129,6 +149,24 @@ fn configs(a: &TrialArgs) -> (ExperimentConfig, PlannerConfig) {
     }
     if let Some(v) = a.hand_margin {
         pcfg.hand_margin = v;
+    }
+    if let Some(v) = a.max_valley {
+        pcfg.max_valley = v;
+    }
+    if let Some(v) = a.failed_angle {
+        pcfg.failed_angle = v;
+    }
+    if let Some(v) = a.samples {
+        pcfg.samples = v;
+    }
+    if let Some(v) = a.max_candidates {
+        pcfg.max_candidates = v;
+    }
+    if let Some(v) = a.max_unseen {
+        pcfg.max_unseen = v;
+    }
+    if let Some(v) = a.failed_radius {
+        pcfg.failed_radius = v;
     }
     // The planner checks what the executor will do.
     pcfg.open_margin = e.open_margin;

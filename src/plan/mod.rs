@@ -60,6 +60,11 @@ pub trait GraspPlanner {
     fn name(&self) -> String;
     /// Plans grasps on `frame`; `q_now` seeds the arm's IK for feasibility checks.
     fn plan(&mut self, frame: &DepthFrame, model: &RobotModel, q_now: &[f32]) -> Result<Plan>;
+    /// Hears that the grasp at `pose` (world) failed on the current scene, so later plans on
+    /// it can avoid grasps like it.
+    fn grasp_failed(&mut self, _pose: &crate::math::Iso3) {}
+    /// Hears that a new scene begins: what failed before no longer applies.
+    fn new_scene(&mut self) {}
 }
 pub mod arm_clearance;
 pub mod learned;

@@ -58,6 +58,18 @@ pub struct PlannerConfig {
     /// below that the view has seen nothing, and in clutter it is often another object, hidden
     /// under the one grasped.
     pub finger_reach: f32,
+    /// Largest dip (m) of the surface seen between the fingers, across the closing axis, below
+    /// its higher parts on both sides ([`SingleViewPlanner::valley`]): a deeper one is a gap
+    /// between two objects, and the fingers would close on both.
+    pub max_valley: f32,
+    /// Largest fraction of a finger's volume at the grasp (above the table) that the view has
+    /// not seen ([`unseen_fraction`]): in clutter, what is hidden there is often another object.
+    pub max_unseen: f32,
+    /// A grasp whose centre lies within this distance (m) of one that failed on the same scene,
+    /// with its closing axis within `failed_angle`, is not chosen again; 0 turns it off.
+    pub failed_radius: f32,
+    /// Angle (degrees) between closing axes within which a grasp near a failed one is alike.
+    pub failed_angle: f32,
     /// Lift height checked for reachability (m); matches the executor's `lift`.
     pub lift: f32,
     /// Height of the waypoint above the grasp the hand descends from to the pre-grasp pose (m);
@@ -100,6 +112,16 @@ impl Default for PlannerConfig {
             arm_margin: 0.01,
             lift: 0.10,
             finger_reach: 0.015,
+            // The U of the USB cable dips 9–11 mm; gaps between two objects that the fingers
+            // closed on dipped 14–42 mm (40 clutter rounds).
+            max_valley: 0.015,
+            // Off. Over 40 clutter rounds, 9 of the 28 chosen grasps with a finger more than
+            // 20 % unseen collided on the way in (6 of the 204 with none unseen did), but
+            // refusing those above 25 % lowered clutter SR from 85.4 % to 82.0 %: the grasps
+            // chosen instead failed as often.
+            max_unseen: 1.0,
+            failed_radius: 0.02,
+            failed_angle: 30.0,
             top_down_weight: 0.3,
             self_filter_margin: 0.01,
             seed: 0,
@@ -161,6 +183,7 @@ pub struct SingleViewPlanner<S: Scorer> {
     /// The scorer (a classifier or the geometric baseline).
     pub scorer: S,
     rng: Rng,
+    failed: Vec<Iso3>,
 }
 
 impl<S: Scorer> SingleViewPlanner<S> {
@@ -172,6 +195,7 @@ impl<S: Scorer> SingleViewPlanner<S> {
             gripper,
             scorer,
             rng,
+            failed: vec![],
         }
     }
 }
@@ -388,6 +412,54 @@ fn hand_hit(
     None
 }
 
+/// The fraction of the box `b` (grasp frame, at `pose`) above `table_z` + 5 mm that the frame
+/// has not seen: behind a surface it saw (by more than 5 mm), outside the image, or where it
+/// has no return; the robot's own hand (returns nearer than 0.2 m) hides what is behind it.
+/// Sampled on a 5 × 2 × 3 grid.
+pub fn unseen_fraction(frame: &DepthFrame, pose: &Iso3, b: &GraspBox, table_z: Option<f32>) -> f32 {
+    let k = &frame.intrinsics;
+    let inv = frame.t_world_cam.inverse();
+    let (mut n, mut unseen) = (0usize, 0usize);
+    let steps = [5usize, 2, 3];
+    for i in 0..steps[0] {
+        for j in 0..steps[1] {
+            for l in 0..steps[2] {
+                let f = |s: usize, t: usize| (t as f32 + 0.5) / s as f32;
+                let q = Pt3::new(
+                    b.min.x + (b.max.x - b.min.x) * f(steps[0], i),
+                    b.min.y + (b.max.y - b.min.y) * f(steps[1], j),
+                    b.min.z + (b.max.z - b.min.z) * f(steps[2], l),
+                );
+                let w = pose * q;
+                if table_z.is_some_and(|tz| w.z < tz + 0.005) {
+                    continue;
+                }
+                n += 1;
+                let c = inv * w;
+                if c.z <= 0.0 {
+                    unseen += 1;
+                    continue;
+                }
+                let u = (k.fx * c.x / c.z + k.cx).round();
+                let v = (k.fy * c.y / c.z + k.cy).round();
+                if u < 0.0 || v < 0.0 || u >= k.width as f32 || v >= k.height as f32 {
+                    unseen += 1;
+                    continue;
+                }
+                let d = frame.depth[v as usize * k.width as usize + u as usize];
+                if d <= 0.2 || d < c.z - 0.005 {
+                    unseen += 1;
+                }
+            }
+        }
+    }
+    if n == 0 {
+        0.0
+    } else {
+        unseen as f32 / n as f32
+    }
+}
+
 /// Drops points within `margin` of the robot's own hand (fingers at full opening, palm,
 /// wrist) at the tcp pose `tcp`.
 fn self_filter(
@@ -421,6 +493,14 @@ fn self_filter(
 impl<S: Scorer> GraspPlanner for SingleViewPlanner<S> {
     fn name(&self) -> String {
         self.scorer.name()
+    }
+
+    fn grasp_failed(&mut self, pose: &Iso3) {
+        self.failed.push(*pose);
+    }
+
+    fn new_scene(&mut self) {
+        self.failed.clear();
     }
 
     fn plan(&mut self, frame: &DepthFrame, model: &RobotModel, q_now: &[f32]) -> Result<Plan> {
@@ -519,7 +599,28 @@ impl<S: Scorer> GraspPlanner for SingleViewPlanner<S> {
                 reason: Some("not checked: a better-ranked grasp was chosen".into()),
             };
             if plan.chosen.is_none() {
-                match self.feasible(model, &above, &pose, width, q_now, table_z) {
+                let check = if let Some(d) = self.like_failed(&pose) {
+                    Err(format!(
+                        "a grasp like it failed on this scene ({:.0} mm away)",
+                        d * 1e3
+                    ))
+                } else if let Some(dip) =
+                    Some(self.valley(&above, &pose, width)).filter(|d| *d > cfg.max_valley)
+                {
+                    Err(format!(
+                        "the fingers would close on two objects: the surface between them dips \
+                         {:.0} mm",
+                        dip * 1e3
+                    ))
+                } else if let Some(f) = self.unseen_finger(frame, &pose, width, table_z) {
+                    Err(format!(
+                        "a finger would go where the view has not seen ({:.0} % of its volume)",
+                        f * 100.0
+                    ))
+                } else {
+                    self.feasible(model, &above, &pose, width, q_now, table_z)
+                };
+                match check {
                     Ok(()) => {
                         ranked.feasible = true;
                         ranked.reason = None;
@@ -560,6 +661,64 @@ impl<S: Scorer> SingleViewPlanner<S> {
         });
         let shifted = pose * Iso3::translation(0.0, 0.5 * (lo + hi), 0.0);
         (shifted, (hi - lo).max(0.002))
+    }
+
+    /// The distance (m) to a grasp that failed on this scene and is like the one at `pose`:
+    /// centre within `failed_radius`, closing axis within `failed_angle`.
+    pub fn like_failed(&self, pose: &Iso3) -> Option<f32> {
+        let cos = self.config.failed_angle.to_radians().cos();
+        let y = pose.rotation * Vec3::y();
+        self.failed
+            .iter()
+            .filter(|f| (f.rotation * Vec3::y()).dot(&y).abs() >= cos)
+            .map(|f| (f.translation.vector - pose.translation.vector).norm())
+            .filter(|d| *d <= self.config.failed_radius)
+            .min_by(f32::total_cmp)
+    }
+
+    /// The larger unseen fraction of the two fingers at the grasp (planned opening), when it
+    /// exceeds `max_unseen`.
+    pub fn unseen_finger(
+        &self,
+        frame: &DepthFrame,
+        pose: &Iso3,
+        width: f32,
+        table_z: Option<f32>,
+    ) -> Option<f32> {
+        let opening = (width + self.config.open_margin).min(self.gripper.max_opening);
+        self.gripper
+            .fingers(opening)
+            .iter()
+            .map(|b| unseen_fraction(frame, pose, b, table_z))
+            .fold(None, |m: Option<f32>, f| Some(m.map_or(f, |m| m.max(f))))
+            .filter(|f| *f > self.config.max_unseen)
+    }
+
+    /// How far (m) the surface seen between the fingers dips between two higher parts across
+    /// the closing axis: 0 over one convex object, about the gap's depth where the fingers
+    /// would close on two objects side by side (4 mm bins; a bin with no point counts as the
+    /// closing region's bottom).
+    pub fn valley(&self, above: &Cloud, pose: &Iso3, width: f32) -> f32 {
+        let region = self.gripper.closing_region(width);
+        let bin = 0.004f32;
+        let n = ((width / bin).ceil() as usize).max(1);
+        let mut top = vec![region.max.x; n];
+        above.visit_box(pose, &region, |_, q| {
+            let b = (((q.y - region.min.y) / bin).max(0.0) as usize).min(n - 1);
+            top[b] = top[b].min(q.x);
+        });
+        // Height of each bin above the region's bottom, and the highest bin on either side.
+        let h: Vec<f32> = top.iter().map(|t| region.max.x - t).collect();
+        let (mut left, mut right) = (vec![0.0f32; n], vec![0.0f32; n]);
+        for i in 1..n {
+            left[i] = left[i - 1].max(h[i - 1]);
+        }
+        for i in (0..n - 1).rev() {
+            right[i] = right[i + 1].max(h[i + 1]);
+        }
+        (0..n)
+            .map(|i| (left[i].min(right[i]) - h[i]).max(0.0))
+            .fold(0.0, f32::max)
     }
 
     /// Whether the grasp can be executed: the whole hand at the planned opening clears the view's
@@ -766,6 +925,113 @@ mod tests {
         let shallow = Iso3::from_parts(Vec3::new(0.5, 0.0, 0.07).into(), down);
         let (pose, _) = p.centre(&cloud, &shallow);
         assert!((pose.translation.vector.z - 0.07).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_gap_between_two_objects_is_a_valley_and_one_top_is_not() {
+        let p = planner();
+        let down = frame_from_xy(&-Vec3::z(), &Vec3::y());
+        // Two block tops 4 cm up, 2 cm wide each, 2 cm apart along y (the closing axis).
+        let (mut pts, mut nrm) = patch(0.5, -0.02, 0.04, 0.02);
+        let (p2, n2) = patch(0.5, 0.02, 0.04, 0.02);
+        pts.extend(p2);
+        nrm.extend(n2);
+        let two = Cloud::new(&pts, &nrm).unwrap();
+        let straddle = Iso3::from_parts(Vec3::new(0.5, 0.0, 0.03).into(), down);
+        let (pose, width) = p.centre(&two, &straddle);
+        assert!((width - 0.06).abs() < 1e-3, "width {width}");
+        // Nothing is seen in the gap: it dips to the bottom of the closing region.
+        let dip = p.valley(&two, &pose, width);
+        assert!(dip > p.config.max_valley, "dip {dip}");
+        // One block's top, and a ridge (a hump), do not dip.
+        let (one, _) = patch(0.5, 0.0, 0.04, 0.03);
+        let ridge: Vec<Pt3> = one
+            .iter()
+            .map(|q| Pt3::new(q.x, q.y, q.z + 0.01 - (q.y / 0.015).powi(2) * 0.01))
+            .collect();
+        for cloud_pts in [one, ridge] {
+            let c = Cloud::new(&cloud_pts, &vec![Vec3::z(); cloud_pts.len()]).unwrap();
+            let (pose, width) = p.centre(&c, &straddle);
+            let dip = p.valley(&c, &pose, width);
+            assert!(dip < 1e-6, "dip {dip}");
+        }
+    }
+
+    #[test]
+    fn space_behind_a_seen_surface_is_unseen_and_open_space_is_seen() {
+        // A camera 0.5 m above the table looking straight down, over a 4 × 4 cm block 5 cm high
+        // at (0.5, 0): the depth image of what it sees.
+        let k = Intrinsics::default();
+        let t_world_cam = Iso3::from_parts(
+            Vec3::new(0.5, 0.0, 0.5).into(),
+            frame_from_xy(&Vec3::x(), &-Vec3::y()),
+        );
+        let mut depth = vec![0.5f32; k.pixels()];
+        for v in 0..k.height {
+            for u in 0..k.width {
+                let (x, y) = ((u as f32 - k.cx) / k.fx, (v as f32 - k.cy) / k.fy);
+                let top = t_world_cam * Pt3::new(x * 0.45, y * 0.45, 0.45);
+                if (top.x - 0.5).abs() < 0.02 && top.y.abs() < 0.02 {
+                    depth[(v * k.width + u) as usize] = 0.45;
+                }
+            }
+        }
+        let frame = DepthFrame {
+            intrinsics: k,
+            depth,
+            t_world_cam,
+            timestamp: 0.0,
+            joints: vec![],
+        };
+        let world_box = |y0: f32, y1: f32| GraspBox {
+            min: Pt3::new(0.49, y0, 0.01),
+            max: Pt3::new(0.51, y1, 0.04),
+        };
+        let id = Iso3::identity();
+        // Beside the block the camera sees the table through the box: all seen.
+        assert_eq!(
+            unseen_fraction(&frame, &id, &world_box(0.03, 0.04), Some(0.0)),
+            0.0
+        );
+        // Under the block's top: all unseen.
+        assert_eq!(
+            unseen_fraction(&frame, &id, &world_box(-0.01, 0.01), Some(0.0)),
+            1.0
+        );
+        // Half under it.
+        let half = unseen_fraction(&frame, &id, &world_box(0.01, 0.03), Some(0.0));
+        assert!((half - 0.5).abs() < 1e-6, "{half}");
+        // Below the table top: not counted at all.
+        let sunk = GraspBox {
+            min: Pt3::new(0.49, -0.01, -0.03),
+            max: Pt3::new(0.51, 0.01, 0.0),
+        };
+        assert_eq!(unseen_fraction(&frame, &id, &sunk, Some(0.0)), 0.0);
+    }
+
+    #[test]
+    fn a_grasp_like_one_that_failed_is_avoided_until_the_scene_changes() {
+        let mut p = planner();
+        let down = frame_from_xy(&-Vec3::z(), &Vec3::y());
+        let failed = Iso3::from_parts(Vec3::new(0.5, 0.0, 0.03).into(), down);
+        assert_eq!(p.like_failed(&failed), None);
+        p.grasp_failed(&failed);
+        // 1 cm away with the same closing axis: alike.
+        let near = Iso3::from_parts(Vec3::new(0.5, 0.01, 0.03).into(), down);
+        assert!(p
+            .like_failed(&near)
+            .is_some_and(|d| (d - 0.01).abs() < 1e-5));
+        // Same place, closing axis turned 90°: a different grasp.
+        let turned = Iso3::from_parts(
+            Vec3::new(0.5, 0.0, 0.03).into(),
+            frame_from_xy(&-Vec3::z(), &Vec3::x()),
+        );
+        assert_eq!(p.like_failed(&turned), None);
+        // 3 cm away: a different grasp.
+        let far = Iso3::from_parts(Vec3::new(0.53, 0.0, 0.03).into(), down);
+        assert_eq!(p.like_failed(&far), None);
+        p.new_scene();
+        assert_eq!(p.like_failed(&near), None);
     }
 
     #[test]

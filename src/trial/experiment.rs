@@ -207,6 +207,9 @@ fn attempt(
         width: best.width,
     };
     let v = judge_attempt(robot, &g, &gripper, &cfg.exec, intended, rec);
+    if !v.success {
+        planner.grasp_failed(&g.pose);
+    }
     if rec.is_enabled() {
         rec.set_time(robot.world.time);
         rec.text(
@@ -346,6 +349,7 @@ pub fn run_single(
                     },
                 )?;
                 let id = cell.robot.world.objects.first().map(|o| o.id);
+                planner.new_scene();
                 rec.set_step("attempt", log.len() as i64);
                 log_new_cell(rec, &cell)?;
                 let (verdict, pt_s, _) = match id {
@@ -410,6 +414,7 @@ pub fn run_clutter(
             },
         )?;
         placed_total += cell.placed.len();
+        planner.new_scene();
         rec.set_step("attempt", log.len() as i64);
         log_new_cell(rec, &cell)?;
         let mut end = "attempt_limit";

@@ -451,6 +451,9 @@ fn attempt<R: Robot>(
             auto(failure, closed, detail)
         }
     };
+    if !verdict.success {
+        planner.grasp_failed(&g.pose);
+    }
     release(robot, gripper, cfg)?;
     Ok(Step::done(verdict, pt))
 }
@@ -521,6 +524,7 @@ pub fn run_operator_trial<R: Robot>(
                     }
                 };
                 placed_total += placed;
+                planner.new_scene();
                 let mut successes = 0usize;
                 let mut quit = false;
                 for k in 0..cfg.attempts {
@@ -539,6 +543,9 @@ pub fn run_operator_trial<R: Robot>(
                             quit: q,
                         } => {
                             successes += verdict.success as usize;
+                            // A ✗ ends the round, as in simulation: the scene has not changed,
+                            // so planning it again gives the same answer.
+                            let no_grasp = verdict.failure == Some(Failure::NoGrasp);
                             log.push(Attempt {
                                 round,
                                 index: k,
@@ -550,6 +557,12 @@ pub fn run_operator_trial<R: Robot>(
                             save(&log, placed_total, removed_total + successes)?;
                             if q {
                                 quit = true;
+                                break;
+                            }
+                            if no_grasp {
+                                operator.say(&format!(
+                                    "round {round}: no feasible grasp (✗), the round ends"
+                                ))?;
                                 break;
                             }
                         }
@@ -590,6 +603,8 @@ pub fn run_operator_trial<R: Robot>(
                                 break 'rounds;
                             }
                         }
+                        // The object was put back in a new pose: a new scene.
+                        planner.new_scene();
                         let name = format!("set {round} {object} attempt {k}");
                         match attempt(robot, planner, gripper, cfg, operator, &name)? {
                             Step::Quit => {
