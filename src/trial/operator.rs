@@ -481,8 +481,9 @@ pub fn write_results(dir: &Path, results: &Results) -> Result<()> {
 /// with `planner`; answers come from `operator`. With `out`, `results.json` / `results.md` are
 /// rewritten there after every attempt, so a quit or an error keeps what was done. Clutter: at
 /// each round's start the operator says how many objects are on the table and at its end how
-/// many are left (CR = removed / placed); a round ends after `attempts` attempts or as many
-/// successes as objects. Single: per set, the operator names each object placed and puts it
+/// many are left (CR = removed / placed); a round ends after `attempts` attempts, as many
+/// successes as objects, or a ✗. The planner hears of each failed grasp and of each new
+/// scene (a round; in single mode, a placement). Single: per set, the operator names each object placed and puts it
 /// back in a new pose before every further attempt. Errors (a move home or to the drop pose
 /// refused, the camera failing) end the run after the results so far are written.
 pub fn run_operator_trial<R: Robot>(
