@@ -73,6 +73,9 @@ pub struct TrialArgs {
     /// (90 = any).
     #[arg(long)]
     pub failed_angle: Option<f32>,
+    /// How far past the deepest point seen between the fingers the fingertips may reach (m).
+    #[arg(long)]
+    pub finger_reach: Option<f32>,
     /// Surface points the planner samples candidates on.
     #[arg(long)]
     pub samples: Option<usize>,
@@ -155,6 +158,9 @@ fn configs(a: &TrialArgs) -> (ExperimentConfig, PlannerConfig) {
     }
     if let Some(v) = a.failed_angle {
         pcfg.failed_angle = v;
+    }
+    if let Some(v) = a.finger_reach {
+        pcfg.finger_reach = v;
     }
     if let Some(v) = a.samples {
         pcfg.samples = v;

@@ -111,7 +111,9 @@ impl Default for PlannerConfig {
             collision_points: 2,
             arm_margin: 0.01,
             lift: 0.10,
-            finger_reach: 0.015,
+            // 15 mm in session 4; 25 mm lets fewer grasps high on round objects slip out:
+            // clutter SR 84.0 → 85.4 % over seeds 1–4 (456 / 543 → 456 / 534).
+            finger_reach: 0.025,
             // The U of the USB cable dips 9–11 mm; gaps between two objects that the fingers
             // closed on dipped 14–42 mm (40 clutter rounds).
             max_valley: 0.015,
