@@ -119,8 +119,8 @@ impl Default for PlannerConfig {
             max_valley: 0.015,
             // Off. Over 40 clutter rounds, 9 of the 28 chosen grasps with a finger more than
             // 20 % unseen collided on the way in (6 of the 204 with none unseen did), but
-            // refusing those above 25 % lowered clutter SR from 85.4 % to 82.0 %: the grasps
-            // chosen instead failed as often.
+            // refusing those above 25 % lowered clutter SR on seeds 1 and 2 (reach 15 mm) from
+            // 85.4 % to 82.0 %: the grasps chosen instead failed as often.
             max_unseen: 1.0,
             failed_radius: 0.02,
             failed_angle: 30.0,
