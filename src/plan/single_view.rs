@@ -687,13 +687,17 @@ impl<S: Scorer> SingleViewPlanner<S> {
         width: f32,
         table_z: Option<f32>,
     ) -> Option<f32> {
+        if self.config.max_unseen >= 1.0 {
+            return None; // off: no fraction exceeds 1
+        }
         let opening = (width + self.config.open_margin).min(self.gripper.max_opening);
-        self.gripper
+        let worst = self
+            .gripper
             .fingers(opening)
             .iter()
             .map(|b| unseen_fraction(frame, pose, b, table_z))
-            .fold(None, |m: Option<f32>, f| Some(m.map_or(f, |m| m.max(f))))
-            .filter(|f| *f > self.config.max_unseen)
+            .fold(0.0, f32::max);
+        (worst > self.config.max_unseen).then_some(worst)
     }
 
     /// How far (m) the surface seen between the fingers dips between two higher parts across
