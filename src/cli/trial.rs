@@ -63,6 +63,12 @@ pub struct TrialArgs {
     /// Re-ranking weight of downward approaches (score + w · −approach_z).
     #[arg(long)]
     pub top_down_weight: Option<f32>,
+    /// Re-ranking weight of the fingers' clearance from the view's points (0 = off).
+    #[arg(long)]
+    pub clearance_weight: Option<f32>,
+    /// Finger clearance (m) beyond which more does not rank a grasp higher.
+    #[arg(long, value_parser = parse_positive)]
+    pub clearance_cap: Option<f32>,
     /// Clearance of the wrist and camera from the view's points (m).
     #[arg(long)]
     pub hand_margin: Option<f32>,
@@ -104,6 +110,14 @@ pub struct TrialArgs {
     /// frame (m), reached pointing down (default: at the home pose).
     #[arg(long, value_parser = parse_xyz)]
     pub drop_pose: Option<[f32; 3]>,
+}
+
+/// Parses a finite number greater than 0.
+fn parse_positive(s: &str) -> Result<f32, String> {
+    match s.trim().parse::<f32>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err(format!("{s:?}: expected a number greater than 0")),
+    }
 }
 
 /// Parses `x,y,z` (metres).
@@ -149,6 +163,12 @@ fn configs(a: &TrialArgs) -> (ExperimentConfig, PlannerConfig) {
     }
     if let Some(v) = a.top_down_weight {
         pcfg.top_down_weight = v;
+    }
+    if let Some(v) = a.clearance_weight {
+        pcfg.clearance_weight = v;
+    }
+    if let Some(v) = a.clearance_cap {
+        pcfg.clearance_cap = v;
     }
     if let Some(v) = a.hand_margin {
         pcfg.hand_margin = v;

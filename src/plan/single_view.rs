@@ -75,6 +75,12 @@ pub struct PlannerConfig {
     /// Height of the waypoint above the grasp the hand descends from to the pre-grasp pose (m);
     /// matches the executor's `approach_height`.
     pub approach_height: f32,
+    /// Re-ranking weight of the fingers' clearance: rank by score + weight · clearance /
+    /// `clearance_cap` ([`SingleViewPlanner::finger_clearance`], at most the cap).
+    pub clearance_weight: f32,
+    /// Clearance (m) of the fingers from the view's points beyond which more does not rank a
+    /// grasp higher.
+    pub clearance_cap: f32,
     /// Re-ranking weight of a downward approach: rank by score + weight · (−approach z).
     pub top_down_weight: f32,
     /// Points within this margin (m) of the robot's own hand at the capture pose are dropped
@@ -125,6 +131,11 @@ impl Default for PlannerConfig {
             failed_radius: 0.02,
             failed_angle: 30.0,
             top_down_weight: 0.3,
+            // Over 80 clutter rounds (seeds 1–4), grasps chosen with a finger within 3 mm of
+            // the view's points succeeded 39 % of the time, 92 % from 7 mm. Ranking by it: SR
+            // 86.1 → 89.1 % on seeds 1–4 (tuned there), 83.4 → 87.4 % on seeds 5–8.
+            clearance_weight: 0.3,
+            clearance_cap: 0.008,
             self_filter_margin: 0.01,
             seed: 0,
         }
@@ -582,15 +593,26 @@ impl<S: Scorer> GraspPlanner for SingleViewPlanner<S> {
             .scorer
             .score(&full, &cands, &self.gripper, &mut self.rng)?;
         lap("score", &mut stages);
+        let centred: Vec<(Iso3, f32)> =
+            cands.iter().map(|c| self.centre(&above, &c.pose)).collect();
         let key: Vec<f32> = cands
             .iter()
             .zip(&scores)
-            .map(|(c, s)| s - cfg.top_down_weight * (c.pose.rotation * Vec3::x()).z)
+            .zip(&centred)
+            .map(|((c, s), (pose, width))| {
+                let clear = if cfg.clearance_weight == 0.0 || !(cfg.clearance_cap > 0.0) {
+                    0.0
+                } else {
+                    self.finger_clearance(&above, pose, *width) / cfg.clearance_cap
+                };
+                s - cfg.top_down_weight * (c.pose.rotation * Vec3::x()).z
+                    + cfg.clearance_weight * clear
+            })
             .collect();
         let mut order: Vec<usize> = (0..cands.len()).collect();
         order.sort_by(|&a, &b| key[b].total_cmp(&key[a]));
         for (rank, &i) in order.iter().enumerate() {
-            let (pose, width) = self.centre(&above, &cands[i].pose);
+            let (pose, width) = centred[i];
             let mut ranked = RankedGrasp {
                 rank,
                 pose_rows: iso_to_rows(&pose),
@@ -663,6 +685,39 @@ impl<S: Scorer> SingleViewPlanner<S> {
         });
         let shifted = pose * Iso3::translation(0.0, 0.5 * (lo + hi), 0.0);
         (shifted, (hi - lo).max(0.002))
+    }
+
+    /// How far (m) the fingers at the grasp (planned opening) are from the view's points
+    /// around them, up to `clearance_cap`: the distance to the nearest points outside each
+    /// finger (the `collision_points`-th nearest, as the collision check counts), not those
+    /// between the fingers.
+    pub fn finger_clearance(&self, above: &Cloud, pose: &Iso3, width: f32) -> f32 {
+        let cfg = &self.config;
+        let cap = cfg.clearance_cap.max(0.0);
+        let opening = (width + cfg.open_margin).min(self.gripper.max_opening);
+        let k = cfg.collision_points.max(1);
+        let mut dist: Vec<f32> = vec![];
+        for (i, f) in self.gripper.fingers(opening).iter().enumerate() {
+            let mut grown = GraspBox {
+                min: f.min - Vec3::repeat(cap),
+                max: f.max + Vec3::repeat(cap),
+            };
+            // The inner face looks at the object: what lies between the fingers is the grasp.
+            if i == 0 {
+                grown.max.y = f.max.y;
+            } else {
+                grown.min.y = f.min.y;
+            }
+            above.visit_box(pose, &grown, |_, q| {
+                let d = (f.min - q).sup(&(q - f.max)).sup(&Vec3::zeros());
+                dist.push(d.norm());
+            });
+        }
+        if dist.len() < k {
+            return cap;
+        }
+        dist.select_nth_unstable_by(k - 1, f32::total_cmp);
+        dist[k - 1].min(cap)
     }
 
     /// The distance (m) to a grasp that failed on this scene and is like the one at `pose`:
@@ -961,6 +1016,38 @@ mod tests {
             let dip = p.valley(&c, &pose, width);
             assert!(dip < 1e-6, "dip {dip}");
         }
+    }
+
+    #[test]
+    fn finger_clearance_is_the_gap_to_a_neighbour_outside_a_finger() {
+        let p = planner();
+        let cap = p.config.clearance_cap;
+        let down = frame_from_xy(&-Vec3::z(), &Vec3::y());
+        // A block's top, 3 cm across and 4 cm up; a top-down grasp closing along y.
+        let (mut pts, mut nrm) = patch(0.5, 0.0, 0.04, 0.03);
+        let alone = Cloud::new(&pts, &nrm).unwrap();
+        let (pose, width) = p.centre(
+            &alone,
+            &Iso3::from_parts(Vec3::new(0.5, 0.0, 0.03).into(), down),
+        );
+        assert!((width - 0.03).abs() < 1e-3, "width {width}");
+        // Nothing but the block itself, between the fingers: as clear as it counts.
+        assert_eq!(p.finger_clearance(&alone, &pose, width), cap);
+        // A neighbour's side 5 mm beyond the +y finger's outer face.
+        let outer = (width + p.config.open_margin) / 2.0 + p.gripper.finger_thickness;
+        for i in 0..=20 {
+            for j in 0..=50 {
+                pts.push(Pt3::new(
+                    0.49 + i as f32 * 0.001,
+                    outer + 0.005,
+                    j as f32 * 0.001,
+                ));
+                nrm.push(-Vec3::y());
+            }
+        }
+        let near = Cloud::new(&pts, &nrm).unwrap();
+        let c = p.finger_clearance(&near, &pose, width);
+        assert!((c - 0.005).abs() < 5e-4, "clearance {c}");
     }
 
     #[test]
