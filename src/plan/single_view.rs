@@ -131,9 +131,10 @@ impl Default for PlannerConfig {
             failed_radius: 0.02,
             failed_angle: 30.0,
             top_down_weight: 0.3,
-            // Over 80 clutter rounds (seeds 1–4), grasps chosen with a finger within 3 mm of
-            // the view's points succeeded 39 % of the time, 92 % from 7 mm. Ranking by it: SR
-            // 86.1 → 89.1 % on seeds 1–4 (tuned there), 83.4 → 87.4 % on seeds 5–8.
+            // Over 80 clutter rounds (seeds 1–4), grasps chosen with a finger within 3 mm
+            // of the view's points succeeded 39 % of the time, 87–95 % from 7 mm. Ranking
+            // by it: SR 86.1 → 89.1 % on seeds 1–4 (tuned there), 83.4 → 87.4 % on the
+            // held-out seeds 5–8.
             clearance_weight: 0.3,
             clearance_cap: 0.008,
             self_filter_margin: 0.01,
