@@ -50,15 +50,30 @@ fn plan_on_a_scene_capture_ranks_grasps_and_rejects_a_bad_frame() {
     assert_eq!(v["frame"], 0);
     let grasps = v["grasps"].as_array().unwrap();
     assert!(!grasps.is_empty(), "no ranked grasp: {v}");
-    // Ranked best first by score plus the planner's preference for downward approaches.
-    let w = ssgrasp::plan::single_view::PlannerConfig::default().top_down_weight as f64;
+    // Ranked best first by score plus the planner's preferences for downward approaches and
+    // for clearance around the fingers.
+    let cfg = ssgrasp::plan::single_view::PlannerConfig::default();
+    let (w, wc, cap) = (
+        cfg.top_down_weight as f64,
+        cfg.clearance_weight as f64,
+        cfg.clearance_cap as f64,
+    );
     let keys: Vec<f64> = grasps
         .iter()
         .map(|g| {
             let approach_z = g["T_world_grasp"][2][0].as_f64().unwrap();
-            g["score"].as_f64().unwrap() - w * approach_z
+            let clearance = g["clearance"].as_f64().unwrap();
+            assert!((0.0..=cap + 1e-6).contains(&clearance), "{g}");
+            g["score"].as_f64().unwrap() - w * approach_z + wc * clearance / cap
         })
         .collect();
+    // Not every grasp is as clear as the cap: the clearance term varies.
+    assert!(
+        grasps
+            .iter()
+            .any(|g| g["clearance"].as_f64().unwrap() < cap - 1e-4),
+        "every grasp at the cap: {v}"
+    );
     assert!(keys.windows(2).all(|k| k[0] >= k[1] - 1e-5), "{keys:?}");
     for (i, g) in grasps.iter().enumerate() {
         assert_eq!(g["rank"].as_u64(), Some(i as u64));

@@ -21,6 +21,9 @@ pub struct RankedGrasp {
     pub width: f32,
     /// Classifier (or geometric) score, higher is better.
     pub score: f32,
+    /// The fingers' clearance from the view's points (m, at most the planner's cap; 0 when the
+    /// planner does not rank by it): the rank orders score + top-down and clearance terms.
+    pub clearance: f32,
     /// Whether a collision-free, within-limits arm solution exists for pre-grasp and grasp.
     pub feasible: bool,
     /// Why the grasp was not chosen: the failed feasibility check, or that it was not checked

@@ -596,15 +596,26 @@ impl<S: Scorer> GraspPlanner for SingleViewPlanner<S> {
         lap("score", &mut stages);
         let centred: Vec<(Iso3, f32)> =
             cands.iter().map(|c| self.centre(&above, &c.pose)).collect();
+        let ranks_clearance = cfg.clearance_weight != 0.0 && cfg.clearance_cap > 0.0;
+        let clearance: Vec<f32> = centred
+            .iter()
+            .map(|(pose, width)| {
+                if ranks_clearance {
+                    self.finger_clearance(&above, pose, *width)
+                } else {
+                    0.0
+                }
+            })
+            .collect();
         let key: Vec<f32> = cands
             .iter()
             .zip(&scores)
-            .zip(&centred)
-            .map(|((c, s), (pose, width))| {
-                let clear = if cfg.clearance_weight == 0.0 || !(cfg.clearance_cap > 0.0) {
-                    0.0
+            .zip(&clearance)
+            .map(|((c, s), clear)| {
+                let clear = if ranks_clearance {
+                    clear / cfg.clearance_cap
                 } else {
-                    self.finger_clearance(&above, pose, *width) / cfg.clearance_cap
+                    0.0
                 };
                 s - cfg.top_down_weight * (c.pose.rotation * Vec3::x()).z
                     + cfg.clearance_weight * clear
@@ -620,6 +631,7 @@ impl<S: Scorer> GraspPlanner for SingleViewPlanner<S> {
                 pose,
                 width,
                 score: scores[i],
+                clearance: clearance[i],
                 feasible: false,
                 reason: Some("not checked: a better-ranked grasp was chosen".into()),
             };
