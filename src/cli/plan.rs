@@ -203,15 +203,16 @@ fn print_plan(plan: &Plan, name: &str, top: usize) {
         plan.ranked.len(),
         plan.points.len()
     );
-    println!("rank  score   width  approach (world)        feasible");
+    println!("rank  score   width     clear   approach (world)        feasible");
     for g in plan.ranked.iter().take(top) {
         let a = g.pose.rotation * crate::math::Vec3::x();
         let p = g.pose.translation.vector;
         println!(
-            "{:>4}  {:.3}  {:>5.1} mm  ({:+.2} {:+.2} {:+.2}) at ({:.3} {:.3} {:.3})  {}",
+            "{:>4}  {:.3}  {:>5.1} mm  {:>4.1} mm  ({:+.2} {:+.2} {:+.2}) at ({:.3} {:.3} {:.3})  {}",
             g.rank,
             g.score,
             g.width * 1e3,
+            g.clearance * 1e3,
             a.x,
             a.y,
             a.z,
