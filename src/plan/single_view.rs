@@ -612,13 +612,12 @@ impl<S: Scorer> GraspPlanner for SingleViewPlanner<S> {
             .zip(&scores)
             .zip(&clearance)
             .map(|((c, s), clear)| {
-                let clear = if ranks_clearance {
-                    clear / cfg.clearance_cap
+                let down = s - cfg.top_down_weight * (c.pose.rotation * Vec3::x()).z;
+                if ranks_clearance {
+                    down + cfg.clearance_weight * (clear / cfg.clearance_cap)
                 } else {
-                    0.0
-                };
-                s - cfg.top_down_weight * (c.pose.rotation * Vec3::x()).z
-                    + cfg.clearance_weight * clear
+                    down
+                }
             })
             .collect();
         let mut order: Vec<usize> = (0..cands.len()).collect();
