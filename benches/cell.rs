@@ -54,7 +54,7 @@ fn physics(c: &mut Criterion) {
             },
             |mut r| {
                 for _ in 0..240 {
-                    r.world.step();
+                    r.step_physics();
                 }
                 r
             },
@@ -69,10 +69,10 @@ fn physics(c: &mut Criterion) {
     )
     .expect("robot");
     for _ in 0..240 {
-        robot.world.step();
+        robot.step_physics();
     }
     g.bench_function("arm+10 objects, one step at rest", |b| {
-        b.iter(|| robot.world.step())
+        b.iter(|| robot.step_physics())
     });
     g.finish();
 }

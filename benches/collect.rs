@@ -4,7 +4,8 @@
 //! per minute = samples per arrangement (printed) / the time per iteration.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use ssgrasp::collect::run::{arrangement, manifest_config, CollectConfig};
+use ssgrasp::collect::config::{manifest_config, CollectConfig};
+use ssgrasp::collect::run::arrangement;
 use ssgrasp::dataset::{DatasetWriter, Manifest};
 use ssgrasp::grasp::pipeline::LabelConfig;
 use ssgrasp::recon::views::ViewSphere;

@@ -10,11 +10,10 @@
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use ssgrasp::grasp::crop::{crop, CropConfig};
 use ssgrasp::grasp::surface::{sample_box, sample_cylinder, sample_sphere};
-use ssgrasp::grasp::{
-    Candidate, CandidateConfig, CandidateSampler, Cloud, GripperGeometry, Labeller,
-};
+use ssgrasp::grasp::{Candidate, CandidateConfig, CandidateSampler, Cloud, Labeller};
 use ssgrasp::math::{Iso3, Pt3, Vec3};
 use ssgrasp::rng::Rng;
+use ssgrasp::robot::GripperGeometry;
 use std::hint::black_box;
 
 fn scene() -> (Vec<Pt3>, Vec<Vec3>, usize) {

@@ -10,12 +10,12 @@ use ros2_client::{
     QosProfile, Subscription,
 };
 use ssgrasp::error::Error;
-use ssgrasp::hardware::config::RobotConfig;
 use ssgrasp::hardware::ros2::msg::*;
 use ssgrasp::hardware::ros2::now_s;
 use ssgrasp::hardware::Robot;
 use ssgrasp::math::Iso3;
 use ssgrasp::robot::{RobotModel, DOF};
+use ssgrasp::robot_file::RobotConfig;
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};

@@ -2,12 +2,10 @@
 //! `--robot FILE.toml` naming a live adapter, the loop runs on that arm
 //! ([`crate::collect::live`]) and the operator re-arranges the scene when asked.
 
+use crate::collect::config::CollectConfig;
 use crate::collect::live::{collect_live, LiveConfig};
-use crate::collect::run::{collect, shard_quota, CollectConfig};
-use crate::grasp::pipeline::LabelConfig;
-use crate::grasp::Thresholds;
-use crate::hardware::config::{AdapterKind, RobotConfig};
-use crate::recon::pipeline::ReconstructConfig;
+use crate::collect::run::{collect, shard_quota};
+use crate::robot_file::{AdapterKind, RobotConfig};
 use crate::sim::cell::load_scene;
 use crate::trial::operator::Console;
 use crate::viz::Recorder;
@@ -37,20 +35,6 @@ pub struct CollectArgs {
     /// Pushes per episode before the scene is reset from the file.
     #[arg(long, default_value_t = 3)]
     pub pushes: usize,
-    /// Grasps labelled per arrangement (balanced good / bad).
-    #[arg(long, default_value_t = 40)]
-    pub grasps: usize,
-    /// Single views cropped per grasp (the paper: up to 50).
-    #[arg(long, default_value_t = 6)]
-    pub max_views: usize,
-    /// Label threshold: a grasp whose force closure holds at this μ or lower is good (the
-    /// paper's th_good).
-    #[arg(long, default_value_t = 0.45)]
-    pub good_mu: f32,
-    /// Label threshold: a grasp that needs this μ or more, or never closes, is bad (the paper's
-    /// th_bad).
-    #[arg(long, default_value_t = 0.75)]
-    pub bad_mu: f32,
     /// This process's part `I/N` of the arrangements (parallel jobs).
     #[arg(long, default_value = "0/1")]
     pub shard: String,
@@ -61,10 +45,6 @@ pub struct CollectArgs {
     /// paper's perfect-model comparison); crops still come from the single views.
     #[arg(long)]
     pub truth_labels: bool,
-    /// acc_Match (a measurement, not needed for labels) on every n-th pixel of each view in
-    /// both directions; 1 = every pixel, as `ssgrasp reconstruct`.
-    #[arg(long, default_value_t = 2)]
-    pub acc_stride: usize,
     /// Write a rerun recording (.rrd): frames, fused clouds, labelled candidates (green good,
     /// red bad), push arrows; one `arrangement` step each.
     #[arg(long)]
@@ -75,27 +55,10 @@ pub struct CollectArgs {
     /// the table (its centre is where pushes aim).
     #[arg(long, default_value = "sim")]
     pub robot: String,
-}
-
-/// The reconstruction settings of the command line.
-fn recon_config(a: &CollectArgs) -> ReconstructConfig {
-    ReconstructConfig {
-        single_view_stride: a.acc_stride,
-        ..Default::default()
-    }
-}
-
-/// The labelling settings of the command line.
-fn label_config(a: &CollectArgs) -> LabelConfig {
-    LabelConfig {
-        grasps: a.grasps,
-        max_views: a.max_views,
-        thresholds: Thresholds {
-            good: a.good_mu,
-            bad: a.bad_mu,
-        },
-        ..Default::default()
-    }
+    /// Reconstruction, labelling (e.g. `--set label.grasps=40`, `--set
+    /// label.thresholds.good=0.45`), push and cell settings.
+    #[command(flatten)]
+    pub settings: super::settings::SettingsArgs,
 }
 
 /// Runs `ssgrasp collect`.
@@ -111,6 +74,7 @@ pub fn run(a: &CollectArgs) -> anyhow::Result<()> {
             a.robot
         );
     }
+    let settings = a.settings.load()?;
     let (spec, lib) = load_scene(&a.scene)?;
     let shard = parse_shard(&a.shard)?;
     if a.out.join("manifest.json").exists() && !a.resume {
@@ -125,10 +89,10 @@ pub fn run(a: &CollectArgs) -> anyhow::Result<()> {
         views: a.views,
         pushes: a.pushes,
         shard,
-        recon: recon_config(a),
-        label: label_config(a),
-        push: Default::default(),
-        robot: Default::default(),
+        recon: settings.recon.clone(),
+        label: settings.label.clone(),
+        push: settings.push.clone(),
+        robot: settings.cell.clone(),
         max_arrangements: 1000,
         truth_labels: a.truth_labels,
     };
@@ -207,15 +171,16 @@ fn run_live(a: &CollectArgs, config: &RobotConfig) -> anyhow::Result<()> {
             a.out.display()
         );
     }
+    let settings = a.settings.load()?;
     let (spec, _) = load_scene(&a.scene)?;
     let cfg = LiveConfig {
         samples: a.samples,
         seed: a.seed,
         views: a.views,
         rearrange_every: a.pushes,
-        recon: recon_config(a),
-        label: label_config(a),
-        push: Default::default(),
+        recon: settings.recon.clone(),
+        label: settings.label.clone(),
+        push: settings.push.clone(),
         workspace_center: spec.table.center,
         max_arrangements: 1000,
         move_timeout: 15.0,

@@ -26,6 +26,9 @@ pub struct DemoArgs {
     /// No rerun recording.
     #[arg(long)]
     pub no_rerun: bool,
+    /// Settings for the collection and trial steps (`--config FILE`, `--set key=value`).
+    #[command(flatten)]
+    pub settings: super::settings::SettingsArgs,
 }
 
 /// Runs one `ssgrasp` command line (without the program name) in this process, echoing it.
@@ -60,17 +63,22 @@ pub fn run(a: &DemoArgs) -> anyhow::Result<()> {
     if dataset.exists() {
         std::fs::remove_dir_all(&dataset)?;
     }
-    step(&[
-        "collect".into(),
-        "--samples".into(),
-        a.samples.to_string(),
-        "--views".into(),
-        "10".into(),
-        "--seed".into(),
-        seed.clone(),
-        "--out".into(),
-        out("dataset"),
-    ])?;
+    step(
+        &[
+            "collect".into(),
+            "--samples".into(),
+            a.samples.to_string(),
+            "--views".into(),
+            "10".into(),
+            "--seed".into(),
+            seed.clone(),
+            "--out".into(),
+            out("dataset"),
+        ]
+        .into_iter()
+        .chain(a.settings.to_args())
+        .collect::<Vec<_>>(),
+    )?;
     step(&[
         "train".into(),
         "--data".into(),
@@ -103,6 +111,7 @@ pub fn run(a: &DemoArgs) -> anyhow::Result<()> {
         if let Some(m) = model {
             args.extend(["--model".into(), m]);
         }
+        args.extend(a.settings.to_args());
         step(&args)
     };
     trial(Some(out("model/pointnet.bpk")), "trial_pointnet")?;

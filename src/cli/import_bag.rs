@@ -1,7 +1,7 @@
 //! `ssgrasp import-bag`: turn a recorded ROS 2 session (MCAP bag) into a capture directory.
 
-use crate::hardware::bag::{import_bag, ImportOptions, MatchMode, PoseSource};
-use crate::hardware::config::RobotConfig;
+use crate::robot_file::RobotConfig;
+use crate::ros::bag::{import_bag, ImportOptions, MatchMode, PoseSource};
 use clap::Args;
 use std::path::PathBuf;
 

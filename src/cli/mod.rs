@@ -7,9 +7,11 @@ pub mod eval;
 pub mod import_bag;
 pub mod label;
 pub mod merge;
+mod out_dir;
 pub mod plan;
 pub mod reconstruct;
 pub mod scene;
+pub mod settings;
 pub mod table;
 pub mod train;
 pub mod trial;
@@ -54,6 +56,8 @@ pub enum Command {
     Trial(trial::TrialArgs),
     /// The comparison table: two datasets × three classifiers + the baseline, same trials.
     Table(table::TableArgs),
+    /// Print the resolved settings (defaults, `--config FILE`, `--set key=value`) as TOML.
+    Settings(settings::SettingsCmdArgs),
 }
 
 /// Runs a parsed command line.
@@ -72,5 +76,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Plan(a) => plan::run(&a),
         Command::Trial(a) => trial::run(&a),
         Command::Table(a) => table::run(&a),
+        Command::Settings(a) => settings::run(&a),
     }
 }

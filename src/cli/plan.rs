@@ -5,12 +5,12 @@
 
 use crate::camera::capture_io::{write_captures, Captures};
 use crate::camera::DepthFrame;
-use crate::grasp::GripperGeometry;
-use crate::hardware::config::{AdapterKind, RobotConfig};
 use crate::hardware::Robot;
-use crate::plan::single_view::{GeometricScorer, PlannerConfig, SingleViewPlanner};
+use crate::plan::PlannerConfig;
 use crate::plan::{GraspPlanner, Plan};
+use crate::robot::Approach;
 use crate::robot::RobotModel;
+use crate::robot_file::{AdapterKind, RobotConfig};
 use anyhow::Context;
 use clap::Args;
 use serde::Serialize;
@@ -28,7 +28,7 @@ pub struct PlanArgs {
     /// Trained classifier file, or `geometric` for the no-learning baseline.
     #[arg(long, default_value = "geometric")]
     pub model: String,
-    /// Seed of the candidate sampling.
+    /// Seed of the candidate sampling (`planner.seed`).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Ranked grasps printed (all are written to the JSON).
@@ -48,6 +48,9 @@ pub struct PlanArgs {
     /// so the plan can be re-run offline with `--captures DIR --frame 0`.
     #[arg(long, requires = "live")]
     pub save_capture: Option<PathBuf>,
+    /// Planner and approach settings.
+    #[command(flatten)]
+    pub settings: super::settings::SettingsArgs,
 }
 
 /// One stage's time in the JSON.
@@ -73,22 +76,18 @@ struct PlanFile<'a> {
     table_z: Option<f32>,
     points_above_table: usize,
     grasps: &'a [crate::plan::RankedGrasp],
+    /// The resolved settings the plan was made with.
+    settings: serde_json::Value,
 }
 
 /// Builds the planner named by `model` (`geometric` or a model file).
-pub fn make_planner(model: &str, cfg: PlannerConfig) -> anyhow::Result<Box<dyn GraspPlanner>> {
-    if model == "geometric" {
-        return Ok(Box::new(SingleViewPlanner::new(
-            cfg,
-            GripperGeometry::default(),
-            GeometricScorer::default(),
-        )));
-    }
-    let path = Path::new(model);
-    if !path.is_file() {
-        anyhow::bail!("--model {model}: no such model file (or pass `geometric`)");
-    }
-    crate::plan::learned::planner(path, cfg).with_context(|| format!("loading model {model}"))
+pub fn make_planner(
+    model: &str,
+    cfg: PlannerConfig,
+    approach: Approach,
+) -> anyhow::Result<Box<dyn GraspPlanner>> {
+    crate::plan::learned::planner_named(model, cfg, approach)
+        .with_context(|| format!("loading model {model}"))
 }
 
 /// Captures one frame from the robot file's adapter where the arm stands (no motion) and,
@@ -155,11 +154,13 @@ pub fn run(a: &PlanArgs) -> anyhow::Result<()> {
             model.arm_joints().len()
         );
     }
-    let cfg = PlannerConfig {
-        seed: a.seed,
-        ..Default::default()
-    };
-    let mut planner = make_planner(&a.model, cfg)?;
+    let mut settings = a.settings.load()?;
+    settings.planner.seed = a.seed;
+    let mut planner = make_planner(
+        &a.model,
+        settings.planner.clone(),
+        settings.approach.clone(),
+    )?;
     let plan: Plan = planner.plan(frame, &model, &frame.joints)?;
     print_plan(&plan, &planner.name(), a.top);
     if let Some(out) = &a.out {
@@ -186,6 +187,7 @@ pub fn run(a: &PlanArgs) -> anyhow::Result<()> {
             table_z: plan.table_z,
             points_above_table: plan.points.len(),
             grasps: &plan.ranked,
+            settings: settings.to_json(),
         };
         if let Some(dir) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;

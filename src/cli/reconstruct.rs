@@ -140,7 +140,7 @@ pub fn run(a: &ReconstructArgs) -> anyhow::Result<()> {
     };
     let truth_s = t_truth.elapsed().as_secs_f64();
 
-    let tmp = tmp_dir(&a.out)?;
+    let tmp = super::out_dir::partial_dir(&a.out, "objects")?;
     let written = write_outputs(&tmp, &r);
     if let Err(e) = written {
         let _ = std::fs::remove_dir_all(&tmp);
@@ -171,23 +171,6 @@ pub fn run(a: &ReconstructArgs) -> anyhow::Result<()> {
         .with_context(|| format!("moving {} to {}", tmp.display(), a.out.display()))?;
     print_summary(&a.out, &caps, &r, truth_report.as_ref(), seconds);
     Ok(())
-}
-
-fn tmp_dir(final_dir: &Path) -> anyhow::Result<PathBuf> {
-    let parent = final_dir
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
-    let name = final_dir
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "out".into());
-    let tmp = parent.join(format!(".{name}.partial-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&tmp);
-    std::fs::create_dir_all(tmp.join("objects"))
-        .with_context(|| format!("creating {}", tmp.display()))?;
-    Ok(tmp)
 }
 
 fn write_outputs(dir: &Path, r: &Reconstruction) -> anyhow::Result<()> {

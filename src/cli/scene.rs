@@ -7,10 +7,10 @@ use crate::camera::capture_io::{write_depth_png, CameraFile, FrameRecord};
 use crate::camera::DepthFrame;
 use crate::collect::capture::{capture_views, CaptureRun};
 
-use crate::hardware::config::{AdapterKind, RobotConfig};
 use crate::hardware::Robot;
 use crate::math::iso_to_rows;
 use crate::recon::views::ViewSphere;
+use crate::robot_file::{AdapterKind, RobotConfig};
 use crate::sim::cell::{load_scene, Cell};
 use crate::sim::record::{log_cell, log_frame, log_poses};
 use crate::sim::sim_robot::{SimRobot, SimTruth};
@@ -118,13 +118,13 @@ pub fn run(a: &SceneArgs) -> anyhow::Result<()> {
     eprintln!(
         "scene {} seed {seed}: {} objects settled in {:.2} s simulated ({:.3} s wall)",
         cell.spec.name,
-        cell.robot.world.objects.len(),
+        cell.robot.object_ids().len(),
         cell.report.settle_seconds,
         t0.elapsed().as_secs_f64()
     );
 
     // Write into a temporary sibling directory, then rename: a failed run leaves nothing half-written.
-    let tmp = tmp_dir(&final_dir)?;
+    let tmp = super::out_dir::partial_dir(&final_dir, "meshes")?;
     let mut rec = match &a.rerun {
         Some(p) => Recorder::to_file(p)?,
         None => Recorder::disabled(),
@@ -172,7 +172,7 @@ fn run_robot(a: &SceneArgs, config: &RobotConfig, final_dir: &Path) -> anyhow::R
     let mut robot = config.open(None)?;
     let model = robot.model().clone();
     let views = ViewSphere::default().views(a.views);
-    let tmp = tmp_dir(final_dir)?;
+    let tmp = super::out_dir::partial_dir(final_dir, "meshes")?;
     let mut records = vec![];
     let result = (|| -> anyhow::Result<CaptureRun> {
         let mut on_frame = |_: &mut _, frame: &DepthFrame| -> crate::Result<()> {
@@ -218,23 +218,6 @@ fn run_robot(a: &SceneArgs, config: &RobotConfig, final_dir: &Path) -> anyhow::R
     Ok(())
 }
 
-fn tmp_dir(final_dir: &Path) -> anyhow::Result<PathBuf> {
-    let parent = final_dir
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
-    let name = final_dir
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "out".into());
-    let tmp = parent.join(format!(".{name}.partial-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&tmp);
-    std::fs::create_dir_all(tmp.join("meshes"))
-        .with_context(|| format!("creating {}", tmp.display()))?;
-    Ok(tmp)
-}
-
 fn capture_scene(
     a: &SceneArgs,
     config: &RobotConfig,
@@ -244,7 +227,7 @@ fn capture_scene(
     seed: u64,
 ) -> anyhow::Result<(usize, usize)> {
     let robot = &mut cell.robot;
-    rec.set_time(robot.world.time);
+    rec.set_time(robot.time());
     log_cell(rec, robot, &cell.placed)?;
     // Truth and meshes first (object poses after settling; the arm does not touch them).
     let mut objects = vec![];

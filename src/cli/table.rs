@@ -48,6 +48,9 @@ pub struct TableArgs {
     /// Redo every step instead of keeping finished ones.
     #[arg(long)]
     pub fresh: bool,
+    /// Settings for the collection and trial steps (`--config FILE`, `--set key=value`).
+    #[command(flatten)]
+    pub settings: super::settings::SettingsArgs,
 }
 
 /// The two label sources of the comparison.
@@ -115,6 +118,7 @@ pub fn run(a: &TableArgs) -> anyhow::Result<()> {
         if data == "truth" {
             args.push(s("--truth-labels"));
         }
+        args.extend(a.settings.to_args());
         if path(&dir).join("manifest.json").exists() {
             args.push(s("--resume"));
         }
@@ -203,6 +207,7 @@ pub fn run(a: &TableArgs) -> anyhow::Result<()> {
             if let Some(m) = &p.model {
                 args.extend([s("--model"), m.display().to_string()]);
             }
+            args.extend(a.settings.to_args());
             step(&args)?;
         }
     }

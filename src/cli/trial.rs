@@ -3,14 +3,14 @@
 //! the safety layer and the operator judges each attempt on the console
 //! ([`crate::trial::operator`]).
 
-use crate::grasp::GripperGeometry;
-use crate::hardware::config::{AdapterKind, RobotConfig};
-use crate::plan::single_view::PlannerConfig;
+use crate::robot::GripperGeometry;
+use crate::robot_file::{AdapterKind, RobotConfig};
+use crate::settings::Settings;
 use crate::sim::cell::load_scene;
-use crate::trial::experiment::{
-    results_markdown, run_clutter, run_single, Attempt, ExperimentConfig,
-};
 use crate::trial::operator::{run_operator_trial, Console, Ended, OperatorConfig};
+use crate::trial::protocol::{Mode as TrialMode, TrialRun};
+use crate::trial::results::{results_markdown, write_results, Attempt};
+use crate::trial::sim_cell::{run_sim_trial, SimCellConfig};
 use crate::viz::Recorder;
 use anyhow::Context;
 use clap::{Args, ValueEnum};
@@ -41,9 +41,10 @@ pub struct TrialArgs {
     /// Sets (single) or rounds (clutter).
     #[arg(long, default_value_t = 1)]
     pub rounds: usize,
-    /// Attempts per object per set (single mode; the paper: 4).
-    #[arg(long, default_value_t = 4)]
-    pub attempts: usize,
+    /// Attempts per object per set (single mode; the paper: 4): sets
+    /// `protocol.attempts_per_object`.
+    #[arg(long)]
+    pub attempts: Option<usize>,
     /// Seed of the arrangements and the planner's sampling.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -54,53 +55,6 @@ pub struct TrialArgs {
     /// verdict) to this .rrd file.
     #[arg(long)]
     pub rerun: Option<PathBuf>,
-    /// Opening beyond the width measured between the fingers (m); planner and executor.
-    #[arg(long)]
-    pub open_margin: Option<f32>,
-    /// Grip force (N; at most the finger joints' effort limit).
-    #[arg(long)]
-    pub grip_force: Option<f32>,
-    /// Re-ranking weight of downward approaches (score + w · −approach_z).
-    #[arg(long)]
-    pub top_down_weight: Option<f32>,
-    /// Re-ranking weight of the fingers' clearance from the view's points (0 = off).
-    #[arg(long)]
-    pub clearance_weight: Option<f32>,
-    /// Finger clearance (m) beyond which more does not rank a grasp higher.
-    #[arg(long, value_parser = parse_positive)]
-    pub clearance_cap: Option<f32>,
-    /// Clearance of the wrist and camera from the view's points (m).
-    #[arg(long)]
-    pub hand_margin: Option<f32>,
-    /// Largest dip of the surface between the fingers (m): deeper is a gap between two objects.
-    #[arg(long)]
-    pub max_valley: Option<f32>,
-    /// Angle (degrees) between closing axes within which a grasp near a failed one is alike
-    /// (90 = any).
-    #[arg(long)]
-    pub failed_angle: Option<f32>,
-    /// How far past the deepest point seen between the fingers the fingertips may reach (m).
-    #[arg(long)]
-    pub finger_reach: Option<f32>,
-    /// Surface points the planner samples candidates on.
-    #[arg(long)]
-    pub samples: Option<usize>,
-    /// Most candidates the planner scores.
-    #[arg(long)]
-    pub max_candidates: Option<usize>,
-    /// Largest unseen fraction of a finger's volume at the grasp (0–1; 1 = off).
-    #[arg(long)]
-    pub max_unseen: Option<f32>,
-    /// A grasp this close (m) to one that failed on the same scene, alike in closing axis, is
-    /// not chosen again (0 = off).
-    #[arg(long)]
-    pub failed_radius: Option<f32>,
-    /// Height above the grasp of the waypoint the hand descends from (m; 0 = off).
-    #[arg(long)]
-    pub approach_height: Option<f32>,
-    /// Lift speed (m/s).
-    #[arg(long)]
-    pub lift_speed: Option<f32>,
     /// `sim` (the simulated cell, judged by simulator truth) or a robot file (TOML): with a
     /// `ros2` adapter the attempts run on that arm and the operator judges them on the console;
     /// --scene and --rerun do not apply.
@@ -110,14 +64,9 @@ pub struct TrialArgs {
     /// frame (m), reached pointing down (default: at the home pose).
     #[arg(long, value_parser = parse_xyz)]
     pub drop_pose: Option<[f32; 3]>,
-}
-
-/// Parses a finite number greater than 0.
-fn parse_positive(s: &str) -> Result<f32, String> {
-    match s.trim().parse::<f32>() {
-        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
-        _ => Err(format!("{s:?}: expected a number greater than 0")),
-    }
+    /// Planner, approach, executor, protocol and cell settings.
+    #[command(flatten)]
+    pub settings: super::settings::SettingsArgs,
 }
 
 /// Parses `x,y,z` (metres).
@@ -135,71 +84,32 @@ fn parse_xyz(s: &str) -> Result<[f32; 3], String> {
     }
 }
 
-/// The experiment and planner settings from the command line (the planner checks what the
-/// executor will do).
-fn configs(a: &TrialArgs) -> (ExperimentConfig, PlannerConfig) {
-    let mut cfg = ExperimentConfig {
+/// The resolved settings of a trial: the file and `--set`s, then the command line's seed and
+/// attempts, then a robot file's `[sim]`.
+fn settings(a: &TrialArgs, robot: &RobotConfig) -> anyhow::Result<Settings> {
+    let mut s = a.settings.load()?;
+    s.planner.seed = a.seed;
+    if let Some(n) = a.attempts {
+        s.protocol.attempts_per_object = n;
+    }
+    if robot.source.is_some() && robot.adapter == AdapterKind::Sim {
+        s.cell = robot.sim_config();
+    }
+    Ok(s)
+}
+
+/// The trial's identity: protocol, rounds, seed and the settings recorded with its results.
+fn trial_run(a: &TrialArgs, s: &Settings) -> TrialRun {
+    TrialRun {
+        mode: match a.mode {
+            Mode::Single => TrialMode::Single,
+            Mode::Clutter => TrialMode::Clutter,
+        },
         rounds: a.rounds,
-        attempts_per_object: a.attempts,
         seed: a.seed,
-        ..Default::default()
-    };
-    let mut pcfg = PlannerConfig {
-        seed: a.seed,
-        ..Default::default()
-    };
-    let e = &mut cfg.exec;
-    if let Some(v) = a.open_margin {
-        e.open_margin = v;
+        protocol: s.protocol.clone(),
+        settings: s.to_json(),
     }
-    if let Some(v) = a.grip_force {
-        e.grip_force = v;
-    }
-    if let Some(v) = a.approach_height {
-        e.approach_height = v;
-    }
-    if let Some(v) = a.lift_speed {
-        e.lift_speed = v;
-    }
-    if let Some(v) = a.top_down_weight {
-        pcfg.top_down_weight = v;
-    }
-    if let Some(v) = a.clearance_weight {
-        pcfg.clearance_weight = v;
-    }
-    if let Some(v) = a.clearance_cap {
-        pcfg.clearance_cap = v;
-    }
-    if let Some(v) = a.hand_margin {
-        pcfg.hand_margin = v;
-    }
-    if let Some(v) = a.max_valley {
-        pcfg.max_valley = v;
-    }
-    if let Some(v) = a.failed_angle {
-        pcfg.failed_angle = v;
-    }
-    if let Some(v) = a.finger_reach {
-        pcfg.finger_reach = v;
-    }
-    if let Some(v) = a.samples {
-        pcfg.samples = v;
-    }
-    if let Some(v) = a.max_candidates {
-        pcfg.max_candidates = v;
-    }
-    if let Some(v) = a.max_unseen {
-        pcfg.max_unseen = v;
-    }
-    if let Some(v) = a.failed_radius {
-        pcfg.failed_radius = v;
-    }
-    // The planner checks what the executor will do.
-    pcfg.open_margin = e.open_margin;
-    pcfg.approach_height = e.approach_height;
-    pcfg.pregrasp = e.pregrasp;
-    pcfg.lift = e.lift;
-    (cfg, pcfg)
 }
 
 /// Runs `ssgrasp trial`.
@@ -216,7 +126,7 @@ pub fn run(a: &TrialArgs) -> anyhow::Result<()> {
         Mode::Clutter => "pile".into(),
     });
     let (base, lib) = load_scene(&scene)?;
-    let (mut cfg, pcfg) = configs(a);
+    let settings = settings(a, &robot)?;
     if robot.source.is_some() {
         // A robot file for the simulator: its [sim] settings; the trial builds the embedded arm
         // for every cell, so a hand-eye override or another URDF cannot apply.
@@ -227,10 +137,12 @@ pub fn run(a: &TrialArgs) -> anyhow::Result<()> {
                 a.robot
             );
         }
-        cfg.robot = robot.sim_config();
     }
-    let model = planner_name(a);
-    let mut planner = super::plan::make_planner(&model, pcfg)?;
+    let mut planner = super::plan::make_planner(
+        &planner_name(a),
+        settings.planner.clone(),
+        settings.approach.clone(),
+    )?;
     let rec = match &a.rerun {
         Some(p) => Recorder::to_file(p)?,
         None => Recorder::disabled(),
@@ -257,19 +169,25 @@ pub fn run(a: &TrialArgs) -> anyhow::Result<()> {
             }
         );
     };
-    let results = match a.mode {
-        Mode::Single => run_single(&base, &lib, planner.as_mut(), &cfg, &mut progress, &rec)?,
-        Mode::Clutter => run_clutter(&base, &lib, planner.as_mut(), &cfg, &mut progress, &rec)?,
+    let run = trial_run(a, &settings);
+    let cell_cfg = SimCellConfig {
+        exec: settings.exec.clone(),
+        approach: settings.approach.clone(),
+        robot: settings.cell.clone(),
     };
-    rec.finish()?;
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    crate::error::write_atomic(
-        &a.out.join("results.json"),
-        serde_json::to_string_pretty(&results)?.as_bytes(),
+    let results = run_sim_trial(
+        &base,
+        &lib,
+        planner.as_mut(),
+        &run,
+        &cell_cfg,
+        &mut progress,
+        &rec,
     )?;
-    let md = results_markdown(&results);
-    crate::error::write_atomic(&a.out.join("results.md"), md.as_bytes())?;
-    println!("{md}");
+    rec.finish()?;
+    write_results(&a.out, &results)
+        .with_context(|| format!("writing results into {}", a.out.display()))?;
+    println!("{}", results_markdown(&results));
     Ok(())
 }
 
@@ -294,18 +212,25 @@ fn run_operator(a: &TrialArgs, config: &RobotConfig) -> anyhow::Result<()> {
             a.robot
         );
     }
-    let (cfg, pcfg) = configs(a);
-    let mut planner = super::plan::make_planner(&planner_name(a), pcfg)?;
+    let settings = settings(a, config)?;
+    let mut planner = super::plan::make_planner(
+        &planner_name(a),
+        settings.planner.clone(),
+        settings.approach.clone(),
+    )?;
+    let run = trial_run(a, &settings);
     let ocfg = OperatorConfig {
         clutter: matches!(a.mode, Mode::Clutter),
         rounds: a.rounds,
         attempts: match a.mode {
-            Mode::Single => cfg.attempts_per_object,
-            Mode::Clutter => cfg.clutter_attempts,
+            Mode::Single => run.protocol.attempts_per_object,
+            Mode::Clutter => run.protocol.clutter_attempts,
         },
-        exec: cfg.exec.clone(),
+        exec: settings.exec.clone(),
+        approach: settings.approach.clone(),
         drop_position: a.drop_pose,
         seed: a.seed,
+        settings: run.settings.clone(),
         ..Default::default()
     };
     let mut robot = config.open(None)?;

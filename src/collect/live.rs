@@ -12,16 +12,16 @@
 //! without the fields that need simulator truth (objects on the table, grasp targets, names,
 //! label agreement).
 
-use crate::collect::capture::{capture_views, move_joints_in_steps};
+use crate::collect::capture::capture_views;
 use crate::collect::push::{depth_change, execute_push, plan_pushes, PushConfig};
-use crate::collect::run::{
-    cut_to, open_dataset, remove_strays, total, ArrangementRecord, LabelInputs, PushRecord,
-    StageTimes, LOG,
-};
+use crate::collect::records::{ArrangementRecord, PushRecord, StageTimes};
+use crate::collect::resume::{cut_to, open_dataset, remove_strays, total};
+use crate::collect::run::{LabelInputs, LOG};
 use crate::dataset::build::add_scene;
 use crate::dataset::Manifest;
 use crate::error::{Error, Result};
 use crate::grasp::pipeline::LabelConfig;
+use crate::hardware::moves::go_home;
 use crate::hardware::safety::Safe;
 use crate::hardware::Robot;
 use crate::math::Pt3;
@@ -131,12 +131,6 @@ fn manifest_config(cfg: &LiveConfig) -> Result<serde_json::Value> {
         None => v = serde_json::json!({ "label": v, "collect_live": live }),
     }
     Ok(v)
-}
-
-fn go_home<R: Robot>(robot: &mut Safe<R>, timeout: f64) -> Result<()> {
-    let home = robot.model().home();
-    move_joints_in_steps(robot, &home, timeout)
-        .map_err(|e| Error::Hardware(format!("moving to the home pose: {e}")))
 }
 
 /// Runs (or resumes) live collection into `out` until it holds exactly `cfg.samples` samples,

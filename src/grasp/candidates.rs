@@ -14,9 +14,9 @@
 
 use crate::error::{Error, Result};
 use crate::grasp::cloud::Cloud;
-use crate::grasp::gripper::{GraspBox, GripperGeometry};
 use crate::math::{any_orthogonal, Iso3, Pt3, Vec3};
 use crate::rng::Rng;
+use crate::robot::gripper::{GraspBox, GripperGeometry};
 use nalgebra::{Matrix3, Rotation3, SymmetricEigen, UnitQuaternion};
 use serde::{Deserialize, Serialize};
 
@@ -141,12 +141,6 @@ pub struct CandidateSampler<'a> {
     table_z: Option<f32>,
 }
 
-/// The hand's boxes at maximum opening: two fingers, the palm.
-fn hand_boxes(g: &GripperGeometry) -> [GraspBox; 3] {
-    let [f0, f1] = g.fingers(g.max_opening);
-    [f0, f1, g.palm()]
-}
-
 /// Lowest world z offset of the boxes' corners under rotation columns x, y, z.
 fn lowest_corner(boxes: &[GraspBox], x: &Vec3, y: &Vec3, z: &Vec3) -> f32 {
     boxes
@@ -169,7 +163,7 @@ pub fn hand_collides(
     table_z: Option<f32>,
     clearance: f32,
 ) -> bool {
-    let boxes = hand_boxes(gripper);
+    let boxes = gripper.boxes(gripper.max_opening);
     if let Some(tz) = table_z {
         let r = pose.rotation.to_rotation_matrix();
         let m = r.matrix();
@@ -268,7 +262,7 @@ impl<'a> CandidateSampler<'a> {
         let cfg = &self.cfg;
         let g = &self.gripper;
         let fr = self.local_frame(p, n);
-        let boxes = hand_boxes(g);
+        let boxes = g.boxes(g.max_opening);
         let region = g.closing_region(g.max_opening);
         let s_max = region.max.x - cfg.depth_margin;
         let s_min = region.min.x + cfg.depth_margin;

@@ -4,8 +4,8 @@
 //! known shape, a deprojected depth frame); [`Cloud::new`] copies them and builds the index once.
 
 use crate::error::{Error, Result};
-use crate::grasp::gripper::GraspBox;
 use crate::math::{Iso3, Pt3, Vec3};
+use crate::robot::gripper::GraspBox;
 use nalgebra::{Matrix3, SymmetricEigen};
 
 /// Default grid cell edge in metres.

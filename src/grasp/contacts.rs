@@ -16,8 +16,8 @@
 
 use crate::grasp::closure::{Contact, Label, MuLadder, Thresholds};
 use crate::grasp::cloud::Cloud;
-use crate::grasp::gripper::GripperGeometry;
 use crate::math::{Iso3, Pt3, Vec3};
+use crate::robot::gripper::GripperGeometry;
 use serde::{Deserialize, Serialize};
 
 /// Settings of the finger closing.

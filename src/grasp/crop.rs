@@ -6,9 +6,9 @@
 
 use crate::error::{Error, Result};
 use crate::grasp::cloud::Cloud;
-use crate::grasp::gripper::{GraspBox, GripperGeometry};
 use crate::math::Iso3;
 use crate::rng::Rng;
+use crate::robot::gripper::{GraspBox, GripperGeometry};
 use serde::{Deserialize, Serialize};
 
 /// Settings of the crops.

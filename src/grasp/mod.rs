@@ -1,4 +1,4 @@
-//! Grasps: gripper geometry, candidate sampling, contacts, force closure and crops.
+//! Grasps: candidate sampling, contacts, force closure and crops.
 //!
 //! The pipeline on plain clouds (`&[Pt3]` + `&[Vec3]`, wrapped once in a [`Cloud`]):
 //! [`CandidateSampler`] (GPD-style hands) → [`Labeller::evaluate`] (close the fingers, Nguyen
@@ -9,7 +9,6 @@ pub mod closure;
 pub mod cloud;
 pub mod contacts;
 pub mod crop;
-pub mod gripper;
 pub mod pipeline;
 pub mod quality;
 pub mod surface;
@@ -19,4 +18,3 @@ pub use candidates::{Candidate, CandidateConfig, CandidateSampler, CandidateStat
 pub use closure::{Contact, Label, MuLadder, Thresholds};
 pub use cloud::Cloud;
 pub use contacts::{close_fingers, ContactConfig, FingerContacts, GraspQuality, Labeller};
-pub use gripper::GripperGeometry;

@@ -8,9 +8,9 @@ use crate::grasp::closure::{Label, MuLadder, Thresholds};
 use crate::grasp::cloud::Cloud;
 use crate::grasp::contacts::{ContactConfig, GraspQuality, Labeller};
 use crate::grasp::crop::{crop, Crop, CropConfig};
-use crate::grasp::gripper::GripperGeometry;
 use crate::math::{Pt3, Vec3};
 use crate::rng::Rng;
+use crate::robot::gripper::GripperGeometry;
 use serde::{Deserialize, Serialize};
 
 /// Everything that decides a scene's labels and crops (written into the dataset manifest).

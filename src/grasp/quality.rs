@@ -13,8 +13,8 @@ use crate::grasp::contacts::Labeller;
 use crate::grasp::pipeline::LabelledGrasp;
 use crate::grasp::surface::sample_object;
 use crate::math::{iso_from_rows, Iso3};
+use crate::object::ObjectLibrary;
 use crate::rng::Rng;
-use crate::sim::scene::ObjectLibrary;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 

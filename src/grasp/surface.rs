@@ -3,8 +3,8 @@
 //! simulated scene, for measuring label quality).
 
 use crate::math::{Iso3, Pt3, Vec3};
+use crate::object::ObjectShape;
 use crate::rng::Rng;
-use crate::sim::shapes::ObjectShape;
 use std::f32::consts::{PI, TAU};
 
 /// A sampled surface: points and their outward unit normals, index for index.

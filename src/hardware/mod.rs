@@ -93,14 +93,12 @@ macro_rules! forward_robot {
 }
 forward_robot!(Box<R>, &mut R);
 
-pub mod bag;
-pub mod cdr;
-pub mod config;
-pub mod lz4;
-pub mod mcap;
+pub mod checks;
+pub mod limits;
+pub mod moves;
 pub mod replay;
 #[cfg(feature = "ros2")]
 pub mod ros2;
-pub mod ros_msgs;
 pub mod safety;
+pub mod topics;
 pub mod watchdog;

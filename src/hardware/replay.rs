@@ -2,12 +2,12 @@
 //! the capture side of the loops (`capture`, `joint_state`, `tcp_pose`) runs on real data.
 //! It cannot move: motion and gripper commands are refused with [`Error::Hardware`].
 
-use super::bag::{read_session, ImportOptions, Session};
 use super::{JointState, Robot};
 use crate::camera::{DepthFrame, Intrinsics};
 use crate::error::{Error, Result};
 use crate::math::Iso3;
 use crate::robot::RobotModel;
+use crate::ros::bag::{read_session, ImportOptions, Session};
 use std::path::Path;
 
 /// Plays the matched frames of a recorded session in time order.

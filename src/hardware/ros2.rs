@@ -20,17 +20,17 @@
 //!
 //! A reader thread drains the subscriptions into shared state; the node's spinner runs on a
 //! second thread. Run behind [`super::safety::Safe`] (see
-//! [`super::config::RobotConfig::open`]), which checks every command first.
+//! [`crate::robot_file::RobotConfig::open`]), which checks every command first.
 
-use super::config::Topics;
-use super::ros_msgs;
 use super::safety::SafetyLimits;
+use super::topics::Topics;
 use super::watchdog::StopHook;
 use super::{JointState, Robot};
 use crate::camera::{DepthFrame, Intrinsics};
 use crate::error::{Error, Result};
 use crate::math::{line_poses, Iso3};
 use crate::robot::{ArmQ, IkOptions, RobotModel, DOF};
+use crate::ros::msgs as ros_msgs;
 use ros2_client::{
     Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher,
     QosProfile, Subscription,

@@ -38,7 +38,7 @@ impl GpdConfig {
     /// GPD's LeNet: 60×60, conv 20 and 50, FC 500; the box is the gripper's closing region at
     /// full opening.
     pub fn paper() -> Self {
-        let r = crate::grasp::crop::crop_region(&crate::grasp::GripperGeometry::default());
+        let r = crate::grasp::crop::crop_region(&crate::robot::GripperGeometry::default());
         let h = r.half_extents();
         GpdConfig {
             image: 60,

@@ -3,9 +3,9 @@
 //! The hand itself (fingers, palm, camera, flange and the last arm link) is checked by the
 //! planner's hand boxes.
 
-use crate::grasp::gripper::GraspBox;
 use crate::grasp::Cloud;
 use crate::math::{Iso3, Pt3, Vec3};
+use crate::robot::gripper::GraspBox;
 use crate::robot::{RobotModel, Shape};
 
 /// One collision primitive of an arm link.
@@ -164,12 +164,13 @@ mod tests {
     #[test]
     fn the_planner_refuses_a_grasp_whose_arm_passes_through_the_view() {
         use crate::math::frame_from_xy;
-        use crate::plan::single_view::{GeometricScorer, PlannerConfig, SingleViewPlanner};
+        use crate::plan::{GeometricScorer, PlannerConfig, SingleViewPlanner};
         use crate::robot::IkOptions;
         let model = RobotModel::default_arm();
         let gripper = model.gripper_geometry().unwrap();
         let planner = SingleViewPlanner::new(
             PlannerConfig::default(),
+            crate::robot::Approach::default(),
             gripper,
             GeometricScorer::default(),
         );

@@ -1,13 +1,14 @@
 //! The learned planner: the single-view pipeline scored by a trained grasp-quality classifier on
 //! closing-region crops made by the same code as the training crops.
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::grasp::crop::{crop, CropConfig};
-use crate::grasp::{Candidate, Cloud, GripperGeometry};
+use crate::grasp::{Candidate, Cloud};
 use crate::learn::infer::Classifier;
-use crate::plan::single_view::{PlannerConfig, Scorer, SingleViewPlanner};
 use crate::plan::GraspPlanner;
+use crate::plan::{GeometricScorer, PlannerConfig, Scorer, SingleViewPlanner};
 use crate::rng::Rng;
+use crate::robot::{Approach, GripperGeometry};
 use std::path::Path;
 
 /// Scores candidates by the classifier's P(good) on their single-view crops; a candidate with
@@ -52,7 +53,11 @@ impl Scorer for ClassifierScorer {
 }
 
 /// A single-view planner scoring candidates with the classifier in `model`.
-pub fn planner(model: &Path, cfg: PlannerConfig) -> Result<Box<dyn GraspPlanner>> {
+pub fn planner(
+    model: &Path,
+    cfg: PlannerConfig,
+    approach: Approach,
+) -> Result<Box<dyn GraspPlanner>> {
     let classifier = Classifier::load(model)?;
     let crop = CropConfig {
         points: classifier.spec().num_points,
@@ -64,6 +69,7 @@ pub fn planner(model: &Path, cfg: PlannerConfig) -> Result<Box<dyn GraspPlanner>
         .unwrap_or_else(|| "model".into());
     Ok(Box::new(SingleViewPlanner::new(
         cfg,
+        approach,
         GripperGeometry::default(),
         ClassifierScorer {
             classifier,
@@ -71,4 +77,28 @@ pub fn planner(model: &Path, cfg: PlannerConfig) -> Result<Box<dyn GraspPlanner>
             name,
         },
     )))
+}
+
+/// The planner named by `model`: `geometric` (the no-learning baseline) or a model file.
+pub fn planner_named(
+    model: &str,
+    cfg: PlannerConfig,
+    approach: Approach,
+) -> Result<Box<dyn GraspPlanner>> {
+    if model == "geometric" {
+        return Ok(Box::new(SingleViewPlanner::new(
+            cfg,
+            approach,
+            GripperGeometry::default(),
+            GeometricScorer::default(),
+        )));
+    }
+    let path = Path::new(model);
+    if !path.is_file() {
+        return Err(Error::invalid(
+            "--model",
+            format!("{model}: no such model file (or pass `geometric`)"),
+        ));
+    }
+    planner(path, cfg, approach)
 }

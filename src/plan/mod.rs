@@ -70,5 +70,15 @@ pub trait GraspPlanner {
     fn new_scene(&mut self) {}
 }
 pub mod arm_clearance;
+pub mod config;
+mod feasibility;
+pub mod hand;
 pub mod learned;
+mod refine;
+pub mod scorer;
 pub mod single_view;
+pub mod view;
+
+pub use config::PlannerConfig;
+pub use scorer::{GeometricScorer, Scorer};
+pub use single_view::SingleViewPlanner;

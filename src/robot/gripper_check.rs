@@ -3,8 +3,8 @@
 
 use super::model::*;
 use crate::error::{Error, Result};
-use crate::grasp::gripper::{GraspBox, GripperGeometry};
 use crate::math::{Iso3, Pt3, Vec3};
+use crate::robot::gripper::{GraspBox, GripperGeometry};
 
 /// Largest difference in metres between the URDF and a geometry that still passes the check.
 pub const GRIPPER_TOLERANCE: f32 = 1e-4;

@@ -6,12 +6,16 @@
 //! - [`load`]: URDF → [`RobotModel`] with validation; [`RobotModel::default_arm`] is embedded.
 //! - [`kinematics`]: link poses, tcp and camera poses (eq. 1), the tcp Jacobian.
 //! - [`ik`]: limit-respecting IK with restarts; [`home`]: the ready pose.
-//! - [`gripper_check`]: the URDF's gripper against a [`crate::grasp::gripper::GripperGeometry`].
+//! - [`approach`]: the approach geometry planner and executor share.
+//! - [`gripper`]: the one gripper geometry (grasp frame: x approach, y closing);
+//!   [`gripper_check`]: the URDF's gripper against it.
 
 #![warn(missing_docs)]
 
+pub mod approach;
 mod chain;
 mod convert;
+pub mod gripper;
 pub mod gripper_check;
 pub mod home;
 pub mod ik;
@@ -21,6 +25,8 @@ pub mod model;
 #[cfg(test)]
 mod tests;
 
+pub use approach::Approach;
+pub use gripper::{GraspBox, GripperGeometry};
 pub use home::{home_tcp_pose, HOME_TCP_POSITION};
 pub use ik::{IkOptions, IkSolution};
 pub use kinematics::Jacobian;

@@ -5,9 +5,9 @@ use std::f32::consts::FRAC_PI_2;
 
 use super::*;
 use crate::error::Error;
-use crate::grasp::gripper::GripperGeometry;
 use crate::math::{Iso3, Vec3};
 use crate::rng::Rng;
+use crate::robot::gripper::GripperGeometry;
 
 // Link lengths of robots/ssgrasp_arm.urdf.
 const SHOULDER: f32 = 0.34;

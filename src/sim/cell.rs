@@ -3,8 +3,8 @@
 
 use crate::error::{Error, Result};
 use crate::math::Iso3;
+use crate::object::{arrange, ObjectLibrary, PlacedObject, SceneSpec};
 use crate::robot::RobotModel;
-use crate::sim::scene::{arrange, ObjectLibrary, PlacedObject, SceneSpec};
 use crate::sim::sim_robot::{SimRobot, SimRobotConfig};
 use crate::sim::world::{PhysicsParams, World};
 use std::path::{Path, PathBuf};

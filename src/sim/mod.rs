@@ -3,7 +3,5 @@
 pub mod arm_build;
 pub mod cell;
 pub mod record;
-pub mod scene;
-pub mod shapes;
 pub mod sim_robot;
 pub mod world;

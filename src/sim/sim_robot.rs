@@ -5,10 +5,10 @@ use crate::camera::noise::NoiseModel;
 use crate::camera::raycast::RenderScene;
 use crate::camera::{DepthFrame, Intrinsics};
 use crate::error::{Error, Result};
-use crate::grasp::GripperGeometry;
 use crate::hardware::{JointState, Robot};
 use crate::math::{line_poses, Iso3, Vec3};
 use crate::rng::Rng;
+use crate::robot::GripperGeometry;
 use crate::robot::{IkOptions, RobotModel};
 use crate::sim::arm_build::{arm_build, ArmBuild};
 use crate::sim::world::World;
@@ -68,12 +68,23 @@ pub trait SimTruth {
     fn touches_table(&self, id: u32) -> bool;
     /// Removes an object from the scene (after a successful grasp).
     fn remove_object(&mut self, id: u32) -> bool;
+    /// Simulated time (s).
+    fn time(&self) -> f64;
+    /// Height of the table top (m).
+    fn table_top(&self) -> f32;
+    /// World pose of object `id`, if it is in the scene.
+    fn object_pose(&self, id: u32) -> Option<Iso3>;
+    /// Ids of the objects touching each finger now (−y finger first).
+    fn objects_touching_each_finger(&self) -> [Vec<u32>; 2];
+    /// Contact force (N) between each finger and object `id` now (−y finger first).
+    fn finger_forces(&self, id: u32) -> [f32; 2];
 }
 
 /// The simulated arm, gripper and wrist camera in a rapier world.
 pub struct SimRobot {
-    /// The physical world (table, objects, arm).
-    pub world: World,
+    /// The physical world (table, objects, arm): reached from outside only through
+    /// [`SimTruth`] and the methods here.
+    pub(super) world: World,
     /// The arm's kinematic model (FK, IK, limits, hand-eye).
     pub model: RobotModel,
     /// Gripper geometry (the same the grasp code uses).
@@ -93,6 +104,23 @@ pub struct SimRobot {
 }
 
 impl SimRobot {
+    /// Lets the objects come to rest after an attempt, as they would while a real arm goes
+    /// home (at most 3 s).
+    pub fn settle_objects(&mut self) {
+        self.world.settle_below(3.0, 0.001, 0.02, 0.25);
+    }
+
+    /// One physics step with the current motor targets and no contact bookkeeping
+    /// (benchmarks of the world alone).
+    pub fn step_physics(&mut self) {
+        self.world.step();
+    }
+
+    /// Ids of the objects in the scene, in order.
+    pub fn object_ids(&self) -> Vec<u32> {
+        self.world.objects.iter().map(|o| o.id).collect()
+    }
+
     /// Builds the arm into `world` at the model's zero pose, then moves it to home instantly.
     pub fn new(mut world: World, model: RobotModel, config: SimRobotConfig) -> Result<Self> {
         let build = arm_build(&model)?;
@@ -484,5 +512,44 @@ impl SimTruth for SimRobot {
 
     fn remove_object(&mut self, id: u32) -> bool {
         self.world.remove_object(id)
+    }
+
+    fn time(&self) -> f64 {
+        self.world.time
+    }
+
+    fn table_top(&self) -> f32 {
+        self.world.table_top
+    }
+
+    fn object_pose(&self, id: u32) -> Option<Iso3> {
+        self.world.object_pose(id)
+    }
+
+    fn objects_touching_each_finger(&self) -> [Vec<u32>; 2] {
+        let Some(arm) = &self.world.arm else {
+            return [vec![], vec![]];
+        };
+        let n = arm.link_colliders.len();
+        [
+            self.world.objects_touching(&arm.link_colliders[n - 2]),
+            self.world.objects_touching(&arm.link_colliders[n - 1]),
+        ]
+    }
+
+    fn finger_forces(&self, id: u32) -> [f32; 2] {
+        let (Some(arm), Some(obj)) = (
+            &self.world.arm,
+            self.world.objects.iter().find(|o| o.id == id),
+        ) else {
+            return [0.0; 2];
+        };
+        let n = arm.link_colliders.len();
+        [n - 2, n - 1].map(|i| {
+            arm.link_colliders[i]
+                .iter()
+                .map(|c| self.world.contact_force(*c, obj.collider))
+                .sum()
+        })
     }
 }

@@ -2,9 +2,9 @@
 //! approach, close with the grip force, lift, hold. Knows nothing about simulation.
 
 use crate::error::{Error, Result};
-use crate::grasp::GripperGeometry;
 use crate::hardware::Robot;
 use crate::math::Iso3;
+use crate::robot::{Approach, GripperGeometry};
 use serde::{Deserialize, Serialize};
 
 /// A grasp to execute: the grasp frame in the world (x approach, y closing) and its opening.
@@ -16,28 +16,18 @@ pub struct Grasp {
     pub width: f32,
 }
 
-/// Parameters of an attempt.
+/// How an attempt moves and grips (its path is the [`Approach`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ExecConfig {
-    /// Pre-grasp distance back along the approach axis (m).
-    pub pregrasp: f32,
-    /// Extra opening beyond the planned width before approaching (m).
-    pub open_margin: f32,
     /// Grip force (N).
     pub grip_force: f32,
-    /// Lift height (m).
-    pub lift: f32,
     /// Hold time after lifting (s).
     pub hold: f64,
     /// Approach speed (m/s).
     pub speed: f32,
     /// Lift speed (m/s), slower than the approach so the object settles in the grip.
     pub lift_speed: f32,
-    /// The hand first goes to a waypoint above the pre-grasp pose, this high above the grasp
-    /// (m), when that is higher than the pre-grasp pose, and descends to it in a straight line
-    /// (so the joint-space move does not sweep low over the neighbours). 0 turns it off.
-    pub approach_height: f32,
     /// Timeout of each motion (s).
     pub timeout: f64,
 }
@@ -45,14 +35,10 @@ pub struct ExecConfig {
 impl Default for ExecConfig {
     fn default() -> Self {
         ExecConfig {
-            pregrasp: 0.10,
-            open_margin: 0.016,
             grip_force: 20.0,
-            lift: 0.10,
             hold: 2.0,
             speed: 0.15,
             lift_speed: 0.05,
-            approach_height: 0.15,
             timeout: 15.0,
         }
     }
@@ -76,17 +62,6 @@ pub enum Phase {
     Held,
 }
 
-/// The waypoint above the pre-grasp pose `pre` (same orientation, at `height` above the grasp),
-/// when that is more than 1 cm higher than `pre`.
-pub fn waypoint(grasp: &Iso3, pre: &Iso3, height: f32) -> Option<Iso3> {
-    let z = grasp.translation.vector.z + height;
-    (height > 0.0 && z > pre.translation.vector.z + 0.01).then(|| {
-        let mut wp = *pre;
-        wp.translation.vector.z = z;
-        wp
-    })
-}
-
 /// Runs the attempt; `observe` is called at the end of each phase (and through the hold), so a
 /// judge can watch without the executor knowing about it. Returns the closed width.
 pub fn execute<R: Robot + ?Sized>(
@@ -94,15 +69,16 @@ pub fn execute<R: Robot + ?Sized>(
     grasp: &Grasp,
     gripper: &GripperGeometry,
     cfg: &ExecConfig,
+    approach: &Approach,
     observe: &mut dyn FnMut(Phase, &mut R) -> Result<()>,
 ) -> Result<f32> {
     if !(grasp.width.is_finite() && grasp.width > 0.0) {
         return Err(Error::invalid("grasp width", format!("{}", grasp.width)));
     }
-    let open = (grasp.width + cfg.open_margin).min(gripper.max_opening);
+    let open = approach.opening(grasp.width, gripper);
     robot.open_gripper(open)?;
-    let pre = gripper.retreat(&grasp.pose, cfg.pregrasp);
-    match waypoint(&grasp.pose, &pre, cfg.approach_height) {
+    let pre = approach.pre_grasp(&grasp.pose, gripper);
+    match approach.waypoint(&grasp.pose, &pre) {
         Some(wp) => {
             // A straight line from where the hand is keeps the arm's configuration (and the
             // hand high); where that line has no IK solution, a joint-space move.
@@ -120,7 +96,7 @@ pub fn execute<R: Robot + ?Sized>(
     let width = robot.close_gripper(cfg.grip_force)?;
     observe(Phase::Closed, robot)?;
     let mut up = robot.tcp_pose()?;
-    up.translation.vector.z += cfg.lift;
+    up.translation.vector.z += approach.lift;
     robot.move_linear(&up, cfg.lift_speed, cfg.timeout)?;
     observe(Phase::Lifted, robot)?;
     let slices = (cfg.hold / 0.1).round().max(1.0) as usize;

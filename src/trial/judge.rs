@@ -2,8 +2,8 @@
 //! stays between the fingers for the whole hold, and the robot touched no other object.
 
 use crate::error::Error;
-use crate::grasp::GripperGeometry;
 use crate::hardware::Robot;
+use crate::robot::{Approach, GripperGeometry};
 use crate::sim::sim_robot::{SimRobot, SimTruth};
 use crate::trial::executor::{execute, ExecConfig, Grasp, Phase};
 use crate::viz::Recorder;
@@ -56,6 +56,7 @@ pub fn judge_attempt(
     grasp: &Grasp,
     gripper: &GripperGeometry,
     cfg: &ExecConfig,
+    approach: &Approach,
     intended: Option<u32>,
     rec: &Recorder,
 ) -> Verdict {
@@ -64,7 +65,7 @@ pub fn judge_attempt(
     let mut lifted = false;
     let mut failure: Option<Failure> = None;
     let mut approach_touch: Vec<u32> = vec![];
-    let top_z = robot.world.table_top;
+    let top_z = robot.table_top();
     let mut reached: Option<Phase> = None;
     let mut notes: Vec<String> = vec![];
     let start_poses = robot.object_poses();
@@ -82,7 +83,7 @@ pub fn judge_attempt(
     let mut observe = |phase: Phase, r: &mut SimRobot| -> crate::Result<()> {
         reached = Some(phase);
         if rec.is_enabled() {
-            rec.set_time(r.world.time);
+            rec.set_time(r.time());
             crate::sim::record::log_poses(rec, r)?;
             if phase != Phase::Holding {
                 rec.text(crate::viz::paths::LOG, &format!("phase {phase:?}"))?;
@@ -167,7 +168,7 @@ pub fn judge_attempt(
             }
             Phase::Lifted => {
                 let t = target.expect("set at close");
-                let pose = r.world.object_pose(t);
+                let pose = r.object_pose(t);
                 let clear = !r.touches_table(t) && both_fingers(r).contains(&t);
                 lifted = clear && pose.is_some_and(|p| p.translation.vector.z > top_z);
                 let z0 = pre_poses
@@ -198,7 +199,7 @@ pub fn judge_attempt(
         }
         Ok(())
     };
-    let result = execute(robot, grasp, gripper, cfg, &mut observe);
+    let result = execute(robot, grasp, gripper, cfg, approach, &mut observe);
     let (closed_width, detail) = match result {
         Ok(w) => (Some(w), notes.join("; ")),
         Err(e) => {
@@ -243,23 +244,11 @@ fn fmt_moved(m: &[(u32, f32)]) -> String {
 
 /// Objects touching each finger now (−y finger first).
 fn per_finger(r: &SimRobot) -> [Vec<u32>; 2] {
-    let Some(arm) = &r.world.arm else {
-        return [vec![], vec![]];
-    };
-    let n = arm.link_colliders.len();
-    [
-        r.world.objects_touching(&arm.link_colliders[n - 2]),
-        r.world.objects_touching(&arm.link_colliders[n - 1]),
-    ]
+    r.objects_touching_each_finger()
 }
 
 /// Objects touching both fingers now.
 fn both_fingers(r: &SimRobot) -> Vec<u32> {
-    let Some(arm) = &r.world.arm else {
-        return vec![];
-    };
-    let n = arm.link_colliders.len();
-    let a = r.world.objects_touching(&arm.link_colliders[n - 2]);
-    let b = r.world.objects_touching(&arm.link_colliders[n - 1]);
+    let [a, b] = r.objects_touching_each_finger();
     a.into_iter().filter(|id| b.contains(id)).collect()
 }

@@ -7,28 +7,27 @@
 //! reads them from any `BufRead`, so tests script the answers). Results are the same
 //! `results.json` / `results.md` as the simulated experiments, rewritten after every attempt.
 
-use crate::collect::capture::{move_in_steps, move_joints_in_steps};
 use crate::error::{Error, Result};
-use crate::grasp::GripperGeometry;
+use crate::hardware::moves::{go_home, move_in_steps};
 use crate::hardware::safety::Safe;
 use crate::hardware::Robot;
+use crate::math::iso_to_rows;
 use crate::math::{frame_from_xy, Iso3, Vec3};
 use crate::plan::GraspPlanner;
 use crate::robot::RobotModel;
-use crate::trial::executor::{execute, waypoint, ExecConfig, Grasp, Phase};
-use crate::trial::experiment::{results_markdown, summarise, Attempt, ExperimentConfig, Results};
+use crate::robot::{Approach, GripperGeometry};
+use crate::trial::executor::{execute, ExecConfig, Grasp, Phase};
 use crate::trial::judge::{Failure, Verdict};
+use crate::trial::protocol::{
+    run_trial, Judged, Mode, Protocol, TrialCell, TrialOutcome, TrialRun,
+};
+pub use crate::trial::protocol::{Ended, NamedObject, Reply};
+use crate::trial::results::ChosenGrasp;
 use std::io::{BufRead, Write};
 use std::path::Path;
 
-/// An answer, or the operator asking to end the run.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub enum Reply<T> {
-    /// The answer.
-    Answer(T),
-    /// `q` (or the end of the input): end the run; the results so far are kept.
-    Quit,
-}
+/// An operator trial's results and how it ended.
+pub type OperatorRun = TrialOutcome;
 
 /// The operator's verdict on an attempt that ran to the end of the hold.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -53,9 +52,6 @@ impl Outcome {
         }
     }
 }
-
-/// An object the operator placed: its name and, optionally, its category (fruit, box, column).
-pub type NamedObject = (String, Option<String>);
 
 /// What the trial loop asks and tells the person at the cell.
 pub trait Operator {
@@ -197,6 +193,8 @@ pub struct OperatorConfig {
     pub attempts: usize,
     /// Execution parameters.
     pub exec: ExecConfig,
+    /// The path to and from each grasp (the planner's checks follow the same).
+    pub approach: Approach,
     /// Where the gripper opens after an attempt: a tcp position (world, m) reached with the hand
     /// pointing down; `None`: at the home pose.
     pub drop_position: Option<[f32; 3]>,
@@ -206,6 +204,8 @@ pub struct OperatorConfig {
     pub move_timeout: f64,
     /// Seed (recorded in the results; the planner has its own).
     pub seed: u64,
+    /// The resolved settings, recorded in `results.json`.
+    pub settings: serde_json::Value,
 }
 
 impl Default for OperatorConfig {
@@ -215,59 +215,14 @@ impl Default for OperatorConfig {
             rounds: 1,
             attempts: 10,
             exec: ExecConfig::default(),
+            approach: Approach::default(),
             drop_position: None,
             missed_width: 0.002,
             move_timeout: 15.0,
             seed: 0,
+            settings: serde_json::Value::Null,
         }
     }
-}
-
-/// Why an operator trial ended.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub enum Ended {
-    /// All rounds or sets were done.
-    Done,
-    /// The operator quit.
-    Quit,
-}
-
-/// An operator trial's results and how it ended.
-#[derive(Clone, Debug)]
-pub struct OperatorRun {
-    /// SR / CR / PT and every attempt, as in the simulated experiments.
-    pub results: Results,
-    /// Done or quit.
-    pub ended: Ended,
-}
-
-/// What one attempt came to.
-enum Step {
-    /// Recorded with its preparation time; `quit`: the operator then ended the run.
-    Recorded {
-        verdict: Verdict,
-        pt_s: f64,
-        quit: bool,
-    },
-    /// The operator quit before judging it (not recorded).
-    Quit,
-}
-
-impl Step {
-    fn done(verdict: Verdict, pt_s: f64) -> Step {
-        Step::Recorded {
-            verdict,
-            pt_s,
-            quit: false,
-        }
-    }
-}
-
-/// Moves to the model's home (view) pose in checked joint steps.
-fn go_home<R: Robot>(robot: &mut Safe<R>, cfg: &OperatorConfig) -> Result<()> {
-    let home = robot.model().home();
-    move_joints_in_steps(robot, &home, cfg.move_timeout)
-        .map_err(|e| Error::Hardware(format!("moving to the home pose: {e}")))
 }
 
 /// Opens the gripper over the drop pose (or at home), then goes home.
@@ -315,55 +270,115 @@ fn release<R: Robot>(
                 }
             }
         }
-        None => go_home(robot, cfg)?,
+        None => go_home(robot, cfg.move_timeout)?,
     }
     robot.open_gripper(gripper.max_opening)?;
     robot.wait(0.5)?;
-    go_home(robot, cfg)
+    go_home(robot, cfg.move_timeout)
 }
 
-/// One attempt: home, capture, plan, execute, verdict (asked or automatic), release.
-fn attempt<R: Robot>(
-    robot: &mut Safe<R>,
-    planner: &mut dyn GraspPlanner,
-    gripper: &GripperGeometry,
-    cfg: &OperatorConfig,
-    operator: &mut dyn Operator,
-    name: &str,
-) -> Result<Step> {
-    go_home(robot, cfg)?;
-    robot.open_gripper(gripper.max_opening)?;
-    robot.wait(0.1)?;
-    let frame = robot.capture()?;
-    let q = if frame.joints.is_empty() {
-        robot.joint_state()?.positions
-    } else {
-        frame.joints.clone()
-    };
-    let model = robot.model().clone();
-    let plan = planner.plan(&frame, &model, &q)?;
-    let pt = plan.pt_s;
-    let auto = |failure: Failure, closed_width: Option<f32>, detail: String| Verdict {
-        success: false,
-        failure: Some(failure),
-        target: None,
-        touched_others: vec![],
-        closed_width,
-        detail,
-    };
-    let Some(best) = plan.best() else {
+/// A real cell as a [`TrialCell`]: the arm behind the safety layer, the operator placing,
+/// judging and counting.
+pub struct OperatorCell<'a, R: Robot> {
+    robot: &'a mut Safe<R>,
+    gripper: GripperGeometry,
+    cfg: &'a OperatorConfig,
+    operator: &'a mut dyn Operator,
+    clutter: bool,
+    placed: usize,
+    /// The single-target object the operator named last.
+    object: String,
+}
+
+impl<'a, R: Robot> OperatorCell<'a, R> {
+    /// The cell of `robot` (its model plans and moves) with `gripper`, asking `operator`.
+    pub fn new(
+        robot: &'a mut Safe<R>,
+        gripper: &GripperGeometry,
+        cfg: &'a OperatorConfig,
+        operator: &'a mut dyn Operator,
+    ) -> Self {
+        OperatorCell {
+            robot,
+            gripper: *gripper,
+            cfg,
+            operator,
+            clutter: cfg.clutter,
+            placed: 0,
+            object: String::new(),
+        }
+    }
+
+    /// One attempt: home, capture, plan, execute, verdict (asked or automatic), release.
+    fn run_attempt(
+        &mut self,
+        planner: &mut dyn GraspPlanner,
+        name: &str,
+    ) -> Result<Option<Judged>> {
+        let (robot, gripper, cfg) = (&mut *self.robot, &self.gripper, self.cfg);
+        let operator = &mut *self.operator;
+        go_home(robot, cfg.move_timeout)?;
+        robot.open_gripper(gripper.max_opening)?;
+        robot.wait(0.1)?;
+        let frame = robot.capture()?;
+        let q = if frame.joints.is_empty() {
+            robot.joint_state()?.positions
+        } else {
+            frame.joints.clone()
+        };
+        let model = robot.model().clone();
+        let plan = planner.plan(&frame, &model, &q)?;
+        let pt = plan.pt_s;
+        let auto = |failure: Failure, closed_width: Option<f32>, detail: String| Verdict {
+            success: false,
+            failure: Some(failure),
+            target: None,
+            touched_others: vec![],
+            closed_width,
+            detail,
+        };
+        let judged = |verdict: Verdict, grasp: Option<ChosenGrasp>, quit: bool| Judged {
+            verdict,
+            pt_s: pt,
+            view_clear: false,
+            object: None,
+            grasp,
+            scene_seed: None,
+            target_pose: None,
+            quit,
+        };
+        if plan.points.is_empty() && self.clutter {
+            operator.say(&format!(
+                "{name}: nothing above the table in view: the round ends"
+            ))?;
+            return Ok(Some(Judged {
+                view_clear: true,
+                ..judged(auto(Failure::NoGrasp, None, String::new()), None, false)
+            }));
+        }
+        let Some(best) = plan.best() else {
+            operator.say(&format!(
+                "{name}: no feasible grasp among {} candidates (✗), recorded as a failure",
+                plan.ranked.len()
+            ))?;
+            return Ok(Some(judged(
+                auto(Failure::NoGrasp, None, String::new()),
+                None,
+                false,
+            )));
+        };
+        let g = Grasp {
+            pose: best.pose,
+            width: best.width,
+        };
+        let chosen = ChosenGrasp {
+            pose: iso_to_rows(&best.pose),
+            width: best.width,
+            score: best.score,
+            rank: best.rank,
+        };
+        let p = g.pose.translation.vector;
         operator.say(&format!(
-            "{name}: no feasible grasp among {} candidates (✗), recorded as a failure",
-            plan.ranked.len()
-        ))?;
-        return Ok(Step::done(auto(Failure::NoGrasp, None, String::new()), pt));
-    };
-    let g = Grasp {
-        pose: best.pose,
-        width: best.width,
-    };
-    let p = g.pose.translation.vector;
-    operator.say(&format!(
         "{name}: grasp rank {} (score {:.3}, width {:.1} mm) at ({:.3}, {:.3}, {:.3}), PT {:.2} s",
         best.rank,
         best.score,
@@ -373,89 +388,165 @@ fn attempt<R: Robot>(
         p.z,
         pt
     ))?;
-    let mut closed: Option<f32> = None;
-    // The executor's first move is a straight line from where the hand is to the waypoint above
-    // the pre-grasp pose; from the home pose that line can turn the wrist by more than a safety
-    // layer's largest joint step, so the arm first goes there in checked joint waypoints.
-    let pre = gripper.retreat(&g.pose, cfg.exec.pregrasp);
-    let start = waypoint(&g.pose, &pre, cfg.exec.approach_height).unwrap_or(pre);
-    let result = move_in_steps(robot, &model, &start, cfg.exec.timeout).and_then(|()| {
-        execute(robot, &g, gripper, &cfg.exec, &mut |phase, r| {
-            if phase == Phase::Closed {
-                closed = Some(r.gripper_width()?);
-            }
-            Ok(())
-        })
-    });
-    let verdict = match result {
-        Ok(width) => {
-            let mut hints = vec![];
-            if width < cfg.missed_width {
-                hints.push(format!(
-                    "the gripper closed to {:.1} mm: probably nothing in it (missed)",
-                    width * 1e3
-                ));
-            }
-            match operator.judge(name, &hints)? {
-                Reply::Quit => {
-                    release(robot, gripper, cfg)?;
-                    return Ok(Step::Quit);
-                }
-                Reply::Answer(o) => {
-                    let mut detail = format!("operator: {o:?}");
-                    for h in &hints {
-                        detail += &format!("; {h}");
+        let mut closed: Option<f32> = None;
+        // The executor's first move is a straight line from where the hand is to the waypoint above
+        // the pre-grasp pose; from the home pose that line can turn the wrist by more than a safety
+        // layer's largest joint step, so the arm first goes there in checked joint waypoints.
+        let pre = cfg.approach.pre_grasp(&g.pose, gripper);
+        let start = cfg.approach.waypoint(&g.pose, &pre).unwrap_or(pre);
+        let result = move_in_steps(robot, &model, &start, cfg.exec.timeout).and_then(|()| {
+            execute(
+                robot,
+                &g,
+                gripper,
+                &cfg.exec,
+                &cfg.approach,
+                &mut |phase, r| {
+                    if phase == Phase::Closed {
+                        closed = Some(r.gripper_width()?);
                     }
-                    Verdict {
-                        success: o == Outcome::Success,
-                        failure: o.failure(),
-                        target: None,
-                        touched_others: vec![],
-                        closed_width: Some(width),
-                        detail,
+                    Ok(())
+                },
+            )
+        });
+        let verdict = match result {
+            Ok(width) => {
+                let mut hints = vec![];
+                if width < cfg.missed_width {
+                    hints.push(format!(
+                        "the gripper closed to {:.1} mm: probably nothing in it (missed)",
+                        width * 1e3
+                    ));
+                }
+                match operator.judge(name, &hints)? {
+                    Reply::Quit => {
+                        release(robot, gripper, cfg)?;
+                        return Ok(None);
+                    }
+                    Reply::Answer(o) => {
+                        let mut detail = format!("operator: {o:?}");
+                        for h in &hints {
+                            detail += &format!("; {h}");
+                        }
+                        Verdict {
+                            success: o == Outcome::Success,
+                            failure: o.failure(),
+                            target: None,
+                            touched_others: vec![],
+                            closed_width: Some(width),
+                            detail,
+                        }
                     }
                 }
             }
-        }
-        Err(e) => {
-            let stop = robot.stop();
-            let failure = match &e {
-                Error::Limit { .. } => Failure::Refused,
-                Error::Unreachable(_) => Failure::Unreachable,
-                _ => Failure::MotionError,
-            };
-            let mut detail = e.to_string();
-            if let Err(s) = stop {
-                detail += &format!("; stop: {s}");
-            }
-            operator.say(&format!(
-                "{name}: {detail}; the arm was stopped; recorded as a failure ({})",
-                failure_name(failure)
-            ))?;
-            if let Some(why) = robot.stopped().map(str::to_string) {
-                let prompt = format!(
+            Err(e) => {
+                let stop = robot.stop();
+                let failure = match &e {
+                    Error::Limit { .. } => Failure::Refused,
+                    Error::Unreachable(_) => Failure::Unreachable,
+                    _ => Failure::MotionError,
+                };
+                let mut detail = e.to_string();
+                if let Err(s) = stop {
+                    detail += &format!("; stop: {s}");
+                }
+                operator.say(&format!(
+                    "{name}: {detail}; the arm was stopped; recorded as a failure ({})",
+                    failure_name(failure)
+                ))?;
+                if let Some(why) = robot.stopped().map(str::to_string) {
+                    let prompt = format!(
                     "the safety layer stopped ({why}): check the arm and the scene, then press \
                      Enter to reset it and go on, or q to quit"
                 );
-                match operator.confirm(&prompt)? {
-                    Reply::Answer(()) => robot.reset(),
-                    Reply::Quit => {
-                        return Ok(Step::Recorded {
-                            verdict: auto(failure, closed, detail),
-                            pt_s: pt,
-                            quit: true,
-                        })
+                    match operator.confirm(&prompt)? {
+                        Reply::Answer(()) => robot.reset(),
+                        Reply::Quit => {
+                            return Ok(Some(judged(
+                                auto(failure, closed, detail),
+                                Some(chosen),
+                                true,
+                            )))
+                        }
                     }
                 }
+                auto(failure, closed, detail)
             }
-            auto(failure, closed, detail)
+        };
+        if !verdict.success {
+            planner.grasp_failed(&g.pose);
         }
-    };
-    if !verdict.success {
-        planner.grasp_failed(&g.pose);
+        release(robot, gripper, cfg)?;
+        Ok(Some(judged(verdict, Some(chosen), false)))
     }
-    release(robot, gripper, cfg)?;
-    Ok(Step::done(verdict, pt))
+}
+
+impl<R: Robot> TrialCell for OperatorCell<'_, R> {
+    fn single_object(&mut self, set: usize, _index: usize) -> Result<Reply<Option<NamedObject>>> {
+        let r = self.operator.object(set)?;
+        if let Reply::Answer(Some((name, _))) = &r {
+            self.object = name.clone();
+        }
+        Ok(r)
+    }
+
+    fn place_single(
+        &mut self,
+        _set: usize,
+        _index: usize,
+        k: usize,
+        _step: usize,
+    ) -> Result<Reply<bool>> {
+        // The first placement is the one the operator named; later ones are put back.
+        if k == 0 {
+            return Ok(Reply::Answer(true));
+        }
+        let p = format!("put the {} back alone in a new pose", self.object);
+        Ok(match self.operator.confirm(&p)? {
+            Reply::Quit => Reply::Quit,
+            Reply::Answer(()) => Reply::Answer(true),
+        })
+    }
+
+    fn place_clutter(&mut self, round: usize, _step: usize) -> Result<Reply<usize>> {
+        let q = format!("round {round}: arrange the objects; how many are on the table?");
+        let r = self.operator.count(&q, None)?;
+        if let Reply::Answer(n) = r {
+            self.placed = n;
+        }
+        Ok(r)
+    }
+
+    fn cleared(&mut self, successes: usize) -> bool {
+        successes >= self.placed
+    }
+
+    fn attempt(
+        &mut self,
+        planner: &mut dyn GraspPlanner,
+        _step: usize,
+        name: &str,
+    ) -> Result<Option<Judged>> {
+        self.run_attempt(planner, name)
+    }
+
+    fn removed(&mut self, round: usize, successes: usize) -> Result<Reply<usize>> {
+        let q = format!("round {round} ended: how many objects are left on the table?");
+        let placed = self.placed;
+        Ok(
+            match self
+                .operator
+                .count(&q, Some(placed.saturating_sub(successes)))?
+            {
+                Reply::Answer(left) => Reply::Answer(placed.saturating_sub(left)),
+                Reply::Quit => Reply::Quit,
+            },
+        )
+    }
+
+    fn say(&mut self, msg: &str) -> Result<()> {
+        self.operator.say(msg)
+    }
 }
 
 fn failure_name(f: Failure) -> String {
@@ -465,27 +556,14 @@ fn failure_name(f: Failure) -> String {
         .unwrap_or_default()
 }
 
-/// Writes `results.json` and `results.md` into `dir` (atomically).
-pub fn write_results(dir: &Path, results: &Results) -> Result<()> {
-    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    let json = serde_json::to_string_pretty(results)
-        .map_err(|e| Error::invalid("results", e.to_string()))?;
-    crate::error::write_atomic(&dir.join("results.json"), json.as_bytes())?;
-    crate::error::write_atomic(
-        &dir.join("results.md"),
-        results_markdown(results).as_bytes(),
-    )
-}
-
 /// Runs an operator-judged trial on `robot` (behind the safety layer; its model plans and moves)
 /// with `planner`; answers come from `operator`. With `out`, `results.json` / `results.md` are
 /// rewritten there after every attempt, so a quit or an error keeps what was done. Clutter: at
 /// each round's start the operator says how many objects are on the table and at its end how
-/// many are left (CR = removed / placed); a round ends after `attempts` attempts, as many
-/// successes as objects, or a ✗. The planner hears of each failed grasp and of each new
-/// scene (a round; in single mode, a placement). Single: per set, the operator names each object placed and puts it
-/// back in a new pose before every further attempt. Errors (a move home or to the drop pose
-/// refused, the camera failing) end the run after the results so far are written.
+/// many are left (CR = removed / placed). Single: per set, the operator names each object
+/// placed and puts it back in a new pose before every further attempt. Errors (a move home or
+/// to the drop pose refused, the camera failing) end the run after the results so far are
+/// written, the arm stopped.
 pub fn run_operator_trial<R: Robot>(
     robot: &mut Safe<R>,
     planner: &mut dyn GraspPlanner,
@@ -493,157 +571,26 @@ pub fn run_operator_trial<R: Robot>(
     cfg: &OperatorConfig,
     operator: &mut dyn Operator,
     out: Option<&Path>,
-) -> Result<OperatorRun> {
-    let mut log: Vec<Attempt> = vec![];
-    let (mut placed_total, mut removed_total) = (0usize, 0usize);
-    let planner_name = planner.name();
-    let mode = if cfg.clutter { "clutter" } else { "single" };
-    let exp = ExperimentConfig {
+) -> Result<TrialOutcome> {
+    let run = TrialRun {
+        mode: if cfg.clutter {
+            Mode::Clutter
+        } else {
+            Mode::Single
+        },
+        rounds: cfg.rounds,
         seed: cfg.seed,
-        ..Default::default()
+        protocol: Protocol {
+            attempts_per_object: cfg.attempts,
+            clutter_attempts: cfg.attempts,
+            ..Protocol::default()
+        },
+        settings: cfg.settings.clone(),
     };
-    let cr = |placed: usize, removed: usize| {
-        (cfg.clutter && placed > 0).then(|| removed as f64 / placed as f64)
-    };
-    let save = |log: &[Attempt], placed: usize, removed: usize| -> Result<Results> {
-        let r = summarise(mode, &planner_name, &exp, log.to_vec(), cr(placed, removed));
-        if let Some(dir) = out {
-            write_results(dir, &r)?;
-        }
-        Ok(r)
-    };
-    let mut ended = Ended::Done;
-    let result = (|| -> Result<()> {
-        'rounds: for round in 0..cfg.rounds {
-            if cfg.clutter {
-                let q = format!("round {round}: arrange the objects; how many are on the table?");
-                let placed = match operator.count(&q, None)? {
-                    Reply::Answer(n) => n,
-                    Reply::Quit => {
-                        ended = Ended::Quit;
-                        break 'rounds;
-                    }
-                };
-                placed_total += placed;
-                planner.new_scene();
-                let mut successes = 0usize;
-                let mut quit = false;
-                for k in 0..cfg.attempts {
-                    if successes >= placed {
-                        break;
-                    }
-                    let name = format!("round {round} attempt {k}");
-                    match attempt(robot, planner, gripper, cfg, operator, &name)? {
-                        Step::Quit => {
-                            quit = true;
-                            break;
-                        }
-                        Step::Recorded {
-                            verdict,
-                            pt_s,
-                            quit: q,
-                        } => {
-                            successes += verdict.success as usize;
-                            // A ✗ ends the round, as in simulation: the scene has not changed,
-                            // so planning it again gives the same answer.
-                            let no_grasp = verdict.failure == Some(Failure::NoGrasp);
-                            log.push(Attempt {
-                                round,
-                                index: k,
-                                object: None,
-                                category: None,
-                                verdict,
-                                pt_s,
-                            });
-                            save(&log, placed_total, removed_total + successes)?;
-                            if q {
-                                quit = true;
-                                break;
-                            }
-                            if no_grasp {
-                                operator.say(&format!(
-                                    "round {round}: no feasible grasp (✗), the round ends"
-                                ))?;
-                                break;
-                            }
-                        }
-                    }
-                }
-                if quit {
-                    // The round was cut short: what the successes removed.
-                    removed_total += successes.min(placed);
-                    ended = Ended::Quit;
-                    break 'rounds;
-                }
-                let q = format!("round {round} ended: how many objects are left on the table?");
-                match operator.count(&q, Some(placed.saturating_sub(successes)))? {
-                    Reply::Answer(left) => removed_total += placed.saturating_sub(left),
-                    Reply::Quit => {
-                        removed_total += successes.min(placed);
-                        ended = Ended::Quit;
-                        break 'rounds;
-                    }
-                }
-                save(&log, placed_total, removed_total)?;
-            } else {
-                let mut index = 0usize;
-                loop {
-                    let (object, category) = match operator.object(round)? {
-                        Reply::Quit => {
-                            ended = Ended::Quit;
-                            break 'rounds;
-                        }
-                        Reply::Answer(None) => break,
-                        Reply::Answer(Some(o)) => o,
-                    };
-                    for k in 0..cfg.attempts {
-                        if k > 0 {
-                            let p = format!("put the {object} back alone in a new pose");
-                            if operator.confirm(&p)? == Reply::Quit {
-                                ended = Ended::Quit;
-                                break 'rounds;
-                            }
-                        }
-                        // The object was put back in a new pose: a new scene.
-                        planner.new_scene();
-                        let name = format!("set {round} {object} attempt {k}");
-                        match attempt(robot, planner, gripper, cfg, operator, &name)? {
-                            Step::Quit => {
-                                ended = Ended::Quit;
-                                break 'rounds;
-                            }
-                            Step::Recorded {
-                                verdict,
-                                pt_s,
-                                quit,
-                            } => {
-                                log.push(Attempt {
-                                    round,
-                                    index,
-                                    object: Some(object.clone()),
-                                    category: category.clone(),
-                                    verdict,
-                                    pt_s,
-                                });
-                                index += 1;
-                                save(&log, 0, 0)?;
-                                if quit {
-                                    ended = Ended::Quit;
-                                    break 'rounds;
-                                }
-                            }
-                        }
-                    }
-                }
-            }
-        }
-        Ok(())
-    })();
-    // Whatever happened, the results so far are written.
-    let results = save(&log, placed_total, removed_total)?;
-    if let Err(e) = result {
-        let _ = robot.stop();
-        return Err(e);
+    let mut cell = OperatorCell::new(robot, gripper, cfg, operator);
+    let r = run_trial(&mut cell, planner, &run, &mut |_| {}, out);
+    if r.is_err() {
+        let _ = cell.robot.stop();
     }
-    Ok(OperatorRun { results, ended })
+    r
 }

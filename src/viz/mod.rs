@@ -17,8 +17,8 @@ use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 
 use crate::camera::DepthFrame;
-use crate::grasp::GripperGeometry;
 use crate::math::{Iso3, Pt3, Vec3};
+use crate::robot::GripperGeometry;
 use crate::{Error, Result};
 
 #[cfg(feature = "rerun")]

@@ -3,11 +3,10 @@
 
 use ssgrasp::grasp::candidates::hand_collides;
 use ssgrasp::grasp::surface::{sample_box, sample_cylinder, sample_sphere};
-use ssgrasp::grasp::{
-    CandidateConfig, CandidateSampler, Cloud, GripperGeometry, Label, Labeller, MuLadder,
-};
+use ssgrasp::grasp::{CandidateConfig, CandidateSampler, Cloud, Label, Labeller, MuLadder};
 use ssgrasp::math::{frame_from_xy, Iso3, Pt3, Vec3};
 use ssgrasp::rng::Rng;
+use ssgrasp::robot::GripperGeometry;
 
 /// A grasp pose with origin `o`, approach `x` and closing axis `y`.
 fn pose(o: Pt3, x: Vec3, y: Vec3) -> Iso3 {

@@ -48,18 +48,7 @@ fn held_box_does_not_slip_at_mu_half_and_20n() {
         "closed at {width} m on a 4 cm cube"
     );
     // The squeeze really is the commanded force: contact force finger ↔ cube.
-    let arm = r.world.arm.clone().unwrap();
-    let cube = r.world.objects[0].collider;
-    let n = arm.link_colliders.len();
-    let f: Vec<f32> = [n - 2, n - 1]
-        .iter()
-        .map(|&i| {
-            arm.link_colliders[i]
-                .iter()
-                .map(|c| r.world.contact_force(*c, cube))
-                .sum()
-        })
-        .collect();
+    let f = r.finger_forces(1);
     for fi in &f {
         assert!(
             (fi - 20.0).abs() < 4.0,
@@ -71,14 +60,14 @@ fn held_box_does_not_slip_at_mu_half_and_20n() {
     r.move_linear(&lift, 0.1, 10.0).unwrap();
     let rel = |r: &mut SimRobot| {
         let tcp = r.true_hand_pose().unwrap();
-        let obj = r.world.object_pose(1).unwrap();
+        let obj = r.object_pose(1).unwrap();
         tcp.inverse() * obj
     };
     let before = rel(&mut r);
     r.wait(2.0).unwrap();
     let after = rel(&mut r);
     let slip = (after.translation.vector - before.translation.vector).norm();
-    let obj = r.world.object_pose(1).unwrap();
+    let obj = r.object_pose(1).unwrap();
     assert!(
         obj.translation.vector.z > 0.09,
         "cube at z = {}",
@@ -104,7 +93,7 @@ fn grip_slips_when_friction_is_too_low() {
     lift.translation.vector.z += 0.10;
     r.move_linear(&lift, 0.1, 10.0).unwrap();
     r.wait(1.0).unwrap();
-    let z = r.world.object_pose(1).unwrap().translation.vector.z;
+    let z = r.object_pose(1).unwrap().translation.vector.z;
     assert!(
         z < 0.05,
         "cube should have stayed on the table at μ = 0.005, z = {z}"
@@ -123,8 +112,8 @@ fn settled_pile_is_at_rest() {
         SimRobotConfig::default(),
     )
     .unwrap();
-    assert!(cell.robot.world.objects.len() + cell.report.fell_off.len() == cell.placed.len());
-    assert!(!cell.robot.world.objects.is_empty());
+    assert!(cell.robot.object_ids().len() + cell.report.fell_off.len() == cell.placed.len());
+    assert!(!cell.robot.object_ids().is_empty());
     let before = cell.object_poses();
     cell.robot.wait(1.0).unwrap();
     let after = cell.object_poses();
@@ -157,8 +146,8 @@ fn motion_errors_are_clear() {
     assert!(matches!(r.close_gripper(500.0), Err(Error::Limit { .. })));
     assert!(matches!(r.open_gripper(0.2), Err(Error::Limit { .. })));
     let nan = Iso3::translation(f32::NAN, 0.0, 0.0);
-    assert!(r
-        .world
+    let mut w = World::new(PhysicsParams::default());
+    assert!(w
         .add_object(9, "bad", SharedShape::ball(0.02), &nan, 0.1, 0.5)
         .is_err());
 }

@@ -2,11 +2,13 @@
 
 use rapier3d::parry::shape::SharedShape;
 use ssgrasp::math::{frame_from_xy, Iso3, Vec3};
-use ssgrasp::plan::single_view::{GeometricScorer, PlannerConfig, SingleViewPlanner};
-use ssgrasp::robot::RobotModel;
+use ssgrasp::plan::{GeometricScorer, PlannerConfig, SingleViewPlanner};
+use ssgrasp::robot::{Approach, RobotModel};
 use ssgrasp::sim::sim_robot::{SimRobot, SimRobotConfig};
 use ssgrasp::sim::world::{PhysicsParams, World};
-use ssgrasp::trial::experiment::{run_clutter, ExperimentConfig, Results};
+use ssgrasp::trial::protocol::{Mode, Protocol, TrialRun};
+use ssgrasp::trial::results::{results_markdown, Attempt, Results};
+use ssgrasp::trial::sim_cell::{run_sim_trial, SimCellConfig};
 use ssgrasp::trial::{judge_attempt, ExecConfig, Failure, Grasp};
 use ssgrasp::viz::Recorder;
 
@@ -65,6 +67,7 @@ fn known_good_box_grasp_succeeds() {
         &top_down(Vec3::new(0.5, 0.0, 0.03), 0.04),
         &g,
         &ExecConfig::default(),
+        &Approach::default(),
         Some(1),
         &Recorder::disabled(),
     );
@@ -83,6 +86,7 @@ fn grasp_needing_more_friction_than_the_sim_has_fails() {
         &grasp,
         &g,
         &ExecConfig::default(),
+        &Approach::default(),
         Some(1),
         &Recorder::disabled(),
     );
@@ -101,6 +105,7 @@ fn grasp_needing_more_friction_than_the_sim_has_fails() {
         &grasp,
         &g,
         &ExecConfig::default(),
+        &Approach::default(),
         Some(1),
         &Recorder::disabled(),
     );
@@ -127,6 +132,7 @@ fn judge_flags_contact_with_a_neighbour() {
         &top_down(Vec3::new(0.5, 0.0, 0.03), 0.04),
         &g,
         &ExecConfig::default(),
+        &Approach::default(),
         Some(1),
         &Recorder::disabled(),
     );
@@ -145,28 +151,46 @@ fn clutter_round(
     objects: usize,
     attempts: usize,
     seed: u64,
-    progress: &mut dyn FnMut(&ssgrasp::trial::experiment::Attempt),
+    progress: &mut dyn FnMut(&Attempt),
     rec: &Recorder,
 ) -> Results {
     let (base, lib) = ssgrasp::sim::cell::load_scene("pile").unwrap();
     let mut planner = SingleViewPlanner::new(
         PlannerConfig::default(),
-        ssgrasp::grasp::GripperGeometry::default(),
+        ssgrasp::robot::Approach::default(),
+        ssgrasp::robot::GripperGeometry::default(),
         GeometricScorer::default(),
     );
-    let cfg = ExperimentConfig {
-        rounds: 1,
-        clutter_objects: objects,
-        clutter_attempts: attempts,
+    let run = clutter_run(1, objects, attempts, seed);
+    run_sim_trial(
+        &base,
+        &lib,
+        &mut planner,
+        &run,
+        &SimCellConfig::default(),
+        progress,
+        rec,
+    )
+    .unwrap()
+}
+
+/// `rounds` clutter rounds of `objects` objects, at most `attempts` attempts each.
+fn clutter_run(rounds: usize, objects: usize, attempts: usize, seed: u64) -> TrialRun {
+    TrialRun {
+        mode: Mode::Clutter,
+        rounds,
         seed,
-        ..Default::default()
-    };
-    run_clutter(&base, &lib, &mut planner, &cfg, progress, rec).unwrap()
+        protocol: Protocol {
+            clutter_objects: objects,
+            clutter_attempts: attempts,
+            ..Protocol::default()
+        },
+        settings: serde_json::Value::Null,
+    }
 }
 
 #[test]
 fn short_clutter_round_runs_end_to_end() {
-    use ssgrasp::trial::experiment::results_markdown;
     let mut seen = 0;
     let r = clutter_round(3, 3, 5, &mut |_| seen += 1, &Recorder::disabled());
     assert!(r.attempts >= 1 && r.attempts <= 3);
@@ -229,20 +253,15 @@ impl ssgrasp::plan::GraspPlanner for Blind {
 #[test]
 fn a_clutter_round_ends_at_a_no_grasp_and_at_a_clear_view() {
     let (base, lib) = ssgrasp::sim::cell::load_scene("pile").unwrap();
-    let cfg = ExperimentConfig {
-        rounds: 2,
-        clutter_objects: 2,
-        clutter_attempts: 10,
-        seed: 4,
-        ..Default::default()
-    };
+    let cfg = clutter_run(2, 2, 10, 4);
     let run = |sees: bool| {
         let mut planner = Blind { sees, calls: 0 };
-        let r = run_clutter(
+        let r = run_sim_trial(
             &base,
             &lib,
             &mut planner,
             &cfg,
+            &SimCellConfig::default(),
             &mut |_| {},
             &Recorder::disabled(),
         )
@@ -260,6 +279,6 @@ fn a_clutter_round_ends_at_a_no_grasp_and_at_a_clear_view() {
     assert_eq!((r.attempts, calls), (0, 2));
     assert_eq!(r.round_ends.get("view_clear"), Some(&2));
     assert_eq!(r.cr, Some(0.0));
-    let md = ssgrasp::trial::experiment::results_markdown(&r);
+    let md = results_markdown(&r);
     assert!(md.contains("Rounds ended: view_clear 2."), "{md}");
 }

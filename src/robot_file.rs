@@ -4,19 +4,20 @@
 //!
 //! [`open_robot`] turns the `--robot` argument into the adapter behind the safety layer.
 
-use super::bag::ImportOptions;
-use super::replay::ReplayRobot;
-use super::safety::{Safe, SafetyConfig, SafetyLimits};
-use super::Robot;
 use crate::error::{Error, Result};
+use crate::hardware::replay::ReplayRobot;
+use crate::hardware::safety::{Safe, SafetyConfig, SafetyLimits};
+use crate::hardware::topics::Topics;
+use crate::hardware::Robot;
 use crate::math::{iso_from_rows, Iso3};
 use crate::robot::RobotModel;
+use crate::ros::bag::ImportOptions;
 use crate::sim::sim_robot::{SimRobot, SimRobotConfig};
 use nalgebra::{Quaternion, Translation3, UnitQuaternion};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
-/// Which adapter implements the [`super::Robot`] trait.
+/// Which adapter implements the [`crate::hardware::Robot`] trait.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum AdapterKind {
@@ -65,62 +66,6 @@ impl HandEye {
                 ))
             }
             _ => Err("hand_eye: give either `matrix`, or `translation` and `rotation_xyzw`".into()),
-        }
-    }
-}
-
-/// ROS 2 topic and action names of a live arm and its camera.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Topics {
-    /// DDS domain (default: `ROS_DOMAIN_ID`, else 0).
-    pub domain_id: Option<u16>,
-    /// `sensor_msgs/msg/JointState` of the arm.
-    pub joint_states: String,
-    /// `trajectory_msgs/msg/JointTrajectory` command topic of the arm's
-    /// joint_trajectory_controller (what the live adapter publishes).
-    pub trajectory: String,
-    /// `std_msgs/msg/Float64MultiArray` command topic of the gripper's forward_command_controller
-    /// (position interface of the two finger joints, in the URDF's order).
-    pub gripper_command: String,
-    /// `control_msgs/action/FollowJointTrajectory` of the arm controller (reserved: the live
-    /// adapter uses the `trajectory` topic).
-    pub trajectory_action: String,
-    /// `control_msgs/action/GripperCommand` of the gripper controller (reserved: the live
-    /// adapter uses the `gripper_command` topic).
-    pub gripper_action: String,
-    /// Name of the adapter's ROS 2 node.
-    pub node_name: String,
-    /// A move has arrived when every arm joint is within this many radians of its target.
-    pub joint_tolerance: f32,
-    /// Seconds to wait at start for the first joint state and camera info.
-    pub connect_timeout_s: f64,
-    /// Depth image (`sensor_msgs/msg/Image`, 16UC1 or 32FC1, registered to the optical frame).
-    pub depth: String,
-    /// `sensor_msgs/msg/CameraInfo` of the depth stream.
-    pub camera_info: String,
-    /// Dynamic transforms.
-    pub tf: String,
-    /// Static transforms.
-    pub tf_static: String,
-}
-
-impl Default for Topics {
-    fn default() -> Self {
-        Topics {
-            domain_id: None,
-            joint_states: "/joint_states".into(),
-            trajectory: "/arm_controller/joint_trajectory".into(),
-            gripper_command: "/gripper_controller/commands".into(),
-            node_name: "ssgrasp".into(),
-            joint_tolerance: 0.01,
-            connect_timeout_s: 10.0,
-            trajectory_action: "/arm_controller/follow_joint_trajectory".into(),
-            gripper_action: "/gripper_controller/gripper_cmd".into(),
-            depth: "/camera/depth/image_rect_raw".into(),
-            camera_info: "/camera/depth/camera_info".into(),
-            tf: "/tf".into(),
-            tf_static: "/tf_static".into(),
         }
     }
 }
@@ -295,7 +240,7 @@ impl RobotConfig {
     fn open_ros2(&self) -> Result<SafeRobot> {
         let model = self.model()?;
         let limits = self.safety_limits(&model)?;
-        let live = super::ros2::Ros2Robot::connect(&self.topics, model.clone(), &limits)?;
+        let live = crate::hardware::ros2::Ros2Robot::connect(&self.topics, model.clone(), &limits)?;
         let hook = live.stop_hook();
         let mut safe = Safe::with_limits(Box::new(live) as Box<dyn Robot>, model, limits);
         safe.set_stop_hook(hook);

@@ -212,7 +212,7 @@ fn ransac_plane_of_a_noisy_table_with_objects() {
 /// capture directory with `truth.json` and meshes (what `ssgrasp scene` writes).
 fn synthetic_capture(dir: &std::path::Path) {
     use ssgrasp::math::iso_to_rows;
-    use ssgrasp::sim::shapes::{ObjectShape, ShapeSpec};
+    use ssgrasp::object::{ObjectShape, ShapeSpec};
     let _ = std::fs::remove_dir_all(dir);
     std::fs::create_dir_all(dir.join("meshes")).unwrap();
     let box_pose = Iso3::new(Vec3::new(0.5, 0.03, 0.015), Vec3::new(0.0, 0.0, 0.4));

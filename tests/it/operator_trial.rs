@@ -4,11 +4,11 @@
 //! failure (the arm stopped and sent home, no panic), and `q` ends the run with the results
 //! written.
 
-use ssgrasp::grasp::GripperGeometry;
-use ssgrasp::hardware::config::{RobotConfig, SafeRobot};
 use ssgrasp::hardware::Robot;
-use ssgrasp::plan::single_view::{GeometricScorer, PlannerConfig, SingleViewPlanner};
 use ssgrasp::plan::GraspPlanner;
+use ssgrasp::plan::{GeometricScorer, PlannerConfig, SingleViewPlanner};
+use ssgrasp::robot::GripperGeometry;
+use ssgrasp::robot_file::{RobotConfig, SafeRobot};
 use ssgrasp::sim::cell::{load_scene, Cell};
 use ssgrasp::sim::sim_robot::SimRobotConfig;
 use ssgrasp::sim::world::PhysicsParams;
@@ -53,15 +53,12 @@ fn open_cell(scene: &str, seed: u64, toml: &str) -> SafeRobot {
 
 /// The trial CLI's planner: geometric, checking what the executor will do.
 fn planner(cfg: &OperatorConfig) -> SingleViewPlanner<GeometricScorer> {
-    let e = &cfg.exec;
-    let pcfg = PlannerConfig {
-        open_margin: e.open_margin,
-        approach_height: e.approach_height,
-        pregrasp: e.pregrasp,
-        lift: e.lift,
-        ..Default::default()
-    };
-    SingleViewPlanner::new(pcfg, GripperGeometry::default(), GeometricScorer::default())
+    SingleViewPlanner::new(
+        PlannerConfig::default(),
+        cfg.approach.clone(),
+        GripperGeometry::default(),
+        GeometricScorer::default(),
+    )
 }
 
 fn run(

@@ -101,6 +101,12 @@ impl GripperGeometry {
         ]
     }
 
+    /// The gripper's own boxes at `opening`: the two fingers, then the palm.
+    pub fn boxes(&self, opening: f32) -> [GraspBox; 3] {
+        let [f0, f1] = self.fingers(opening);
+        [f0, f1, self.palm()]
+    }
+
     /// The palm box behind the finger roots, spanning both fingers at maximum opening.
     pub fn palm(&self) -> GraspBox {
         let l = self.finger_length * 0.5;

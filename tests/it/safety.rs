@@ -10,7 +10,7 @@ use ssgrasp::hardware::{JointState, Robot};
 use ssgrasp::math::{frame_from_xy, Iso3, Vec3};
 use ssgrasp::rng::Rng;
 use ssgrasp::robot::{ArmQ, IkOptions, RobotModel, DOF};
-use ssgrasp::sim::sim_robot::{SimRobot, SimRobotConfig};
+use ssgrasp::sim::sim_robot::{SimRobot, SimRobotConfig, SimTruth};
 use ssgrasp::sim::world::{PhysicsParams, World};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
@@ -633,7 +633,7 @@ fn sim_robot_behind_the_layer() {
     let w = r.close_gripper(20.0).unwrap();
     assert!((w - 0.04).abs() < 0.003, "closed at {w}");
     let q0 = r.joint_state().unwrap().positions;
-    let t0 = r.inner().world.time;
+    let t0 = r.inner().time();
     // Refused commands leave the simulation untouched.
     let mut bad = q0.clone();
     bad[1] = 3.0;
@@ -653,7 +653,7 @@ fn sim_robot_behind_the_layer() {
         Err(Error::Limit { .. })
     ));
     assert_eq!(
-        r.inner().world.time,
+        r.inner().time(),
         t0,
         "no simulation step for refused commands"
     );
@@ -669,7 +669,7 @@ fn sim_robot_behind_the_layer() {
 
 #[test]
 fn robot_flag_opens_the_sim_behind_the_layer_with_the_files_limits_and_hand_eye() {
-    use ssgrasp::hardware::config::{open_robot, RobotConfig};
+    use ssgrasp::robot_file::{open_robot, RobotConfig};
     // `--robot sim`: the cell's SimRobot, boxed, behind the default limits.
     let mut r = open_robot("sim", Some(box_robot())).unwrap();
     let q0 = r.joint_state().unwrap().positions;
@@ -732,9 +732,10 @@ fn robot_flag_opens_the_sim_behind_the_layer_with_the_files_limits_and_hand_eye(
 
 #[test]
 fn views_refused_as_one_move_are_reached_through_checked_waypoints() {
-    use ssgrasp::collect::capture::{move_camera, WAYPOINT_STEP};
-    use ssgrasp::hardware::config::open_robot;
+    use ssgrasp::collect::capture::move_camera;
+    use ssgrasp::hardware::moves::WAYPOINT_STEP;
     use ssgrasp::recon::views::ViewSphere;
+    use ssgrasp::robot_file::open_robot;
     // A joint step limit just above the waypoint size: big view changes are refused as one
     // command and must arrive through waypoints the layer checks again.
     let dir = std::env::temp_dir().join(format!("ssgrasp-waypoints-{}", std::process::id()));

@@ -13,18 +13,13 @@
 //!   script's own forward kinematics of the URDF.
 
 use ssgrasp::camera::{Captures, Intrinsics};
-use ssgrasp::hardware::bag::{import_bag, read_session, ImportOptions, MatchMode, PoseSource};
 use ssgrasp::hardware::Robot;
 use ssgrasp::math::{iso_from_rows, Iso3};
 use ssgrasp::robot::RobotModel;
+use ssgrasp::ros::bag::{import_bag, read_session, ImportOptions, MatchMode, PoseSource};
 use std::path::{Path, PathBuf};
 
-/// The CLI module, compiled here against the library (until it is wired into `ssgrasp`).
-mod hardware {
-    pub use ssgrasp::hardware::*;
-}
-#[path = "../src/cli/import_bag.rs"]
-mod import_bag;
+use ssgrasp::cli::import_bag;
 
 fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures")
@@ -386,8 +381,8 @@ fn cli_imports_and_refuses_to_overwrite() {
 
 #[test]
 fn replay_adapter_plays_the_session_behind_the_safety_layer() {
-    use ssgrasp::hardware::config::RobotConfig;
     use ssgrasp::hardware::safety::Safe;
+    use ssgrasp::robot_file::RobotConfig;
     let want = Captures::load(fixtures().join("sim_session")).unwrap();
     let dir = tmp("replay");
     std::fs::create_dir_all(&dir).unwrap();

@@ -52,7 +52,7 @@ fn plan_on_a_scene_capture_ranks_grasps_and_rejects_a_bad_frame() {
     assert!(!grasps.is_empty(), "no ranked grasp: {v}");
     // Ranked best first by score plus the planner's preferences for downward approaches and
     // for clearance around the fingers.
-    let cfg = ssgrasp::plan::single_view::PlannerConfig::default();
+    let cfg = ssgrasp::plan::PlannerConfig::default();
     let (w, wc, cap) = (
         cfg.top_down_weight as f64,
         cfg.clearance_weight as f64,

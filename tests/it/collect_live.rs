@@ -6,8 +6,8 @@
 use ssgrasp::collect::live::{collect_live, LiveConfig};
 use ssgrasp::dataset::Manifest;
 use ssgrasp::grasp::pipeline::LabelConfig;
-use ssgrasp::hardware::config::{RobotConfig, SafeRobot};
 use ssgrasp::recon::pipeline::ReconstructConfig;
+use ssgrasp::robot_file::{RobotConfig, SafeRobot};
 use ssgrasp::sim::cell::{load_scene, Cell};
 use ssgrasp::sim::sim_robot::SimRobotConfig;
 use ssgrasp::sim::world::PhysicsParams;

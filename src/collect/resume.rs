@@ -1,0 +1,201 @@
+//! The dataset directory of a collection: opening or resuming it, dropping a half-written
+//! scene, cutting to exactly N samples.
+
+use crate::dataset::merge::json_close;
+use crate::dataset::{ClassCounts, DatasetWriter, Manifest, Shard, MANIFEST};
+use crate::error::{Error, Result};
+use crate::grasp::pipeline::LabelConfig;
+use std::collections::HashSet;
+use std::path::Path;
+
+/// Opens the dataset in `out`: a new one holding `config`, or (with `resume`) the one there,
+/// whose manifest must hold the same `config`; its half-written last scene is dropped.
+pub(crate) fn open_dataset(
+    out: &Path,
+    config: serde_json::Value,
+    seed: u64,
+    label: &LabelConfig,
+    resume: bool,
+) -> Result<DatasetWriter> {
+    if !out.join(MANIFEST).exists() {
+        let m = Manifest::new(seed, 0.2, label.crop.points, false, 1024, config);
+        return DatasetWriter::create(out, m);
+    }
+    if !resume {
+        return Err(Error::invalid(
+            "collect",
+            format!(
+                "{} already holds a dataset; resume it or choose another directory",
+                out.display()
+            ),
+        ));
+    }
+    let m = Manifest::load(out)?;
+    if !json_close(&m.config, &config) {
+        return Err(Error::parse(
+            out.join(MANIFEST),
+            format!(
+                "config differs from this run's in {}; resume with the arguments it was started with",
+                differing_keys(&m.config, &config).join(", ")
+            ),
+        ));
+    }
+    drop_incomplete_scene(out)?;
+    DatasetWriter::append(out)
+}
+
+pub(crate) fn total(m: &Manifest) -> u64 {
+    m.counts.train.total() + m.counts.test.total()
+}
+
+/// Names of the top-level (and `collect.*`) keys whose values differ.
+pub(crate) fn differing_keys(a: &serde_json::Value, b: &serde_json::Value) -> Vec<String> {
+    let mut out = Vec::new();
+    let (Some(ao), Some(bo)) = (a.as_object(), b.as_object()) else {
+        return vec!["config".into()];
+    };
+    let keys: std::collections::BTreeSet<&String> = ao.keys().chain(bo.keys()).collect();
+    for key in keys {
+        match (ao.get(key), bo.get(key)) {
+            (Some(x), Some(y)) if json_close(x, y) => {}
+            (Some(x), Some(y)) if key == "collect" && x.is_object() && y.is_object() => {
+                out.extend(
+                    differing_keys(x, y)
+                        .into_iter()
+                        .map(|k| format!("collect.{k}")),
+                );
+            }
+            _ => out.push(key.clone()),
+        }
+    }
+    out
+}
+
+/// Removes the shards of a scene whose manifest entry was never written (a kill between the
+/// scene's last shard and its entry), so a resume redoes that scene under the same id.
+pub(crate) fn drop_incomplete_scene(dir: &Path) -> Result<()> {
+    let mut m = Manifest::load(dir)?;
+    let ids: HashSet<u32> = m.scenes.iter().map(|s| s.id).collect();
+    let (keep, drop): (Vec<_>, Vec<_>) = m.shards.drain(..).partition(|s| ids.contains(&s.scene));
+    m.shards = keep;
+    if drop.is_empty() {
+        return Ok(());
+    }
+    for s in &drop {
+        let c = match s.split {
+            crate::dataset::Split::Train => &mut m.counts.train,
+            crate::dataset::Split::Test => &mut m.counts.test,
+        };
+        c.good -= s.samples.good.min(c.good);
+        c.bad -= s.samples.bad.min(c.bad);
+    }
+    m.write(dir)?;
+    for s in &drop {
+        remove_if_exists(&dir.join(&s.file))?;
+    }
+    Ok(())
+}
+
+pub(crate) fn remove_if_exists(p: &Path) -> Result<()> {
+    match std::fs::remove_file(p) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(Error::io(p, e)),
+        _ => Ok(()),
+    }
+}
+
+/// Cuts the last samples (from the end of the last shards) so the dataset holds exactly `n`;
+/// idempotent, so a kill part-way is repaired by running it again: every shard's new length
+/// follows from the manifest alone.
+pub(crate) fn cut_to(dir: &Path, n: u64) -> Result<()> {
+    let mut m = Manifest::load(dir)?;
+    let mut excess = total(&m).saturating_sub(n);
+    if excess == 0 {
+        return Ok(());
+    }
+    let mut i = m.shards.len();
+    while excess > 0 && i > 0 {
+        i -= 1;
+        let e = m.shards[i].clone();
+        let have = e.samples.total();
+        let keep = have.saturating_sub(excess);
+        excess -= have - keep;
+        let path = dir.join(&e.file);
+        let new = if keep == 0 {
+            remove_if_exists(&path)?;
+            m.shards.remove(i);
+            ClassCounts::default()
+        } else {
+            let shard = Shard::read(&path)?;
+            if (shard.len() as u64) < keep {
+                return Err(Error::parse(
+                    &path,
+                    format!(
+                        "{} samples, the manifest lists {have}; the dataset is damaged",
+                        shard.len()
+                    ),
+                ));
+            }
+            let cut = prefix(&shard, keep as usize);
+            if shard.len() as u64 > keep {
+                cut.write(&path)?;
+            }
+            let (good, bad) = cut.class_counts();
+            let c = ClassCounts {
+                good: good as u64,
+                bad: bad as u64,
+            };
+            m.shards[i].samples = c;
+            c
+        };
+        let removed = ClassCounts {
+            good: e.samples.good - new.good.min(e.samples.good),
+            bad: e.samples.bad - new.bad.min(e.samples.bad),
+        };
+        let split = match e.split {
+            crate::dataset::Split::Train => &mut m.counts.train,
+            crate::dataset::Split::Test => &mut m.counts.test,
+        };
+        split.good -= removed.good.min(split.good);
+        split.bad -= removed.bad.min(split.bad);
+        if let Some(s) = m.scenes.iter_mut().find(|s| s.id == e.scene) {
+            s.samples.good -= removed.good.min(s.samples.good);
+            s.samples.bad -= removed.bad.min(s.samples.bad);
+        }
+    }
+    m.write(dir)
+}
+
+/// The first `n` samples of a shard.
+pub(crate) fn prefix(s: &Shard, n: usize) -> Shard {
+    let p = s.points_per_sample;
+    Shard {
+        points_per_sample: p,
+        points: s.points[..n * p * 3].to_vec(),
+        normals: s.normals.as_ref().map(|v| v[..n * p * 3].to_vec()),
+        label: s.label[..n].to_vec(),
+        mu: s.mu[..n].to_vec(),
+        pose: s.pose[..n * 16].to_vec(),
+        width: s.width[..n].to_vec(),
+        scene: s.scene[..n].to_vec(),
+        view: s.view[..n].to_vec(),
+    }
+}
+
+/// Removes shard files the manifest does not list (written just before a kill, then cut or
+/// never reached again) and temporary files of interrupted writes.
+pub(crate) fn remove_strays(dir: &Path) -> Result<()> {
+    let m = Manifest::load(dir)?;
+    let listed: HashSet<&str> = m.shards.iter().map(|s| s.file.as_str()).collect();
+    let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let shard = (name.starts_with("train_") || name.starts_with("test_"))
+            && name.ends_with(".npz")
+            && !listed.contains(name.as_str());
+        let tmp = name.starts_with('.') && name.contains(".tmp");
+        if shard || tmp {
+            remove_if_exists(&e.path())?;
+        }
+    }
+    Ok(())
+}

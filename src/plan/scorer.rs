@@ -1,0 +1,51 @@
+//! Candidate scorers: the interface a classifier implements, and the no-learning baseline.
+
+use crate::error::Result;
+use crate::grasp::{Candidate, Cloud};
+use crate::rng::Rng;
+use crate::robot::GripperGeometry;
+
+/// Scores candidates; higher is better.
+pub trait Scorer {
+    /// Name for tables.
+    fn name(&self) -> String;
+    /// One score per candidate, computed from the single-view cloud only.
+    fn score(
+        &mut self,
+        cloud: &Cloud,
+        candidates: &[Candidate],
+        gripper: &GripperGeometry,
+        rng: &mut Rng,
+    ) -> Result<Vec<f32>>;
+}
+
+/// The no-learning baseline: the force-closure μ of the single view's own contacts
+/// (score = 1 − μ/3; no closure = 0).
+#[derive(Default)]
+pub struct GeometricScorer {
+    /// Contact and μ-ladder settings.
+    pub labeller: crate::grasp::Labeller,
+}
+
+impl Scorer for GeometricScorer {
+    fn name(&self) -> String {
+        "geometric".into()
+    }
+    fn score(
+        &mut self,
+        cloud: &Cloud,
+        candidates: &[Candidate],
+        _g: &GripperGeometry,
+        _rng: &mut Rng,
+    ) -> Result<Vec<f32>> {
+        Ok(candidates
+            .iter()
+            .map(|c| {
+                self.labeller
+                    .evaluate(cloud, &c.pose)
+                    .score
+                    .map_or(0.0, |mu| 1.0 - mu / 3.0)
+            })
+            .collect())
+    }
+}

@@ -1,0 +1,165 @@
+//! The view stage: a depth frame → world points with normals inside the workspace (and a
+//! margin of obstacles around it), the robot's own hand dropped, the table plane.
+
+use super::config::PlannerConfig;
+use super::hand::*;
+use crate::camera::deproject::deproject;
+use crate::camera::DepthFrame;
+use crate::math::{Iso3, Pt3, Vec3};
+use crate::rng::Rng;
+use crate::robot::{GripperGeometry, RobotModel};
+
+/// Points (world) and normals of a frame within the depth range and workspace box; normals from
+/// the organised neighbours, facing the camera.
+pub fn preprocess(frame: &DepthFrame, cfg: &PlannerConfig) -> (Vec<Pt3>, Vec<Vec3>) {
+    let (pts, nrm, inside) = preprocess_wide(frame, cfg);
+    pts.into_iter()
+        .zip(nrm)
+        .zip(inside)
+        .filter(|(_, i)| *i)
+        .map(|(pn, _)| pn)
+        .unzip()
+}
+
+/// [`preprocess`] over the workspace box grown by `obstacle_margin` in x and y, with a flag per
+/// point: inside the workspace box itself.
+pub fn preprocess_wide(
+    frame: &DepthFrame,
+    cfg: &PlannerConfig,
+) -> (Vec<Pt3>, Vec<Vec3>, Vec<bool>) {
+    let org = deproject(frame);
+    let (w, h) = (org.width as i64, org.height as i64);
+    let get = |u: i64, v: i64| -> Option<Pt3> {
+        if u < 0 || v < 0 || u >= w || v >= h {
+            return None;
+        }
+        org.get(u as u32, v as u32)
+    };
+    let t = frame.t_world_cam;
+    let (ws_lo, ws_hi) = (Pt3::from(cfg.workspace[0]), Pt3::from(cfg.workspace[1]));
+    let grow = Vec3::new(cfg.obstacle_margin, cfg.obstacle_margin, 0.0);
+    let (lo, hi) = (ws_lo - grow, ws_hi + grow);
+    let (mut pts, mut nrm, mut inside) = (vec![], vec![], vec![]);
+    for v in 0..h {
+        for u in 0..w {
+            let Some(p) = get(u, v) else { continue };
+            if p.z < cfg.depth_range[0] || p.z > cfg.depth_range[1] {
+                continue;
+            }
+            let pw = t * p;
+            if pw.x < lo.x
+                || pw.y < lo.y
+                || pw.z < lo.z
+                || pw.x > hi.x
+                || pw.y > hi.y
+                || pw.z > hi.z
+            {
+                continue;
+            }
+            let (Some(a), Some(b), Some(c), Some(d)) =
+                (get(u + 1, v), get(u - 1, v), get(u, v + 1), get(u, v - 1))
+            else {
+                continue;
+            };
+            if [a, b, c, d].iter().any(|q| (q.z - p.z).abs() > 0.01) {
+                continue;
+            }
+            let Some(mut n) = (a - b).cross(&(c - d)).try_normalize(1e-12) else {
+                continue;
+            };
+            if n.dot(&p.coords) > 0.0 {
+                n = -n;
+            }
+            pts.push(pw);
+            nrm.push(t.rotation * n);
+            inside.push(pw.x >= ws_lo.x && pw.y >= ws_lo.y && pw.x <= ws_hi.x && pw.y <= ws_hi.y);
+        }
+    }
+    (pts, nrm, inside)
+}
+
+/// RANSAC plane among points whose normals are near vertical: returns (unit normal pointing up, d)
+/// with n·p + d = 0, and the inlier count.
+pub fn ransac_table(
+    points: &[Pt3],
+    iterations: usize,
+    threshold: f32,
+    rng: &mut Rng,
+) -> Option<(Vec3, f32, usize)> {
+    if points.len() < 3 {
+        return None;
+    }
+    let mut best: Option<(Vec3, f32, usize)> = None;
+    // Score on a subsample for speed; refit count on all points at the end.
+    let sub: Vec<&Pt3> = if points.len() > 4000 {
+        (0..4000)
+            .map(|_| &points[rng.below(points.len())])
+            .collect()
+    } else {
+        points.iter().collect()
+    };
+    for _ in 0..iterations {
+        let (a, b, c) = (
+            sub[rng.below(sub.len())],
+            sub[rng.below(sub.len())],
+            sub[rng.below(sub.len())],
+        );
+        let Some(mut n) = (b - a).cross(&(c - a)).try_normalize(1e-12) else {
+            continue;
+        };
+        if n.z < 0.0 {
+            n = -n;
+        }
+        if n.z < 0.9 {
+            continue;
+        }
+        let d = -n.dot(&a.coords);
+        let count = sub
+            .iter()
+            .filter(|p| (n.dot(&p.coords) + d).abs() < threshold)
+            .count();
+        if best.is_none_or(|(_, _, c)| count > c) {
+            best = Some((n, d, count));
+        }
+    }
+    best.map(|(n, d, _)| {
+        (
+            n,
+            d,
+            points
+                .iter()
+                .filter(|p| (n.dot(&p.coords) + d).abs() < threshold)
+                .count(),
+        )
+    })
+}
+
+/// Drops points within `margin` of the robot's own hand (fingers at full opening, palm,
+/// wrist) at the tcp pose `tcp`.
+pub fn self_filter(
+    pts: Vec<Pt3>,
+    nrm: Vec<Vec3>,
+    inside: Vec<bool>,
+    model: &RobotModel,
+    gripper: &GripperGeometry,
+    tcp: &Iso3,
+    margin: f32,
+) -> (Vec<Pt3>, Vec<Vec3>, Vec<bool>) {
+    let mut boxes = hand_boxes(model, gripper, gripper.max_opening, 0.0);
+    boxes.push(gripper.closing_region(gripper.max_opening));
+    for b in boxes.iter_mut() {
+        b.min -= Vec3::repeat(margin);
+        b.max += Vec3::repeat(margin);
+    }
+    let inv = tcp.inverse();
+    let (mut out_p, mut out_n, mut out_i) = (vec![], vec![], vec![]);
+    for ((p, n), i) in pts.into_iter().zip(nrm).zip(inside) {
+        let q = inv * p;
+        if !boxes.iter().any(|b| b.contains(&q)) {
+            out_p.push(p);
+            out_n.push(n);
+            out_i.push(i);
+        }
+    }
+    (out_p, out_n, out_i)
+}

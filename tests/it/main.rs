@@ -1,0 +1,20 @@
+//! The integration tests, one binary (each test file a module), so CI links burn, rapier and
+//! rerun once rather than once per file.
+
+mod bag;
+mod camera;
+mod cell;
+mod collect;
+mod collect_live;
+mod dataset;
+mod grasp;
+mod learn;
+mod merge;
+mod operator_trial;
+mod plan;
+mod push;
+mod recon;
+mod safety;
+mod scene_cli;
+mod tidy;
+mod trial;
