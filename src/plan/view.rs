@@ -3,7 +3,7 @@
 
 use super::config::PlannerConfig;
 use super::hand::*;
-use crate::camera::deproject::deproject;
+use crate::grasp::views::view_points;
 use crate::camera::DepthFrame;
 use crate::math::{Iso3, Pt3, Vec3};
 use crate::rng::Rng;
@@ -27,53 +27,23 @@ pub fn preprocess_wide(
     frame: &DepthFrame,
     cfg: &PlannerConfig,
 ) -> (Vec<Pt3>, Vec<Vec3>, Vec<bool>) {
-    let org = deproject(frame);
-    let (w, h) = (org.width as i64, org.height as i64);
-    let get = |u: i64, v: i64| -> Option<Pt3> {
-        if u < 0 || v < 0 || u >= w || v >= h {
-            return None;
-        }
-        org.get(u as u32, v as u32)
-    };
-    let t = frame.t_world_cam;
+    let view = view_points(frame, true);
     let (ws_lo, ws_hi) = (Pt3::from(cfg.workspace[0]), Pt3::from(cfg.workspace[1]));
     let grow = Vec3::new(cfg.obstacle_margin, cfg.obstacle_margin, 0.0);
     let (lo, hi) = (ws_lo - grow, ws_hi + grow);
     let (mut pts, mut nrm, mut inside) = (vec![], vec![], vec![]);
-    for v in 0..h {
-        for u in 0..w {
-            let Some(p) = get(u, v) else { continue };
-            if p.z < cfg.depth_range[0] || p.z > cfg.depth_range[1] {
-                continue;
-            }
-            let pw = t * p;
-            if pw.x < lo.x
-                || pw.y < lo.y
-                || pw.z < lo.z
-                || pw.x > hi.x
-                || pw.y > hi.y
-                || pw.z > hi.z
-            {
-                continue;
-            }
-            let (Some(a), Some(b), Some(c), Some(d)) =
-                (get(u + 1, v), get(u - 1, v), get(u, v + 1), get(u, v - 1))
-            else {
-                continue;
-            };
-            if [a, b, c, d].iter().any(|q| (q.z - p.z).abs() > 0.01) {
-                continue;
-            }
-            let Some(mut n) = (a - b).cross(&(c - d)).try_normalize(1e-12) else {
-                continue;
-            };
-            if n.dot(&p.coords) > 0.0 {
-                n = -n;
-            }
-            pts.push(pw);
-            nrm.push(t.rotation * n);
-            inside.push(pw.x >= ws_lo.x && pw.y >= ws_lo.y && pw.x <= ws_hi.x && pw.y <= ws_hi.y);
+    for (i, pw) in view.points.iter().enumerate() {
+        let z = view.depth[i];
+        if !view.smooth[i] || z < cfg.depth_range[0] || z > cfg.depth_range[1] {
+            continue;
         }
+        if pw.x < lo.x || pw.y < lo.y || pw.z < lo.z || pw.x > hi.x || pw.y > hi.y || pw.z > hi.z
+        {
+            continue;
+        }
+        pts.push(*pw);
+        nrm.push(view.normals[i]);
+        inside.push(pw.x >= ws_lo.x && pw.y >= ws_lo.y && pw.x <= ws_hi.x && pw.y <= ws_hi.y);
     }
     (pts, nrm, inside)
 }
