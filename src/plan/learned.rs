@@ -28,7 +28,8 @@ impl Scorer for ClassifierScorer {
     }
     fn score(
         &mut self,
-        cloud: &Cloud,
+        _cloud: &Cloud,
+        crops: &Cloud,
         candidates: &[Candidate],
         gripper: &GripperGeometry,
         rng: &mut Rng,
@@ -36,7 +37,7 @@ impl Scorer for ClassifierScorer {
         let mut points = vec![];
         let mut which = vec![];
         for (i, c) in candidates.iter().enumerate() {
-            if let Some(cr) = crop(cloud, &c.pose, gripper, &self.crop, rng) {
+            if let Some(cr) = crop(crops, &c.pose, gripper, &self.crop, rng) {
                 points.extend_from_slice(&cr.points);
                 which.push(i);
             }

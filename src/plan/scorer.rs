@@ -9,10 +9,13 @@ use crate::robot::GripperGeometry;
 pub trait Scorer {
     /// Name for tables.
     fn name(&self) -> String;
-    /// One score per candidate, computed from the single-view cloud only.
+    /// One score per candidate, from the single view only: `cloud` holds the points with
+    /// proper normals the candidates were sampled on, `crops` every point of the view, as the
+    /// labeller crops training samples from it.
     fn score(
         &mut self,
         cloud: &Cloud,
+        crops: &Cloud,
         candidates: &[Candidate],
         gripper: &GripperGeometry,
         rng: &mut Rng,
@@ -34,6 +37,7 @@ impl Scorer for GeometricScorer {
     fn score(
         &mut self,
         cloud: &Cloud,
+        _crops: &Cloud,
         candidates: &[Candidate],
         _g: &GripperGeometry,
         _rng: &mut Rng,

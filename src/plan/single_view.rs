@@ -7,6 +7,7 @@ use super::scorer::*;
 use super::view::*;
 use crate::camera::DepthFrame;
 use crate::error::Result;
+use crate::grasp::views::view_points;
 use crate::grasp::{CandidateSampler, Cloud};
 use crate::math::{iso_to_rows, Iso3, Pt3, Vec3};
 use crate::plan::{GraspPlanner, Plan, RankedGrasp};
@@ -72,7 +73,8 @@ impl<S: Scorer> GraspPlanner for SingleViewPlanner<S> {
             }
         };
         let cfg = self.config.clone();
-        let (pts, nrm, inside) = preprocess_wide(frame, &cfg);
+        let view = view_points(frame, true);
+        let (pts, nrm, inside) = select(&view, &cfg);
         // The capture's own joint reading places the hand the camera sees.
         let q_cap: &[f32] = if frame.joints.len() == q_now.len() && !frame.joints.is_empty() {
             &frame.joints
@@ -125,6 +127,8 @@ impl<S: Scorer> GraspPlanner for SingleViewPlanner<S> {
             return Ok(plan);
         }
         let full = Cloud::new(&pts, &nrm)?;
+        // Crops come from every point of the view, as the labeller's training crops do.
+        let crops = Cloud::new(&view.points, &[])?;
         let above = Cloud::new(&above_p, &above_n)?;
         let sampler = CandidateSampler::new(&full, self.gripper, cfg.candidates, table_z)?;
         let (mut cands, _) = sampler.sample(&ws_p, &ws_n, cfg.samples, &mut self.rng);
@@ -136,7 +140,7 @@ impl<S: Scorer> GraspPlanner for SingleViewPlanner<S> {
         lap("candidates", &mut stages);
         let scores = self
             .scorer
-            .score(&full, &cands, &self.gripper, &mut self.rng)?;
+            .score(&full, &crops, &cands, &self.gripper, &mut self.rng)?;
         lap("score", &mut stages);
         let centred: Vec<(Iso3, f32)> =
             cands.iter().map(|c| self.centre(&above, &c.pose)).collect();

@@ -3,7 +3,7 @@
 
 use super::config::PlannerConfig;
 use super::hand::*;
-use crate::grasp::views::view_points;
+use crate::grasp::views::{view_points, ViewPoints};
 use crate::camera::DepthFrame;
 use crate::math::{Iso3, Pt3, Vec3};
 use crate::rng::Rng;
@@ -27,7 +27,12 @@ pub fn preprocess_wide(
     frame: &DepthFrame,
     cfg: &PlannerConfig,
 ) -> (Vec<Pt3>, Vec<Vec3>, Vec<bool>) {
-    let view = view_points(frame, true);
+    select(&view_points(frame, true), cfg)
+}
+
+/// The points of `view` with proper normals within the depth range and the workspace box
+/// grown by `obstacle_margin`, with a flag per point: inside the workspace box itself.
+pub fn select(view: &ViewPoints, cfg: &PlannerConfig) -> (Vec<Pt3>, Vec<Vec3>, Vec<bool>) {
     let (ws_lo, ws_hi) = (Pt3::from(cfg.workspace[0]), Pt3::from(cfg.workspace[1]));
     let grow = Vec3::new(cfg.obstacle_margin, cfg.obstacle_margin, 0.0);
     let (lo, hi) = (ws_lo - grow, ws_hi + grow);

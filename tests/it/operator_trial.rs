@@ -217,8 +217,10 @@ fn single_target_sets_name_the_object_and_count_its_attempts() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
-/// A planner that never finds a feasible grasp (the paper's ✗).
+/// A planner that never finds a feasible grasp (the paper's ✗); with `sees` it still sees
+/// points above the table, without them the view is clear.
 struct Blind {
+    sees: bool,
     calls: usize,
     new_scenes: usize,
 }
@@ -234,7 +236,11 @@ impl GraspPlanner for Blind {
         _q: &[f32],
     ) -> ssgrasp::Result<ssgrasp::plan::Plan> {
         self.calls += 1;
-        Ok(ssgrasp::plan::Plan::default())
+        let mut plan = ssgrasp::plan::Plan::default();
+        if self.sees {
+            plan.points = vec![ssgrasp::math::Pt3::new(0.5, 0.0, 0.02)];
+        }
+        Ok(plan)
     }
     fn new_scene(&mut self) {
         self.new_scenes += 1;
@@ -253,6 +259,7 @@ fn a_no_grasp_ends_the_operators_clutter_round() {
         ..Default::default()
     };
     let mut blind = Blind {
+        sees: true,
         calls: 0,
         new_scenes: 0,
     };
@@ -266,5 +273,20 @@ fn a_no_grasp_ends_the_operators_clutter_round() {
     assert_eq!(r.failures.get("no_grasp"), Some(&2));
     assert_eq!(r.log.iter().map(|a| a.round).collect::<Vec<_>>(), [0, 1]);
     assert!(said.contains("the round ends"), "{said}");
+    assert_eq!(r.cr, Some(0.0));
+    assert_eq!(r.round_ends.get("no_grasp"), Some(&2));
+    // Nothing above the table in view: not an attempt, and the round ends as in simulation.
+    let out = tmp("clear-view");
+    let mut clear = Blind {
+        sees: false,
+        calls: 0,
+        new_scenes: 0,
+    };
+    let (run, said) = run_with(&mut robot, &mut clear, &cfg, "6\n\n6\n\n", &out);
+    assert_eq!(clear.calls, 2, "{said}");
+    let r = &run.results;
+    assert_eq!(r.attempts, 0);
+    assert_eq!(r.round_ends.get("view_clear"), Some(&2));
+    assert!(said.contains("nothing above the table in view"), "{said}");
     assert_eq!(r.cr, Some(0.0));
 }

@@ -213,3 +213,87 @@ fn plan_live_captures_from_the_robot_file_and_uses_its_model() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Keeps the crop cloud the planner hands its scorer (and scores every candidate alike).
+struct KeepCrops {
+    crops: Vec<ssgrasp::math::Pt3>,
+    poses: Vec<ssgrasp::math::Iso3>,
+}
+
+impl ssgrasp::plan::Scorer for KeepCrops {
+    fn name(&self) -> String {
+        "keep".into()
+    }
+    fn score(
+        &mut self,
+        _cloud: &ssgrasp::grasp::Cloud,
+        crops: &ssgrasp::grasp::Cloud,
+        candidates: &[ssgrasp::grasp::Candidate],
+        _g: &ssgrasp::robot::GripperGeometry,
+        _rng: &mut ssgrasp::rng::Rng,
+    ) -> ssgrasp::Result<Vec<f32>> {
+        self.crops = crops.points().to_vec();
+        self.poses = candidates.iter().map(|c| c.pose).collect();
+        Ok(vec![0.5; candidates.len()])
+    }
+}
+
+#[test]
+fn a_stored_frame_gives_the_same_crops_to_the_labeller_and_the_planner() {
+    use ssgrasp::camera::capture_io::{write_captures, Captures};
+    use ssgrasp::grasp::crop::{crop, CropConfig};
+    use ssgrasp::grasp::views::view_cloud;
+    use ssgrasp::hardware::Robot;
+    use ssgrasp::plan::{GraspPlanner, PlannerConfig, SingleViewPlanner};
+    use ssgrasp::robot::{Approach, GripperGeometry};
+    use ssgrasp::sim::cell::{load_scene, Cell};
+    use ssgrasp::sim::sim_robot::SimRobotConfig;
+    use ssgrasp::sim::world::PhysicsParams;
+    // A frame of the pile from the home pose, written and read back as a capture.
+    let (spec, lib) = load_scene("pile").unwrap();
+    let seed = spec.seed;
+    let mut cell = Cell::build(
+        spec,
+        &lib,
+        seed,
+        PhysicsParams::default(),
+        SimRobotConfig::default(),
+    )
+    .unwrap();
+    let frame = cell.robot.capture().unwrap();
+    let dir = tmp("crops");
+    write_captures(&dir, std::slice::from_ref(&frame)).unwrap();
+    let frame = Captures::load(&dir).unwrap().frames.remove(0);
+    // The labeller's path: the view's cloud as collection crops it.
+    let label_cloud = view_cloud(&frame, false).unwrap();
+    // The planner's path: what plan() hands its scorer.
+    let mut planner = SingleViewPlanner::new(
+        PlannerConfig::default(),
+        Approach::default(),
+        GripperGeometry::default(),
+        KeepCrops {
+            crops: vec![],
+            poses: vec![],
+        },
+    );
+    let model = cell.robot.model.clone();
+    planner.plan(&frame, &model, &frame.joints).unwrap();
+    let kept = &planner.scorer;
+    assert!(!kept.poses.is_empty(), "no candidates on the pile");
+    assert_eq!(kept.crops.as_slice(), label_cloud.points());
+    // And so every crop, with the same sampler seed, is the same 1024 points.
+    let plan_cloud = ssgrasp::grasp::Cloud::new(&kept.crops, &[]).unwrap();
+    let cfg = CropConfig::default();
+    let g = GripperGeometry::default();
+    let mut same = 0;
+    for (i, pose) in kept.poses.iter().enumerate().take(40) {
+        let mut r1 = ssgrasp::rng::Rng::new(i as u64);
+        let mut r2 = ssgrasp::rng::Rng::new(i as u64);
+        let a = crop(&label_cloud, pose, &g, &cfg, &mut r1);
+        let b = crop(&plan_cloud, pose, &g, &cfg, &mut r2);
+        assert_eq!(a.as_ref().map(|c| &c.points), b.as_ref().map(|c| &c.points));
+        same += a.is_some() as usize;
+    }
+    assert!(same > 0, "no candidate had points in its closing region");
+    let _ = std::fs::remove_dir_all(&dir);
+}
