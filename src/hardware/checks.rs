@@ -594,7 +594,7 @@ mod tests {
 
     #[test]
     fn joint_path_that_leaves_the_box_is_refused() {
-        // As in tests/safety.rs: swinging joint 1 from −0.75 to 0.75 rad sweeps the tcp through
+        // As in tests/it/safety.rs: swinging joint 1 from −0.75 to 0.75 rad sweeps the tcp through
         // x ≈ 0.5 m while both ends lie at x ≈ 0.37 m, inside a box that ends at x = 0.45 m.
         let model = RobotModel::default_arm();
         let mut l = SafetyLimits::from_model(&model).unwrap();

@@ -91,24 +91,20 @@ impl Default for PlannerConfig {
             hand_margin: 0.003,
             collision_points: 2,
             arm_margin: 0.01,
-            // 15 mm in session 4; 25 mm lets fewer grasps high on round objects slip out:
-            // clutter SR 84.0 → 85.4 % over seeds 1–4 (456 / 543 → 456 / 534).
+            // 25 mm rather than 15 lets fewer grasps high on round objects slip out
+            // (docs/experiments.md, fingertip reach).
             finger_reach: 0.025,
             // The U of the USB cable dips 9–11 mm; gaps between two objects that the fingers
             // closed on dipped 14–42 mm (40 clutter rounds).
             max_valley: 0.015,
-            // Off. Over 40 clutter rounds, 9 of the 28 chosen grasps with a finger more than
-            // 20 % unseen collided on the way in (6 of the 204 with none unseen did), but
-            // refusing those above 25 % lowered clutter SR on seeds 1 and 2 (reach 15 mm) from
-            // 85.4 % to 82.0 %: the grasps chosen instead failed as often.
+            // Off: refusing grasps with a finger more than 25 % unseen lowered clutter SR, the
+            // grasps chosen instead failed as often (docs/experiments.md).
             max_unseen: 1.0,
             failed_radius: 0.02,
             failed_angle: 30.0,
             top_down_weight: 0.3,
-            // Over 80 clutter rounds (seeds 1–4), grasps chosen with a finger within 3 mm
-            // of the view's points succeeded 39 % of the time, 87–95 % from 7 mm. Ranking
-            // by it: SR 86.1 → 89.1 % on seeds 1–4 (tuned there), 83.4 → 87.4 % on the
-            // held-out seeds 5–8.
+            // Grasps with a finger within 3 mm of the view's points succeed far less often
+            // than those with 7 mm (docs/experiments.md, finger clearance ranking).
             clearance_weight: 0.3,
             clearance_cap: 0.008,
             self_filter_margin: 0.01,

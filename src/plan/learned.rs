@@ -3,6 +3,7 @@
 
 use crate::error::{Error, Result};
 use crate::grasp::crop::{crop, CropConfig};
+use crate::grasp::views::ViewPoints;
 use crate::grasp::{Candidate, Cloud};
 use crate::learn::infer::Classifier;
 use crate::plan::GraspPlanner;
@@ -29,15 +30,17 @@ impl Scorer for ClassifierScorer {
     fn score(
         &mut self,
         _cloud: &Cloud,
-        crops: &Cloud,
+        view: &ViewPoints,
         candidates: &[Candidate],
         gripper: &GripperGeometry,
         rng: &mut Rng,
     ) -> Result<Vec<f32>> {
+        // Every point of the view, as the labeller crops training samples.
+        let crops = Cloud::new(&view.points, &[])?;
         let mut points = vec![];
         let mut which = vec![];
         for (i, c) in candidates.iter().enumerate() {
-            if let Some(cr) = crop(crops, &c.pose, gripper, &self.crop, rng) {
+            if let Some(cr) = crop(&crops, &c.pose, gripper, &self.crop, rng) {
                 points.extend_from_slice(&cr.points);
                 which.push(i);
             }

@@ -1,6 +1,7 @@
 //! Candidate scorers: the interface a classifier implements, and the no-learning baseline.
 
 use crate::error::Result;
+use crate::grasp::views::ViewPoints;
 use crate::grasp::{Candidate, Cloud};
 use crate::rng::Rng;
 use crate::robot::GripperGeometry;
@@ -10,12 +11,12 @@ pub trait Scorer {
     /// Name for tables.
     fn name(&self) -> String;
     /// One score per candidate, from the single view only: `cloud` holds the points with
-    /// proper normals the candidates were sampled on, `crops` every point of the view, as the
-    /// labeller crops training samples from it.
+    /// proper normals the candidates were sampled on, `view` every point of the view, which a
+    /// classifier crops as the labeller crops its training samples.
     fn score(
         &mut self,
         cloud: &Cloud,
-        crops: &Cloud,
+        view: &ViewPoints,
         candidates: &[Candidate],
         gripper: &GripperGeometry,
         rng: &mut Rng,
@@ -37,7 +38,7 @@ impl Scorer for GeometricScorer {
     fn score(
         &mut self,
         cloud: &Cloud,
-        _crops: &Cloud,
+        _view: &ViewPoints,
         candidates: &[Candidate],
         _g: &GripperGeometry,
         _rng: &mut Rng,

@@ -127,8 +127,6 @@ impl<S: Scorer> GraspPlanner for SingleViewPlanner<S> {
             return Ok(plan);
         }
         let full = Cloud::new(&pts, &nrm)?;
-        // Crops come from every point of the view, as the labeller's training crops do.
-        let crops = Cloud::new(&view.points, &[])?;
         let above = Cloud::new(&above_p, &above_n)?;
         let sampler = CandidateSampler::new(&full, self.gripper, cfg.candidates, table_z)?;
         let (mut cands, _) = sampler.sample(&ws_p, &ws_n, cfg.samples, &mut self.rng);
@@ -140,7 +138,7 @@ impl<S: Scorer> GraspPlanner for SingleViewPlanner<S> {
         lap("candidates", &mut stages);
         let scores = self
             .scorer
-            .score(&full, &crops, &cands, &self.gripper, &mut self.rng)?;
+            .score(&full, &view, &cands, &self.gripper, &mut self.rng)?;
         lap("score", &mut stages);
         let centred: Vec<(Iso3, f32)> =
             cands.iter().map(|c| self.centre(&above, &c.pose)).collect();

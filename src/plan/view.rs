@@ -3,8 +3,8 @@
 
 use super::config::PlannerConfig;
 use super::hand::*;
-use crate::grasp::views::{view_points, ViewPoints};
 use crate::camera::DepthFrame;
+use crate::grasp::views::{view_points, ViewPoints};
 use crate::math::{Iso3, Pt3, Vec3};
 use crate::rng::Rng;
 use crate::robot::{GripperGeometry, RobotModel};
@@ -42,8 +42,7 @@ pub fn select(view: &ViewPoints, cfg: &PlannerConfig) -> (Vec<Pt3>, Vec<Vec3>, V
         if !view.smooth[i] || z < cfg.depth_range[0] || z > cfg.depth_range[1] {
             continue;
         }
-        if pw.x < lo.x || pw.y < lo.y || pw.z < lo.z || pw.x > hi.x || pw.y > hi.y || pw.z > hi.z
-        {
+        if pw.x < lo.x || pw.y < lo.y || pw.z < lo.z || pw.x > hi.x || pw.y > hi.y || pw.z > hi.z {
             continue;
         }
         pts.push(*pw);

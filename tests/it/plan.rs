@@ -214,7 +214,7 @@ fn plan_live_captures_from_the_robot_file_and_uses_its_model() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// Keeps the crop cloud the planner hands its scorer (and scores every candidate alike).
+/// Keeps the view the planner hands its scorer to crop (and scores every candidate alike).
 struct KeepCrops {
     crops: Vec<ssgrasp::math::Pt3>,
     poses: Vec<ssgrasp::math::Iso3>,
@@ -227,12 +227,12 @@ impl ssgrasp::plan::Scorer for KeepCrops {
     fn score(
         &mut self,
         _cloud: &ssgrasp::grasp::Cloud,
-        crops: &ssgrasp::grasp::Cloud,
+        view: &ssgrasp::grasp::views::ViewPoints,
         candidates: &[ssgrasp::grasp::Candidate],
         _g: &ssgrasp::robot::GripperGeometry,
         _rng: &mut ssgrasp::rng::Rng,
     ) -> ssgrasp::Result<Vec<f32>> {
-        self.crops = crops.points().to_vec();
+        self.crops = view.points.clone();
         self.poses = candidates.iter().map(|c| c.pose).collect();
         Ok(vec![0.5; candidates.len()])
     }
