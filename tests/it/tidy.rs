@@ -79,9 +79,9 @@ fn imports(text: &str) -> Vec<(usize, String)> {
                 .collect();
             if !name.is_empty() {
                 out.push((i + 1, name));
-            } else if rest.starts_with('{') {
+            } else if let Some(braced) = rest.strip_prefix('{') {
                 // `use crate::{a, b::c}`: every top-level name in the braces.
-                let inner: String = rest[1..].chars().take_while(|c| *c != '}').collect();
+                let inner: String = braced.chars().take_while(|c| *c != '}').collect();
                 for item in inner.split(',') {
                     let n: String = item
                         .trim()
