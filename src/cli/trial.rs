@@ -108,6 +108,14 @@ fn trial_run(a: &TrialArgs, s: &Settings) -> TrialRun {
         rounds: a.rounds,
         seed: a.seed,
         protocol: s.protocol.clone(),
+        invocation: serde_json::json!({
+            "mode": format!("{:?}", a.mode).to_lowercase(),
+            "rounds": a.rounds,
+            "seed": a.seed,
+            "scene": a.scene,
+            "model": planner_name(a),
+            "robot": a.robot,
+        }),
         settings: s.to_json(),
     }
 }
@@ -230,6 +238,7 @@ fn run_operator(a: &TrialArgs, config: &RobotConfig) -> anyhow::Result<()> {
         approach: settings.approach.clone(),
         drop_position: a.drop_pose,
         seed: a.seed,
+        invocation: run.invocation.clone(),
         settings: run.settings.clone(),
         ..Default::default()
     };

@@ -204,6 +204,8 @@ pub struct OperatorConfig {
     pub move_timeout: f64,
     /// Seed (recorded in the results; the planner has its own).
     pub seed: u64,
+    /// What the run was started with (scene, model, robot file), recorded in `results.json`.
+    pub invocation: serde_json::Value,
     /// The resolved settings, recorded in `results.json`.
     pub settings: serde_json::Value,
 }
@@ -220,6 +222,7 @@ impl Default for OperatorConfig {
             missed_width: 0.002,
             move_timeout: 15.0,
             seed: 0,
+            invocation: serde_json::Value::Null,
             settings: serde_json::Value::Null,
         }
     }
@@ -585,6 +588,7 @@ pub fn run_operator_trial<R: Robot>(
             clutter_attempts: cfg.attempts,
             ..Protocol::default()
         },
+        invocation: cfg.invocation.clone(),
         settings: cfg.settings.clone(),
     };
     let mut cell = OperatorCell::new(robot, gripper, cfg, operator);

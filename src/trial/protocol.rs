@@ -70,6 +70,9 @@ pub struct TrialRun {
     pub seed: u64,
     /// Attempts and objects.
     pub protocol: Protocol,
+    /// What the run was started with beyond the settings (scene, model, robot file), written
+    /// into `results.json`.
+    pub invocation: serde_json::Value,
     /// Everything that decided the run, written into `results.json`.
     pub settings: serde_json::Value,
 }
@@ -182,6 +185,7 @@ impl Book<'_> {
             cr,
         );
         r.round_ends = self.round_ends.clone();
+        r.run = self.run.invocation.clone();
         r.settings = self.run.settings.clone();
         r
     }

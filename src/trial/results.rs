@@ -94,6 +94,8 @@ pub struct Results {
     /// Clutter: how the rounds ended (`cleared`, `attempt_limit`, `no_grasp`, `view_clear`)
     /// and their counts.
     pub round_ends: BTreeMap<String, usize>,
+    /// What the run was started with beyond the settings (scene, model, robot file, rounds).
+    pub run: serde_json::Value,
     /// The resolved settings of the run (planner, approach, executor, protocol, cell), so the
     /// results file alone reproduces it.
     pub settings: serde_json::Value,
@@ -173,6 +175,7 @@ pub fn summarise(
         per_category,
         failures,
         round_ends: BTreeMap::new(),
+        run: serde_json::Value::Null,
         settings: serde_json::Value::Null,
         log,
     }

@@ -185,6 +185,7 @@ fn clutter_run(rounds: usize, objects: usize, attempts: usize, seed: u64) -> Tri
             clutter_attempts: attempts,
             ..Protocol::default()
         },
+        invocation: serde_json::Value::Null,
         settings: serde_json::Value::Null,
     }
 }
