@@ -216,8 +216,12 @@ impl<S: Scorer> SingleViewPlanner<S> {
     fn candidate_stage(&mut self, full: &Cloud, scene: &Scene) -> Result<Vec<Candidate>> {
         let cfg = &self.config;
         let sampler = CandidateSampler::new(full, self.gripper, cfg.candidates, scene.table_z)?;
-        let (mut cands, _) =
-            sampler.sample(&scene.ws_points, &scene.ws_normals, cfg.samples, &mut self.rng);
+        let (mut cands, _) = sampler.sample(
+            &scene.ws_points,
+            &scene.ws_normals,
+            cfg.samples,
+            &mut self.rng,
+        );
         cands.retain(|c| (c.pose.rotation * Vec3::x()).z <= cfg.max_approach_z);
         if cands.len() > cfg.max_candidates {
             self.rng.shuffle(&mut cands);
@@ -230,8 +234,7 @@ impl<S: Scorer> SingleViewPlanner<S> {
     /// downward-approach and clearance terms.
     fn rank_stage(&self, above: &Cloud, cands: &[Candidate], scores: &[f32]) -> Ranking {
         let cfg = &self.config;
-        let centred: Vec<(Iso3, f32)> =
-            cands.iter().map(|c| self.centre(above, &c.pose)).collect();
+        let centred: Vec<(Iso3, f32)> = cands.iter().map(|c| self.centre(above, &c.pose)).collect();
         let ranks_clearance = cfg.clearance_weight != 0.0 && cfg.clearance_cap > 0.0;
         let clearance: Vec<f32> = centred
             .iter()
