@@ -2,75 +2,65 @@
 //! neighbourhood) and a merged-views stand-in for the complete cloud while the TSDF
 //! reconstruction is not available.
 
+use crate::camera::deproject::OrganizedCloud;
 use crate::camera::{deproject, DepthFrame};
 use crate::error::Result;
 use crate::grasp::cloud::{voxel_downsample, Cloud};
 use crate::math::{Pt3, Vec3};
+use nalgebra::UnitQuaternion;
 
 /// Largest depth jump (m) between neighbouring pixels still treated as one surface.
 const MAX_JUMP: f32 = 0.01;
 /// Pixel offset of the normal stencil.
 const STENCIL: usize = 1;
 
-/// A frame's points with a return, in pixel order: world positions, and with normals also
-/// per point a unit normal facing the camera, the depth along the optical axis, and whether
-/// the whole stencil around it lies on one surface.
-#[derive(Clone, Debug, Default)]
+/// A frame's points with a return, in pixel order, in the world frame, with what it takes to
+/// give any of them a normal from its image neighbourhood.
+#[derive(Clone, Debug)]
 pub struct ViewPoints {
     /// World positions.
     pub points: Vec<Pt3>,
-    /// Unit normals (world) facing the camera; where the neighbourhood is broken, from the
-    /// one-sided differences, else the view direction.
-    pub normals: Vec<Vec3>,
-    /// Depth along the optical axis (m).
+    /// Depth of each point along the optical axis (m).
     pub depth: Vec<f32>,
-    /// All four stencil neighbours present within [`MAX_JUMP`] and a proper normal: the
-    /// points a planner may sample grasps on.
-    pub smooth: Vec<bool>,
+    /// Pixel (u, v) of each point.
+    pub pixels: Vec<(u32, u32)>,
+    cloud: OrganizedCloud,
+    rotation: UnitQuaternion<f32>,
 }
 
-/// The one single-view deprojection (the paper's eq. 2) with image-neighbourhood normals: the
-/// labeller crops and the planner crops and samples from it, so the classifier sees the same
-/// inputs at training and planning time.
-pub fn view_points(frame: &DepthFrame, normals: bool) -> ViewPoints {
-    let cloud = deproject(frame);
-    let (w, h) = (cloud.width as usize, cloud.height as usize);
-    let t = &frame.t_world_cam;
-    let mut out = ViewPoints {
-        points: Vec::with_capacity(cloud.count()),
-        ..ViewPoints::default()
-    };
-    for v in 0..h {
-        for u in 0..w {
-            let Some(p) = cloud.points[v * w + u] else {
-                continue;
-            };
-            out.points.push(t * p);
-            if !normals {
-                continue;
-            }
-            let at = |uu: usize, vv: usize| -> Option<Pt3> {
-                let q = cloud.points[vv * w + uu]?;
-                ((q.z - p.z).abs() <= MAX_JUMP).then_some(q)
-            };
-            let s = STENCIL;
-            let (l, r) = (
-                (u >= s).then(|| at(u - s, v)).flatten(),
-                (u + s < w).then(|| at(u + s, v)).flatten(),
-            );
-            let (up, down) = (
-                (v >= s).then(|| at(u, v - s)).flatten(),
-                (v + s < h).then(|| at(u, v + s)).flatten(),
-            );
-            let pair = |a: Option<Pt3>, b: Option<Pt3>| match (a, b) {
-                (Some(a), Some(b)) => Some(b - a),
-                (Some(a), None) => Some(p - a),
-                (None, Some(b)) => Some(b - p),
-                _ => None,
-            };
-            let full = l.is_some() && r.is_some() && up.is_some() && down.is_some();
-            let towards_cam = -p.coords.normalize();
-            let n = match (pair(l, r), pair(up, down)) {
+impl ViewPoints {
+    /// The unit normal (world) of point `i`, facing the camera, and whether the whole stencil
+    /// around it lies on one surface (all four neighbours within [`MAX_JUMP`] and a proper
+    /// normal: the points a planner may sample grasps on). Where the neighbourhood is broken,
+    /// the normal comes from the one-sided differences, else it is the view direction.
+    pub fn normal(&self, i: usize) -> (Vec3, bool) {
+        let (u, v) = self.pixels[i];
+        let (u, v) = (u as usize, v as usize);
+        let c = &self.cloud;
+        let (w, h) = (c.width as usize, c.height as usize);
+        let p = c.points[v * w + u].expect("a point has a return");
+        let at = |uu: usize, vv: usize| -> Option<Pt3> {
+            let q = c.points[vv * w + uu]?;
+            ((q.z - p.z).abs() <= MAX_JUMP).then_some(q)
+        };
+        let s = STENCIL;
+        let (l, r) = (
+            (u >= s).then(|| at(u - s, v)).flatten(),
+            (u + s < w).then(|| at(u + s, v)).flatten(),
+        );
+        let (up, down) = (
+            (v >= s).then(|| at(u, v - s)).flatten(),
+            (v + s < h).then(|| at(u, v + s)).flatten(),
+        );
+        let pair = |a: Option<Pt3>, b: Option<Pt3>| match (a, b) {
+            (Some(a), Some(b)) => Some(b - a),
+            (Some(a), None) => Some(p - a),
+            (None, Some(b)) => Some(b - p),
+            _ => None,
+        };
+        let full = l.is_some() && r.is_some() && up.is_some() && down.is_some();
+        let n =
+            match (pair(l, r), pair(up, down)) {
                 (Some(a), Some(b)) => a.cross(&b).try_normalize(1e-12).map(|n| {
                     if n.dot(&p.coords) > 0.0 {
                         -n
@@ -80,18 +70,50 @@ pub fn view_points(frame: &DepthFrame, normals: bool) -> ViewPoints {
                 }),
                 _ => None,
             };
-            out.smooth.push(full && n.is_some());
-            out.normals.push(t.rotation * n.unwrap_or(towards_cam));
-            out.depth.push(p.z);
+        let smooth = full && n.is_some();
+        (self.rotation * n.unwrap_or(-p.coords.normalize()), smooth)
+    }
+
+    /// Every point's normal, as [`ViewPoints::normal`] gives it.
+    pub fn normals(&self) -> Vec<Vec3> {
+        (0..self.points.len()).map(|i| self.normal(i).0).collect()
+    }
+}
+
+/// The one single-view deprojection (the paper's eq. 2): the labeller crops and the planner
+/// crops and samples from it, so the classifier sees the same inputs at training and planning
+/// time.
+pub fn view_points(frame: &DepthFrame) -> ViewPoints {
+    let cloud = deproject(frame);
+    let w = cloud.width as usize;
+    let t = &frame.t_world_cam;
+    let n = cloud.count();
+    let (mut points, mut depth, mut pixels) = (
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+    );
+    for (k, p) in cloud.points.iter().enumerate() {
+        if let Some(p) = p {
+            points.push(t * p);
+            depth.push(p.z);
+            pixels.push(((k % w) as u32, (k / w) as u32));
         }
     }
-    out
+    ViewPoints {
+        points,
+        depth,
+        pixels,
+        cloud,
+        rotation: t.rotation,
+    }
 }
 
 /// A frame's cloud in the world frame (with image-neighbourhood normals if `normals`).
 pub fn view_cloud(frame: &DepthFrame, normals: bool) -> Result<Cloud> {
-    let v = view_points(frame, normals);
-    Cloud::new(&v.points, &v.normals)
+    let v = view_points(frame);
+    let n = if normals { v.normals() } else { vec![] };
+    Cloud::new(&v.points, &n)
 }
 
 /// A stand-in complete cloud: all views' points with their normals, averaged per `voxel`
@@ -99,9 +121,9 @@ pub fn view_cloud(frame: &DepthFrame, normals: bool) -> Result<Cloud> {
 pub fn merge_views(frames: &[DepthFrame], voxel: f32) -> (Vec<Pt3>, Vec<Vec3>) {
     let (mut pts, mut ns) = (Vec::new(), Vec::new());
     for f in frames {
-        let v = view_points(f, true);
+        let v = view_points(f);
+        ns.extend(v.normals());
         pts.extend(v.points);
-        ns.extend(v.normals);
     }
     voxel_downsample(&pts, &ns, voxel)
 }
@@ -134,8 +156,8 @@ mod tests {
             timestamp: 0.0,
             joints: vec![],
         };
-        let v = view_points(&frame, true);
-        let (p, n) = (v.points, v.normals);
+        let v = view_points(&frame);
+        let (n, p) = (v.normals(), v.points);
         assert_eq!(p.len(), k.pixels());
         assert!(p.iter().all(|p| p.z.abs() < 1e-5));
         assert!(n.iter().all(|n| (n - Vec3::z()).norm() < 1e-4));

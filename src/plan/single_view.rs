@@ -152,7 +152,7 @@ impl<S: Scorer> SingleViewPlanner<S> {
     /// The view stage: the frame's points, the workspace selection, the hand filtered out.
     fn view_stage(&self, frame: &DepthFrame, model: &RobotModel, q_now: &[f32]) -> View {
         let cfg = &self.config;
-        let all = view_points(frame, true);
+        let all = view_points(frame);
         let (points, normals, inside) = select(&all, cfg);
         // The capture's own joint reading places the hand the camera sees.
         let q_cap: &[f32] = if frame.joints.len() == q_now.len() && !frame.joints.is_empty() {

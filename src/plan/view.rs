@@ -27,7 +27,7 @@ pub fn preprocess_wide(
     frame: &DepthFrame,
     cfg: &PlannerConfig,
 ) -> (Vec<Pt3>, Vec<Vec3>, Vec<bool>) {
-    select(&view_points(frame, true), cfg)
+    select(&view_points(frame), cfg)
 }
 
 /// The points of `view` with proper normals within the depth range and the workspace box
@@ -39,14 +39,18 @@ pub fn select(view: &ViewPoints, cfg: &PlannerConfig) -> (Vec<Pt3>, Vec<Vec3>, V
     let (mut pts, mut nrm, mut inside) = (vec![], vec![], vec![]);
     for (i, pw) in view.points.iter().enumerate() {
         let z = view.depth[i];
-        if !view.smooth[i] || z < cfg.depth_range[0] || z > cfg.depth_range[1] {
+        if z < cfg.depth_range[0] || z > cfg.depth_range[1] {
             continue;
         }
         if pw.x < lo.x || pw.y < lo.y || pw.z < lo.z || pw.x > hi.x || pw.y > hi.y || pw.z > hi.z {
             continue;
         }
+        let (n, smooth) = view.normal(i);
+        if !smooth {
+            continue;
+        }
         pts.push(*pw);
-        nrm.push(view.normals[i]);
+        nrm.push(n);
         inside.push(pw.x >= ws_lo.x && pw.y >= ws_lo.y && pw.x <= ws_hi.x && pw.y <= ws_hi.y);
     }
     (pts, nrm, inside)
