@@ -5,10 +5,10 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use ssgrasp::collect::config::{manifest_config, CollectConfig};
-use ssgrasp::collect::run::arrangement;
+use ssgrasp::collect::run::{arrangement, LoopJob};
+use ssgrasp::collect::sim_cell::SimCollect;
 use ssgrasp::dataset::{DatasetWriter, Manifest};
 use ssgrasp::grasp::pipeline::LabelConfig;
-use ssgrasp::recon::views::ViewSphere;
 use ssgrasp::sim::cell::{load_scene, Cell};
 use ssgrasp::sim::sim_robot::SimRobotConfig;
 use ssgrasp::sim::world::PhysicsParams;
@@ -33,7 +33,7 @@ fn one_arrangement(c: &mut Criterion) {
         max_arrangements: u64::MAX,
         truth_labels: false,
     };
-    let mut cell = Cell::build(
+    let cell = Cell::build(
         spec.clone(),
         &lib,
         1,
@@ -55,11 +55,11 @@ fn one_arrangement(c: &mut Criterion) {
         manifest_config(&spec, &cfg).expect("config"),
     );
     let mut writer = DatasetWriter::create(&dir, m).expect("dataset");
-    let views = ViewSphere::default().views(cfg.views);
+    let job = LoopJob::of(&cfg);
+    let mut cell = SimCollect::with_cell(&spec, &lib, &cfg, cell, 0);
     let rec = Recorder::disabled();
     let mut k = 0u64;
-    let first =
-        arrangement(&mut cell, &lib, &views, &cfg, &mut writer, k, &rec).expect("arrangement");
+    let first = arrangement(&mut cell, &job, &mut writer, k, &rec).expect("arrangement");
     let s = &first.record.seconds;
     eprintln!(
         "one arrangement: {} samples ({} frames, {} clusters); stages (s): capture {:.3}, reconstruct {:.3}, acc_Match {:.3}, label+crop {:.3}, truth {:.3}",
@@ -79,8 +79,7 @@ fn one_arrangement(c: &mut Criterion) {
         |b| {
             b.iter(|| {
                 k += 1;
-                arrangement(&mut cell, &lib, &views, &cfg, &mut writer, k, &rec)
-                    .expect("arrangement")
+                arrangement(&mut cell, &job, &mut writer, k, &rec).expect("arrangement")
             })
         },
     );

@@ -8,6 +8,7 @@ pub mod dataset;
 pub mod error;
 pub mod grasp;
 pub mod hardware;
+pub mod jobs;
 pub mod learn;
 pub mod math;
 pub mod object;

@@ -2,9 +2,9 @@
 //! `--robot FILE.toml` naming a live adapter, the loop runs on that arm
 //! ([`crate::collect::live`]) and the operator re-arranges the scene when asked.
 
-use crate::collect::config::CollectConfig;
 use crate::collect::live::{collect_live, LiveConfig};
-use crate::collect::run::{collect, shard_quota};
+use crate::collect::records::Progress;
+use crate::jobs::{CollectJob, COLLECT_REPORT};
 use crate::robot_file::{AdapterKind, RobotConfig};
 use crate::sim::cell::load_scene;
 use crate::trial::operator::Console;
@@ -12,6 +12,7 @@ use crate::viz::Recorder;
 use anyhow::Context;
 use clap::Args;
 use std::path::PathBuf;
+use std::time::Instant;
 
 /// Arguments of `ssgrasp collect`.
 #[derive(Debug, Args)]
@@ -74,35 +75,39 @@ pub fn run(a: &CollectArgs) -> anyhow::Result<()> {
             a.robot
         );
     }
-    let settings = a.settings.load()?;
-    let (spec, lib) = load_scene(&a.scene)?;
-    let shard = parse_shard(&a.shard)?;
-    if a.out.join("manifest.json").exists() && !a.resume {
-        anyhow::bail!(
-            "{}: already holds a dataset; pass --resume to continue it",
-            a.out.display()
-        );
-    }
-    let cfg = CollectConfig {
+    let job = CollectJob {
+        scene: a.scene.clone(),
         samples: a.samples,
         seed: a.seed,
         views: a.views,
         pushes: a.pushes,
-        shard,
-        recon: settings.recon.clone(),
-        label: settings.label.clone(),
-        push: settings.push.clone(),
-        robot: settings.cell.clone(),
-        max_arrangements: 1000,
+        shard: parse_shard(&a.shard)?,
+        resume: a.resume,
         truth_labels: a.truth_labels,
+        settings: a.settings.load()?,
     };
     let rec = match &a.rerun {
         Some(p) => Recorder::to_file(p)?,
         None => Recorder::disabled(),
     };
-    let target = shard_quota(a.samples, shard);
-    let t0 = std::time::Instant::now();
-    let report = collect(&spec, &lib, &a.out, &cfg, a.resume, &rec, &mut |p| {
+    let report = job.run(&a.out, &rec, &mut print_progress(Instant::now()))?;
+    rec.finish()?;
+    eprintln!(
+        "{} of {} samples in {} ({} arrangements, {} this run; pushes {}/{} changed)",
+        report.samples,
+        report.target_samples,
+        a.out.display(),
+        report.arrangements,
+        report.arrangements_this_run,
+        report.pushes_changed,
+        report.pushes_changed + report.pushes_unchanged
+    );
+    Ok(())
+}
+
+/// Prints a progress line per arrangement: samples, arrangements, pushes, rate and ETA.
+pub(super) fn print_progress(t0: Instant) -> impl FnMut(&Progress) {
+    move |p: &Progress| {
         let rate = p.samples_this_run as f64 / t0.elapsed().as_secs_f64().max(1e-9);
         let eta = (p.target.saturating_sub(p.samples)) as f64 / rate.max(1e-9);
         eprintln!(
@@ -115,21 +120,7 @@ pub fn run(a: &CollectArgs) -> anyhow::Result<()> {
             rate * 60.0,
             eta
         );
-    })?;
-    rec.finish()?;
-    let path = a.out.join("collect_report.json");
-    crate::error::write_atomic(&path, serde_json::to_string_pretty(&report)?.as_bytes())
-        .with_context(|| format!("writing {}", path.display()))?;
-    eprintln!(
-        "{} of {target} samples in {} ({} arrangements, {} this run; pushes {}/{} changed)",
-        report.samples,
-        a.out.display(),
-        report.arrangements,
-        report.arrangements_this_run,
-        report.pushes_changed,
-        report.pushes_changed + report.pushes_unchanged
-    );
-    Ok(())
+    }
 }
 
 fn parse_shard(s: &str) -> anyhow::Result<(u64, u64)> {
@@ -197,7 +188,7 @@ fn run_live(a: &CollectArgs, config: &RobotConfig) -> anyhow::Result<()> {
         &mut |n, target| eprintln!("[{n:>6}/{target} samples]"),
     )?;
     report.robot = a.robot.clone();
-    let path = a.out.join("collect_report.json");
+    let path = a.out.join(COLLECT_REPORT);
     crate::error::write_atomic(&path, serde_json::to_string_pretty(&report)?.as_bytes())
         .with_context(|| format!("writing {}", path.display()))?;
     eprintln!(

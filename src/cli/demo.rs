@@ -2,8 +2,19 @@
 //! with a rerun recording, self-supervised collection, training the CPU PointNet preset, and a
 //! short clutter trial against the no-learning baseline.
 
-use clap::{Args, Parser};
+use super::collect::print_progress;
+use super::scene::SceneArgs;
+use super::train::train;
+use super::trial::print_attempt;
+use crate::jobs::{CollectJob, TrialJob};
+use crate::learn::job::TrainJob;
+use crate::learn::Arch;
+use crate::trial::protocol::Mode;
+use crate::trial::results::results_markdown;
+use crate::viz::Recorder;
+use clap::Args;
 use std::path::PathBuf;
+use std::time::Instant;
 
 /// Arguments of `ssgrasp demo`.
 #[derive(Debug, Args)]
@@ -31,94 +42,66 @@ pub struct DemoArgs {
     pub settings: super::settings::SettingsArgs,
 }
 
-/// Runs one `ssgrasp` command line (without the program name) in this process, echoing it.
-pub(super) fn step(args: &[String]) -> anyhow::Result<()> {
-    eprintln!("\n$ ssgrasp {}", args.join(" "));
-    let cli = super::Cli::try_parse_from(
-        std::iter::once("ssgrasp".to_string()).chain(args.iter().cloned()),
-    )?;
-    super::run(cli)
-}
-
 /// Runs `ssgrasp demo`.
 pub fn run(a: &DemoArgs) -> anyhow::Result<()> {
     let t0 = std::time::Instant::now();
-    let out = |p: &str| a.out.join(p).display().to_string();
-    let seed = a.seed.to_string();
-    let mut scene = vec![
-        "scene".into(),
-        "--views".into(),
-        "12".into(),
-        "--seed".into(),
-        seed.clone(),
-        "--out".into(),
-        out("scene"),
-        "--overwrite".into(),
-    ];
-    if !a.no_rerun && cfg!(feature = "rerun") {
-        scene.extend(["--rerun".into(), out("demo.rrd")]);
-    }
-    step(&scene)?;
+    let settings = a.settings.load()?;
+    let no_rec = Recorder::disabled();
+    eprintln!("\n== scene: 12 views of the pile, seed {}", a.seed);
+    super::scene::run(&SceneArgs {
+        scene: "pile".into(),
+        seed: Some(a.seed),
+        views: 12,
+        out: a.out.join("scene"),
+        rerun: (!a.no_rerun && cfg!(feature = "rerun")).then(|| a.out.join("demo.rrd")),
+        noise: false,
+        overwrite: true,
+        robot: "sim".into(),
+    })?;
     let dataset = a.out.join("dataset");
     if dataset.exists() {
         std::fs::remove_dir_all(&dataset)?;
     }
-    step(
-        &[
-            "collect".into(),
-            "--samples".into(),
-            a.samples.to_string(),
-            "--views".into(),
-            "10".into(),
-            "--seed".into(),
-            seed.clone(),
-            "--out".into(),
-            out("dataset"),
-        ]
-        .into_iter()
-        .chain(a.settings.to_args())
-        .collect::<Vec<_>>(),
-    )?;
-    step(&[
-        "train".into(),
-        "--data".into(),
-        out("dataset"),
-        "--model".into(),
-        "pointnet".into(),
-        "--preset".into(),
-        "cpu".into(),
-        "--epochs".into(),
-        a.epochs.to_string(),
-        "--seed".into(),
-        seed.clone(),
-        "--out".into(),
-        out("model/pointnet.bpk"),
-        "--quiet".into(),
-    ])?;
+    eprintln!(
+        "\n== collect: {} samples, 10 views an arrangement",
+        a.samples
+    );
+    CollectJob {
+        scene: "pile".into(),
+        samples: a.samples,
+        seed: a.seed,
+        views: 10,
+        pushes: 3,
+        shard: (0, 1),
+        resume: false,
+        truth_labels: false,
+        settings: settings.clone(),
+    }
+    .run(&dataset, &no_rec, &mut print_progress(Instant::now()))?;
+    let model = a.out.join("model/pointnet.bpk");
+    eprintln!("\n== train: PointNet, CPU preset, {} epochs", a.epochs);
+    let job = TrainJob::cpu(dataset, Arch::PointNet, model.clone(), a.epochs, a.seed);
+    train(&job, true)?;
     // The same clutter protocol for the learned planner and the no-learning baseline.
-    let trial = |model: Option<String>, dir: &str| {
-        let mut args: Vec<String> = vec![
-            "trial".into(),
-            "--mode".into(),
-            "clutter".into(),
-            "--rounds".into(),
-            a.rounds.to_string(),
-            "--seed".into(),
-            seed.clone(),
-            "--out".into(),
-            out(dir),
-        ];
-        if let Some(m) = model {
-            args.extend(["--model".into(), m]);
-        }
-        args.extend(a.settings.to_args());
-        step(&args)
-    };
-    trial(Some(out("model/pointnet.bpk")), "trial_pointnet")?;
-    trial(None, "trial_geometric")?;
-    let pn = std::fs::read_to_string(a.out.join("trial_pointnet/results.md"))?;
-    let geo = std::fs::read_to_string(a.out.join("trial_geometric/results.md"))?;
-    println!("\n== ssgrasp demo: clutter trials (simulation, unknown objects)\n\n{pn}\n{geo}");
+    let mut tables = vec![];
+    for (model, dir) in [(Some(model), "trial_pointnet"), (None, "trial_geometric")] {
+        eprintln!("\n== trial: clutter, {} rounds, into {dir}", a.rounds);
+        let job = TrialJob {
+            mode: Mode::Clutter,
+            rounds: a.rounds,
+            seed: a.seed,
+            scene: None,
+            model,
+            robot: "sim".into(),
+            settings: settings.clone(),
+        };
+        let results = job.run(&a.out.join(dir), &no_rec, &mut print_attempt)?;
+        tables.push(results_markdown(&results));
+    }
+    println!(
+        "\n== ssgrasp demo: clutter trials (simulation, unknown objects)\n\n{}\n{}",
+        tables[0], tables[1]
+    );
     println!(
         "demo finished in {:.0} s; files in {}",
         t0.elapsed().as_secs_f64(),

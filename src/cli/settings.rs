@@ -30,20 +30,6 @@ impl SettingsArgs {
     }
 }
 
-impl SettingsArgs {
-    /// The same flags as arguments of a chained subcommand.
-    pub fn to_args(&self) -> Vec<String> {
-        let mut v = vec![];
-        if let Some(c) = &self.config {
-            v.extend(["--config".to_string(), c.display().to_string()]);
-        }
-        for s in &self.set {
-            v.extend(["--set".to_string(), s.clone()]);
-        }
-        v
-    }
-}
-
 /// Arguments of `ssgrasp settings`.
 #[derive(Debug, Args)]
 pub struct SettingsCmdArgs {

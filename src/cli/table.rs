@@ -4,12 +4,23 @@
 //! `results.md` in the form of the paper's Tables 1 and 3. Finished steps are kept, so an
 //! interrupted run continues where it stopped.
 
-use super::demo::step;
+use super::collect::print_progress;
+use super::train::train;
+use super::trial::print_attempt;
+use crate::dataset::MANIFEST;
+use crate::jobs::{CollectJob, TrialJob, COLLECT_REPORT};
+use crate::learn::job::{final_metrics, TrainJob};
+use crate::learn::Arch;
+use crate::trial::protocol::Mode;
+use crate::trial::results::{Results, RESULTS_JSON};
+use crate::viz::Recorder;
 use anyhow::{bail, Context};
 use clap::Args;
 use serde_json::Value;
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
+use std::time::Instant;
 
 /// Arguments of `ssgrasp table`.
 #[derive(Debug, Args)]
@@ -59,16 +70,6 @@ const DATASETS: [(&str, &str); 2] = [
     ("truth", "true object surfaces"),
 ];
 
-fn read_json(path: &Path) -> anyhow::Result<Value> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
-}
-
-fn s(v: impl ToString) -> String {
-    v.to_string()
-}
-
 /// One planner of the comparison: a trained model (dataset + architecture) or the baseline.
 struct Planner {
     /// Directory name under trials/.
@@ -93,36 +94,32 @@ pub fn run(a: &TableArgs) -> anyhow::Result<()> {
     let path = |p: &str| a.out.join(p);
     let arg = |p: &str| path(p).display().to_string();
     let trial_seed = a.trial_seed.unwrap_or(a.seed);
+    let settings = a.settings.load()?;
+    let no_rec = Recorder::disabled();
 
     // 1. The two datasets, from the same seed (the same arrangements and pushes).
     for (data, _) in DATASETS {
         let dir = format!("data_{data}");
-        if !a.fresh && path(&dir).join("collect_report.json").exists() {
+        if !a.fresh && path(&dir).join(COLLECT_REPORT).exists() {
             eprintln!("keeping {} (collect_report.json present)", arg(&dir));
             continue;
         }
         if a.fresh && path(&dir).exists() {
             std::fs::remove_dir_all(path(&dir))?;
         }
-        let mut args = vec![
-            s("collect"),
-            s("--samples"),
-            s(a.samples),
-            s("--views"),
-            s(a.views),
-            s("--seed"),
-            s(a.seed),
-            s("--out"),
-            arg(&dir),
-        ];
-        if data == "truth" {
-            args.push(s("--truth-labels"));
+        eprintln!("\n== collect {dir}: {} samples", a.samples);
+        CollectJob {
+            scene: "pile".into(),
+            samples: a.samples,
+            seed: a.seed,
+            views: a.views,
+            pushes: 3,
+            shard: (0, 1),
+            resume: path(&dir).join(MANIFEST).exists(),
+            truth_labels: data == "truth",
+            settings: settings.clone(),
         }
-        args.extend(a.settings.to_args());
-        if path(&dir).join("manifest.json").exists() {
-            args.push(s("--resume"));
-        }
-        step(&args)?;
+        .run(&path(&dir), &no_rec, &mut print_progress(Instant::now()))?;
     }
 
     // 2. Every classifier on every dataset.
@@ -133,26 +130,18 @@ pub fn run(a: &TableArgs) -> anyhow::Result<()> {
             let model = path("models").join(&key).join("model.bpk");
             let metrics = model.with_file_name("metrics.json");
             if a.fresh || !(model.exists() && metrics.exists()) {
-                let mut args = vec![
-                    s("train"),
-                    s("--data"),
-                    arg(&format!("data_{data}")),
-                    s("--model"),
-                    m.clone(),
-                    s("--preset"),
-                    s("cpu"),
-                    s("--epochs"),
-                    s(a.epochs),
-                    s("--seed"),
-                    s(a.seed),
-                    s("--out"),
-                    model.display().to_string(),
-                    s("--quiet"),
-                ];
-                if !a.fresh && model.with_extension("bpk.ckpt").exists() {
-                    args.push(s("--resume"));
-                }
-                step(&args)?;
+                eprintln!("\n== train {key}");
+                let job = TrainJob {
+                    resume: !a.fresh && model.with_extension("bpk.ckpt").exists(),
+                    ..TrainJob::cpu(
+                        path(&format!("data_{data}")),
+                        m.parse::<Arch>()?,
+                        model.clone(),
+                        a.epochs,
+                        a.seed,
+                    )
+                };
+                train(&job, true)?;
             } else {
                 eprintln!("keeping {}", model.display());
             }
@@ -180,35 +169,30 @@ pub fn run(a: &TableArgs) -> anyhow::Result<()> {
     }
 
     // 3. The same protocol and seeds for every planner.
-    let modes: Vec<(&str, usize)> = [("single", a.sets), ("clutter", a.rounds)]
+    let modes: Vec<(Mode, usize)> = [(Mode::Single, a.sets), (Mode::Clutter, a.rounds)]
         .into_iter()
         .filter(|(_, n)| *n > 0)
         .collect();
     for p in &planners {
         for (mode, n) in &modes {
-            let dir = path("trials").join(format!("{}_{mode}", p.key));
-            if !a.fresh && dir.join("results.json").exists() {
+            let dir = path("trials").join(format!("{}_{}", p.key, mode.name()));
+            if !a.fresh && dir.join(RESULTS_JSON).exists() {
                 eprintln!("keeping {}", dir.display());
                 continue;
             }
-            let mut args = vec![
-                s("trial"),
-                s("--mode"),
-                s(mode),
-                s("--rounds"),
-                s(n),
-                s("--attempts"),
-                s(a.attempts),
-                s("--seed"),
-                s(trial_seed),
-                s("--out"),
-                dir.display().to_string(),
-            ];
-            if let Some(m) = &p.model {
-                args.extend([s("--model"), m.display().to_string()]);
+            eprintln!("\n== trial {}", dir.display());
+            let mut settings = settings.clone();
+            settings.protocol.attempts_per_object = a.attempts;
+            TrialJob {
+                mode: *mode,
+                rounds: *n,
+                seed: trial_seed,
+                scene: None,
+                model: p.model.clone(),
+                robot: "sim".into(),
+                settings,
             }
-            args.extend(a.settings.to_args());
-            step(&args)?;
+            .run(&dir, &no_rec, &mut print_attempt)?;
         }
     }
 
@@ -240,15 +224,11 @@ fn pct(v: Option<f64>) -> String {
     v.map_or("—".into(), |x| format!("{:.1} %", 100.0 * x))
 }
 
-fn num(v: &Value, key: &str) -> Option<f64> {
-    v.get(key).and_then(Value::as_f64)
-}
-
 /// `results.md` and `results.json` from the finished steps' files.
 fn summarise(
     a: &TableArgs,
     planners: &[Planner],
-    modes: &[(&str, usize)],
+    modes: &[(Mode, usize)],
     trial_seed: u64,
 ) -> anyhow::Result<(String, Value)> {
     let mut md = String::new();
@@ -289,43 +269,30 @@ fn summarise(
     )?;
     let mut categories = vec![];
     for p in planners {
-        let metrics = match &p.model {
-            Some(m) => Some(read_json(&m.with_file_name("metrics.json"))?),
+        let acc = match &p.model {
+            Some(m) => Some(final_metrics(m)?.accuracy),
             None => None,
         };
-        let acc = metrics
-            .as_ref()
-            .and_then(|m| m.get("final_metrics"))
-            .and_then(|f| num(f, "accuracy"));
-        let mut res = serde_json::Map::new();
+        let mut res: BTreeMap<Mode, Results> = BTreeMap::new();
         for (mode, _) in modes {
-            let r = read_json(
-                &a.out
-                    .join("trials")
-                    .join(format!("{}_{mode}", p.key))
-                    .join("results.json"),
-            )?;
-            res.insert(mode.to_string(), r);
+            let dir = a
+                .out
+                .join("trials")
+                .join(format!("{}_{}", p.key, mode.name()));
+            res.insert(*mode, Results::load(&dir)?);
         }
-        let field = |mode: &str, key: &str| res.get(mode).and_then(|r| num(r, key));
-        let count = |mode: &str| {
-            res.get(mode).map_or(String::new(), |r| {
-                format!(
-                    " ({}/{})",
-                    r.get("successes").and_then(Value::as_u64).unwrap_or(0),
-                    r.get("attempts").and_then(Value::as_u64).unwrap_or(0)
-                )
+        let count = |mode: Mode| {
+            res.get(&mode).map_or(String::new(), |r| {
+                format!(" ({}/{})", r.successes, r.attempts)
             })
         };
         // PT over every attempt of both protocols, weighted by attempts.
         let (mut pt_sum, mut pt_n, mut p95) = (0.0, 0.0, f64::NAN);
         for r in res.values() {
-            let n = num(r, "attempts").unwrap_or(0.0);
-            if let Some(pt) = r.get("pt_s") {
-                pt_sum += num(pt, "mean").unwrap_or(0.0) * n;
-                pt_n += n;
-                p95 = p95.max(num(pt, "p95").unwrap_or(f64::NAN));
-            }
+            let n = r.attempts as f64;
+            pt_sum += r.pt_s.mean * n;
+            pt_n += n;
+            p95 = p95.max(r.pt_s.p95);
         }
         writeln!(
             md,
@@ -333,24 +300,24 @@ fn summarise(
             p.method,
             p.data,
             pct(acc),
-            pct(field("single", "sr")),
-            count("single"),
-            pct(field("clutter", "sr")),
-            count("clutter"),
-            pct(field("clutter", "cr")),
+            pct(res.get(&Mode::Single).map(|r| r.sr)),
+            count(Mode::Single),
+            pct(res.get(&Mode::Clutter).map(|r| r.sr)),
+            count(Mode::Clutter),
+            pct(res.get(&Mode::Clutter).and_then(|r| r.cr)),
             if pt_n > 0.0 { pt_sum / pt_n } else { f64::NAN },
             p95
         )?;
-        categories.push((p, res.clone()));
         rows.push(serde_json::json!({
             "planner": p.key,
             "method": p.method,
             "labels": p.data,
             "model": p.model.as_ref().map(|m| m.display().to_string()),
             "test_accuracy": acc,
-            "single": res.get("single").map(strip_log),
-            "clutter": res.get("clutter").map(strip_log),
+            "single": res.get(&Mode::Single).map(without_log).transpose()?,
+            "clutter": res.get(&Mode::Clutter).map(without_log).transpose()?,
         }));
+        categories.push((p, res));
     }
     // Table 3's form: success per category, both protocols pooled.
     writeln!(
@@ -362,11 +329,9 @@ fn summarise(
         let mut cells = vec![];
         for cat in ["fruit", "box", "column"] {
             let (mut n, mut k) = (0, 0);
-            for r in res.values() {
-                if let Some(t) = r.get("per_category").and_then(|c| c.get(cat)) {
-                    n += t.get("attempts").and_then(Value::as_u64).unwrap_or(0);
-                    k += t.get("successes").and_then(Value::as_u64).unwrap_or(0);
-                }
+            for t in res.values().filter_map(|r| r.per_category.get(cat)) {
+                n += t.attempts;
+                k += t.successes;
             }
             cells.push(if n == 0 {
                 "—".to_string()
@@ -391,30 +356,40 @@ fn summarise(
 }
 
 /// A trial's results without the per-attempt log.
-fn strip_log(r: &Value) -> Value {
-    let mut r = r.clone();
-    if let Some(o) = r.as_object_mut() {
+fn without_log(r: &Results) -> anyhow::Result<Value> {
+    let mut v = serde_json::to_value(r)?;
+    if let Some(o) = v.as_object_mut() {
         o.remove("log");
     }
-    r
+    Ok(v)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::trial::results::{write_results, PtStats, Tally};
+    use std::path::Path;
 
-    fn write(path: &Path, v: &Value) {
-        std::fs::create_dir_all(path.parent().unwrap()).unwrap();
-        std::fs::write(path, serde_json::to_string(v).unwrap()).unwrap();
-    }
-
-    fn trial(sr: f64, n: u64, k: u64, pt: f64) -> Value {
-        serde_json::json!({
-            "sr": sr, "cr": 0.5, "attempts": n, "successes": k,
-            "pt_s": {"mean": pt, "p95": 2.0 * pt},
-            "per_category": {"box": {"attempts": n, "successes": k}},
-            "log": [1, 2, 3]
-        })
+    fn trial(sr: f64, n: usize, k: usize, pt: f64) -> Results {
+        Results {
+            sr,
+            cr: Some(0.5),
+            attempts: n,
+            successes: k,
+            pt_s: PtStats {
+                mean: pt,
+                p95: 2.0 * pt,
+            },
+            per_category: [(
+                "box".to_string(),
+                Tally {
+                    attempts: n,
+                    successes: k,
+                },
+            )]
+            .into(),
+            ..Default::default()
+        }
     }
 
     #[test]
@@ -423,10 +398,13 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         let a = TableArgs::try_parse_from_args(&dir);
         let model = dir.join("models/self_pointnet/model.bpk");
-        write(
-            &model.with_file_name("metrics.json"),
-            &serde_json::json!({"final_metrics": {"accuracy": 0.9}}),
-        );
+        std::fs::create_dir_all(model.parent().unwrap()).unwrap();
+        let metrics = crate::learn::evaluate(&[0.9, 0.1, 0.8, 0.7], &[1, 0, 1, 0], 0.5);
+        std::fs::write(
+            model.with_file_name("metrics.json"),
+            serde_json::to_string(&serde_json::json!({ "final_metrics": metrics })).unwrap(),
+        )
+        .unwrap();
         let planners = vec![
             Planner {
                 key: "self_pointnet".into(),
@@ -441,26 +419,22 @@ mod tests {
                 model: None,
             },
         ];
-        let modes = [("single", 1), ("clutter", 2)];
+        let modes = [(Mode::Single, 1), (Mode::Clutter, 2)];
         for p in ["self_pointnet", "geometric"] {
-            write(
-                &dir.join(format!("trials/{p}_single/results.json")),
-                &trial(0.75, 4, 3, 1.0),
-            );
-            write(
-                &dir.join(format!("trials/{p}_clutter/results.json")),
-                &trial(0.5, 12, 6, 0.5),
-            );
+            let t = |m: &str| dir.join(format!("trials/{p}_{m}"));
+            write_results(&t("single"), &trial(0.75, 4, 3, 1.0)).unwrap();
+            write_results(&t("clutter"), &trial(0.5, 12, 6, 0.5)).unwrap();
         }
         let (md, json) = summarise(&a, &planners, &modes, 7).unwrap();
         assert!(
-            md.contains("| PointNet | self | 90.0 % | 75.0 % (3/4) | 50.0 % (6/12) | 50.0 % | 0.62 / 2.00 |"),
+            md.contains("| PointNet | self | 75.0 % | 75.0 % (3/4) | 50.0 % (6/12) | 50.0 % | 0.62 / 2.00 |"),
             "{md}"
         );
         assert!(md.contains("| baseline | — | — |"), "{md}");
         // Categories pool both protocols: 9 of 16.
         assert!(md.contains("| 56.2 % (9/16) |"), "{md}");
         assert_eq!(json["trial_seed"], 7);
+        assert_eq!(json["rows"][0]["single"]["successes"], 3);
         assert!(json["rows"][0]["single"].get("log").is_none());
         // A missing step is an error naming its file.
         std::fs::remove_file(dir.join("trials/geometric_clutter/results.json")).unwrap();

@@ -7,9 +7,9 @@ use std::time::Instant;
 
 use clap::Args;
 
-use crate::dataset::Split;
-use crate::learn::report::{self, SplitSummary, TrainMetrics};
-use crate::learn::{self, Arch, ModelSpec, Progress, TrainFiles, TrainOptions};
+use crate::learn::job::TrainJob;
+use crate::learn::report;
+use crate::learn::{Arch, Progress, TrainOptions};
 
 /// Arguments of `ssgrasp train`.
 #[derive(Debug, Args)]
@@ -62,93 +62,55 @@ pub struct TrainArgs {
     pub quiet: bool,
 }
 
+impl TrainArgs {
+    /// The training job these arguments describe.
+    pub fn job(&self) -> anyhow::Result<TrainJob> {
+        Ok(TrainJob {
+            data: self.data.clone(),
+            arch: self.model.parse::<Arch>()?,
+            preset: self.preset.clone(),
+            tnet: self.tnet,
+            out: self.out.clone(),
+            options: TrainOptions {
+                epochs: self.epochs,
+                batch_size: self.batch_size,
+                lr: self.lr,
+                seed: self.seed,
+                class_balance: !self.no_balance,
+                augment: !self.no_augment,
+                ..TrainOptions::default()
+            },
+            resume: self.resume,
+            val_fraction: self.val_fraction,
+            max_train: self.max_train,
+        })
+    }
+}
+
 /// Runs `ssgrasp train`.
 pub fn run(a: &TrainArgs) -> anyhow::Result<()> {
-    learn::tune_allocator();
-    let arch: Arch = a.model.parse()?;
-    let spec = ModelSpec::preset(arch, &a.preset, a.tnet)?;
-    let mut train = learn::data::load_split(&a.data, Split::Train)?;
-    if let Some(max) = a.max_train.filter(|&m| m < train.len()) {
-        let mut idx: Vec<usize> = (0..train.len()).collect();
-        crate::rng::Rng::new(a.seed ^ 0x5eed).shuffle(&mut idx);
-        idx.truncate(max);
-        idx.sort_unstable();
-        train = train.subset(&idx);
-    }
-    let (train, val, source) = if a.val_fraction > 0.0 {
-        let (t, v) = train.split_by_scene(a.val_fraction, a.seed);
-        let src = format!("{:.0}% of the training scenes", a.val_fraction * 100.0);
-        (t, v, src)
-    } else {
-        let v = learn::data::load_split(&a.data, Split::Test)?;
-        (train, v, "the test split (held-out scenes)".to_string())
-    };
-    let opts = TrainOptions {
-        epochs: a.epochs,
-        batch_size: a.batch_size,
-        lr: a.lr,
-        seed: a.seed,
-        class_balance: !a.no_balance,
-        augment: !a.no_augment,
-        ..TrainOptions::default()
-    };
-    let files = TrainFiles::beside(&a.out);
-    let dir = a
-        .out
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .map_or_else(|| PathBuf::from("."), PathBuf::from);
-    let (ts, vs) = (SplitSummary::of(&train), SplitSummary::of(&val));
-    eprintln!(
-        "{arch} ({} preset{}): train {} crops ({} good, {} bad, {} scenes); validation {} crops ({} scenes, {source})",
-        a.preset,
-        if a.tnet { ", T-Net" } else { "" },
-        ts.samples,
-        ts.good,
-        ts.bad,
-        ts.scenes,
-        vs.samples,
-        vs.scenes
-    );
-    let mut bar = Bar::new(a.quiet);
-    let report = learn::train(
-        &spec,
-        &train,
-        &val,
-        &opts,
-        Some(&files),
-        a.resume,
-        &mut |p| bar.show(p),
-    )?;
-    let m = TrainMetrics {
-        model: arch.to_string(),
-        spec: &spec,
-        options: &opts,
-        validation_source: source,
-        train: ts,
-        validation: vs,
-        epochs: &report.history,
-        best_epoch: report.best_epoch,
-        final_metrics: &report.best,
-        train_seconds: report.seconds,
-    };
-    let metrics_path = dir.join("metrics.json");
-    let json = serde_json::to_string_pretty(&m)?;
-    crate::error::write_atomic(&metrics_path, json.as_bytes())?;
-    let curves = dir.join("curves.png");
-    report::write_curves(&curves, &report.history)?;
+    train(&a.job()?, a.quiet)
+}
+
+/// Runs a training job with a progress bar (none with `quiet`) and prints where it wrote.
+pub(super) fn train(job: &TrainJob, quiet: bool) -> anyhow::Result<()> {
+    let prepared = job.prepare()?;
+    eprintln!("{}", prepared.summary());
+    let mut bar = Bar::new(quiet);
+    let t = prepared.train(&mut |p| bar.show(p))?;
     println!(
         "best epoch {} of {} ({:.0} s this run)\n{}",
-        report.best_epoch,
-        report.history.len(),
-        report.seconds,
-        report::metrics_text(&report.best)
+        t.best_epoch,
+        t.epochs,
+        t.seconds,
+        report::metrics_text(&t.best)
     );
+    let [model, ckpt, metrics, curves] = &t.files;
     println!(
         "wrote {}, {}, {}, {}",
-        a.out.display(),
-        files.checkpoint.display(),
-        metrics_path.display(),
+        model.display(),
+        ckpt.display(),
+        metrics.display(),
         curves.display()
     );
     Ok(())

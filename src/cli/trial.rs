@@ -3,14 +3,12 @@
 //! the safety layer and the operator judges each attempt on the console
 //! ([`crate::trial::operator`]).
 
+use crate::jobs::TrialJob;
 use crate::robot::GripperGeometry;
 use crate::robot_file::{AdapterKind, RobotConfig};
-use crate::settings::Settings;
-use crate::sim::cell::load_scene;
 use crate::trial::operator::{run_operator_trial, Console, Ended, OperatorConfig};
-use crate::trial::protocol::{Mode as TrialMode, TrialRun};
-use crate::trial::results::{results_markdown, write_results, Attempt};
-use crate::trial::sim_cell::{run_sim_trial, SimCellConfig};
+use crate::trial::protocol::Mode as TrialMode;
+use crate::trial::results::{results_markdown, Attempt};
 use crate::viz::Recorder;
 use anyhow::Context;
 use clap::{Args, ValueEnum};
@@ -84,40 +82,59 @@ fn parse_xyz(s: &str) -> Result<[f32; 3], String> {
     }
 }
 
-/// The resolved settings of a trial: the file and `--set`s, then the command line's seed and
-/// attempts, then a robot file's `[sim]`.
-fn settings(a: &TrialArgs, robot: &RobotConfig) -> anyhow::Result<Settings> {
-    let mut s = a.settings.load()?;
-    s.planner.seed = a.seed;
-    if let Some(n) = a.attempts {
-        s.protocol.attempts_per_object = n;
-    }
-    if robot.source.is_some() && robot.adapter == AdapterKind::Sim {
-        s.cell = robot.sim_config();
-    }
-    Ok(s)
-}
-
-/// The trial's identity: protocol, rounds, seed and the settings recorded with its results.
-fn trial_run(a: &TrialArgs, s: &Settings) -> TrialRun {
-    TrialRun {
-        mode: match a.mode {
+impl TrialArgs {
+    /// The protocol named by `--mode`.
+    fn protocol_mode(&self) -> TrialMode {
+        match self.mode {
             Mode::Single => TrialMode::Single,
             Mode::Clutter => TrialMode::Clutter,
-        },
-        rounds: a.rounds,
-        seed: a.seed,
-        protocol: s.protocol.clone(),
-        invocation: serde_json::json!({
-            "mode": format!("{:?}", a.mode).to_lowercase(),
-            "rounds": a.rounds,
-            "seed": a.seed,
-            "scene": a.scene,
-            "model": planner_name(a),
-            "robot": a.robot,
-        }),
-        settings: s.to_json(),
+        }
     }
+
+    /// The trial these arguments describe: the file and `--set`s, then `--attempts`, then a
+    /// robot file's `[sim]`; the planner is seeded by `--seed`.
+    fn job(&self, robot: &RobotConfig) -> anyhow::Result<TrialJob> {
+        let mut s = self.settings.load()?;
+        if let Some(n) = self.attempts {
+            s.protocol.attempts_per_object = n;
+        }
+        if robot.source.is_some() && robot.adapter == AdapterKind::Sim {
+            s.cell = robot.sim_config();
+        }
+        Ok(TrialJob {
+            mode: self.protocol_mode(),
+            rounds: self.rounds,
+            seed: self.seed,
+            scene: self.scene.clone(),
+            model: self.model.clone(),
+            robot: self.robot.clone(),
+            settings: s,
+        })
+    }
+}
+
+/// Prints one attempt's verdict on stderr.
+pub(super) fn print_attempt(at: &Attempt) {
+    eprintln!(
+        "round {} attempt {}: {} {}{}{}",
+        at.round,
+        at.index,
+        at.object.as_deref().unwrap_or("-"),
+        if at.verdict.success {
+            "success"
+        } else {
+            "fail"
+        },
+        at.verdict
+            .failure
+            .map(|f| format!(" ({f:?})"))
+            .unwrap_or_default(),
+        if at.verdict.detail.is_empty() {
+            String::new()
+        } else {
+            format!(": {}", at.verdict.detail)
+        }
+    );
 }
 
 /// Runs `ssgrasp trial`.
@@ -129,12 +146,6 @@ pub fn run(a: &TrialArgs) -> anyhow::Result<()> {
     if a.drop_pose.is_some() {
         eprintln!("warning: --drop-pose applies to a real arm only; ignored");
     }
-    let scene = a.scene.clone().unwrap_or_else(|| match a.mode {
-        Mode::Single => "single".into(),
-        Mode::Clutter => "pile".into(),
-    });
-    let (base, lib) = load_scene(&scene)?;
-    let settings = settings(a, &robot)?;
     if robot.source.is_some() {
         // A robot file for the simulator: its [sim] settings; the trial builds the embedded arm
         // for every cell, so a hand-eye override or another URDF cannot apply.
@@ -146,64 +157,17 @@ pub fn run(a: &TrialArgs) -> anyhow::Result<()> {
             );
         }
     }
-    let mut planner = super::plan::make_planner(
-        &planner_name(a),
-        settings.planner.clone(),
-        settings.approach.clone(),
-    )?;
+    let job = a.job(&robot)?;
     let rec = match &a.rerun {
         Some(p) => Recorder::to_file(p)?,
         None => Recorder::disabled(),
     };
-    let mut progress = |at: &Attempt| {
-        eprintln!(
-            "round {} attempt {}: {} {}{}{}",
-            at.round,
-            at.index,
-            at.object.as_deref().unwrap_or("-"),
-            if at.verdict.success {
-                "success"
-            } else {
-                "fail"
-            },
-            at.verdict
-                .failure
-                .map(|f| format!(" ({f:?})"))
-                .unwrap_or_default(),
-            if at.verdict.detail.is_empty() {
-                String::new()
-            } else {
-                format!(": {}", at.verdict.detail)
-            }
-        );
-    };
-    let run = trial_run(a, &settings);
-    let cell_cfg = SimCellConfig {
-        exec: settings.exec.clone(),
-        approach: settings.approach.clone(),
-        robot: settings.cell.clone(),
-    };
-    let results = run_sim_trial(
-        &base,
-        &lib,
-        planner.as_mut(),
-        &run,
-        &cell_cfg,
-        &mut progress,
-        &rec,
-    )?;
+    let results = job
+        .run(&a.out, &rec, &mut print_attempt)
+        .with_context(|| format!("trial into {}", a.out.display()))?;
     rec.finish()?;
-    write_results(&a.out, &results)
-        .with_context(|| format!("writing results into {}", a.out.display()))?;
     println!("{}", results_markdown(&results));
     Ok(())
-}
-
-/// The planner argument of `make_planner`: the model file, or `geometric`.
-fn planner_name(a: &TrialArgs) -> String {
-    a.model
-        .as_ref()
-        .map_or("geometric".to_string(), |p| p.display().to_string())
 }
 
 /// `ssgrasp trial --robot FILE.toml` with a live adapter: the same protocol on that arm behind
@@ -220,13 +184,14 @@ fn run_operator(a: &TrialArgs, config: &RobotConfig) -> anyhow::Result<()> {
             a.robot
         );
     }
-    let settings = settings(a, config)?;
+    let job = a.job(config)?;
+    let settings = job.resolved();
     let mut planner = super::plan::make_planner(
-        &planner_name(a),
+        &job.planner_name(),
         settings.planner.clone(),
         settings.approach.clone(),
     )?;
-    let run = trial_run(a, &settings);
+    let run = job.trial_run();
     let ocfg = OperatorConfig {
         clutter: matches!(a.mode, Mode::Clutter),
         rounds: a.rounds,

@@ -8,6 +8,7 @@ pub mod data;
 pub mod file;
 pub mod gpd;
 pub mod infer;
+pub mod job;
 pub mod layers;
 pub mod metrics;
 pub mod model;

@@ -59,6 +59,20 @@ pub struct Cell {
 }
 
 impl Cell {
+    /// [`Cell::build`] with default physics and the robot seeded like the arrangement.
+    pub fn seeded(
+        spec: SceneSpec,
+        lib: &ObjectLibrary,
+        seed: u64,
+        robot: &SimRobotConfig,
+    ) -> Result<Cell> {
+        let config = SimRobotConfig {
+            seed,
+            ..robot.clone()
+        };
+        Cell::build(spec, lib, seed, PhysicsParams::default(), config)
+    }
+
     /// Arranges the scene from `seed`, drops and settles the objects (the arm is added after,
     /// so it never disturbs them) and puts the arm at its home pose.
     pub fn build(

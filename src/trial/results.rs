@@ -3,12 +3,12 @@
 
 use crate::error::{Error, Result};
 use crate::trial::judge::Verdict;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
 
 /// One attempt's record.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Attempt {
     /// Set (single) or round (clutter) index.
     pub round: usize,
@@ -33,7 +33,7 @@ pub struct Attempt {
 }
 
 /// The grasp an attempt executed, as the planner chose it.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ChosenGrasp {
     /// `T_world_grasp` as a row-major 4×4.
     #[serde(rename = "T_world_grasp")]
@@ -47,7 +47,7 @@ pub struct ChosenGrasp {
 }
 
 /// Success counts for a group (object or category).
-#[derive(Clone, Debug, Default, Serialize)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct Tally {
     /// Attempts made.
     pub attempts: usize,
@@ -67,7 +67,7 @@ impl Tally {
 }
 
 /// Results of an experiment (`results.json`).
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct Results {
     /// `single` or `clutter`.
     pub mode: String,
@@ -103,8 +103,20 @@ pub struct Results {
     pub log: Vec<Attempt>,
 }
 
+impl Results {
+    /// Reads `DIR/results.json` as a trial writes it.
+    pub fn load(dir: &Path) -> Result<Results> {
+        let path = dir.join(RESULTS_JSON);
+        let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+        serde_json::from_str(&text).map_err(|e| Error::parse(&path, e.to_string()))
+    }
+}
+
+/// Name of a trial's results file in its output directory.
+pub const RESULTS_JSON: &str = "results.json";
+
 /// Mean and p95 of the preparation time.
-#[derive(Clone, Debug, Default, Serialize)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct PtStats {
     /// Mean (s).
     pub mean: f64,

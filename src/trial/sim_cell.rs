@@ -10,7 +10,6 @@ use crate::robot::Approach;
 use crate::sim::cell::Cell;
 use crate::sim::record::{log_cell, log_frame, log_poses};
 use crate::sim::sim_robot::{SimRobotConfig, SimTruth};
-use crate::sim::world::PhysicsParams;
 use crate::trial::executor::{ExecConfig, Grasp};
 use crate::trial::judge::{judge_attempt, Failure, Verdict};
 use crate::trial::protocol::{Judged, Mode, NamedObject, Protocol, Reply, TrialCell};
@@ -92,16 +91,7 @@ impl<'a> SimTrialCell<'a> {
     }
 
     fn build(&mut self, spec: SceneSpec, seed: u64, step: usize) -> Result<&mut Cell> {
-        let cell = Cell::build(
-            spec,
-            self.lib,
-            seed,
-            PhysicsParams::default(),
-            SimRobotConfig {
-                seed,
-                ..self.cfg.robot.clone()
-            },
-        )?;
+        let cell = Cell::seeded(spec, self.lib, seed, &self.cfg.robot)?;
         self.scene_seed = seed;
         self.rec.set_step("attempt", step as i64);
         if self.rec.is_enabled() {

@@ -1,0 +1,176 @@
+//! The simulated pipeline's steps as library calls over typed settings: a collection run and a
+//! trial, each writing the files its command writes (training is [`crate::learn::job`]). The
+//! commands, and `table` and `demo` which chain them, call these.
+
+use crate::collect::config::CollectConfig;
+use crate::collect::records::{CollectReport, Progress};
+use crate::collect::run::collect;
+use crate::dataset::MANIFEST;
+use crate::error::{write_atomic, Error, Result};
+use crate::settings::Settings;
+use crate::sim::cell::load_scene;
+use crate::trial::protocol::{Mode, TrialRun};
+use crate::trial::results::{write_results, Attempt, Results};
+use crate::trial::sim_cell::{run_sim_trial, SimCellConfig};
+use crate::viz::Recorder;
+use std::path::{Path, PathBuf};
+
+/// Name of a collection's report in its dataset directory.
+pub const COLLECT_REPORT: &str = "collect_report.json";
+
+/// A simulated collection run (`ssgrasp collect`).
+#[derive(Clone, Debug)]
+pub struct CollectJob {
+    /// Scene file or built-in name.
+    pub scene: String,
+    /// Samples of the whole dataset (all shards together).
+    pub samples: u64,
+    /// Seed of everything.
+    pub seed: u64,
+    /// Views per arrangement.
+    pub views: usize,
+    /// Pushes per episode before the scene is reset from the file.
+    pub pushes: usize,
+    /// This process's part `(I, N)` of the arrangements.
+    pub shard: (u64, u64),
+    /// Continue the dataset in the output directory.
+    pub resume: bool,
+    /// Label on the simulator's true surfaces instead of the reconstruction.
+    pub truth_labels: bool,
+    /// Reconstruction, labelling, push and cell settings.
+    pub settings: Settings,
+}
+
+impl CollectJob {
+    /// Collects into `out` (refusing a dataset there unless resuming) and writes
+    /// `collect_report.json`.
+    pub fn run(
+        &self,
+        out: &Path,
+        rec: &Recorder,
+        progress: &mut dyn FnMut(&Progress),
+    ) -> Result<CollectReport> {
+        if out.join(MANIFEST).exists() && !self.resume {
+            return Err(Error::invalid(
+                "collect",
+                format!(
+                    "{}: already holds a dataset; pass --resume to continue it",
+                    out.display()
+                ),
+            ));
+        }
+        let (spec, lib) = load_scene(&self.scene)?;
+        let s = &self.settings;
+        let cfg = CollectConfig {
+            samples: self.samples,
+            seed: self.seed,
+            views: self.views,
+            pushes: self.pushes,
+            shard: self.shard,
+            recon: s.recon.clone(),
+            label: s.label.clone(),
+            push: s.push.clone(),
+            robot: s.cell.clone(),
+            max_arrangements: 1000,
+            truth_labels: self.truth_labels,
+        };
+        let report = collect(&spec, &lib, out, &cfg, self.resume, rec, progress)?;
+        let json = serde_json::to_string_pretty(&report)
+            .map_err(|e| Error::invalid("collect report", e.to_string()))?;
+        write_atomic(&out.join(COLLECT_REPORT), json.as_bytes())?;
+        Ok(report)
+    }
+}
+
+/// A trial in the simulated cell (`ssgrasp trial`).
+#[derive(Clone, Debug)]
+pub struct TrialJob {
+    /// Single target or clutter.
+    pub mode: Mode,
+    /// Sets (single) or rounds (clutter).
+    pub rounds: usize,
+    /// Seed of the arrangements and the planner's sampling.
+    pub seed: u64,
+    /// Scene (default: `single` or `pile` by mode).
+    pub scene: Option<String>,
+    /// Trained classifier file; `None` plans with the no-learning geometric baseline.
+    pub model: Option<PathBuf>,
+    /// The robot file (or `sim`) it was started with, recorded in the results.
+    pub robot: String,
+    /// Planner, approach, executor, protocol and cell settings (the planner's seed is
+    /// `seed`).
+    pub settings: Settings,
+}
+
+impl TrialJob {
+    /// The planner argument: the model file, or `geometric`.
+    pub fn planner_name(&self) -> String {
+        self.model
+            .as_ref()
+            .map_or("geometric".to_string(), |p| p.display().to_string())
+    }
+
+    /// The settings the trial runs with: `settings` with the planner seeded by `seed`.
+    pub fn resolved(&self) -> Settings {
+        let mut s = self.settings.clone();
+        s.planner.seed = self.seed;
+        s
+    }
+
+    /// The trial's identity: protocol, rounds, seed and the settings recorded with its results.
+    pub fn trial_run(&self) -> TrialRun {
+        let s = self.resolved();
+        TrialRun {
+            mode: self.mode,
+            rounds: self.rounds,
+            seed: self.seed,
+            protocol: s.protocol.clone(),
+            invocation: serde_json::json!({
+                "mode": self.mode.name(),
+                "rounds": self.rounds,
+                "seed": self.seed,
+                "scene": self.scene,
+                "model": self.planner_name(),
+                "robot": self.robot,
+            }),
+            settings: s.to_json(),
+        }
+    }
+
+    /// Runs the trial and writes `results.json` and `results.md` into `out`; `rec` sees every
+    /// attempt, `progress` each verdict.
+    pub fn run(
+        &self,
+        out: &Path,
+        rec: &Recorder,
+        progress: &mut dyn FnMut(&Attempt),
+    ) -> Result<Results> {
+        let scene = self.scene.clone().unwrap_or_else(|| match self.mode {
+            Mode::Single => "single".into(),
+            Mode::Clutter => "pile".into(),
+        });
+        let (base, lib) = load_scene(&scene)?;
+        let s = self.resolved();
+        let mut planner = crate::plan::learned::planner_named(
+            &self.planner_name(),
+            s.planner.clone(),
+            s.approach.clone(),
+        )?;
+        let cell = SimCellConfig {
+            exec: s.exec.clone(),
+            approach: s.approach.clone(),
+            robot: s.cell.clone(),
+        };
+        let results = run_sim_trial(
+            &base,
+            &lib,
+            planner.as_mut(),
+            &self.trial_run(),
+            &cell,
+            progress,
+            rec,
+        )?;
+        write_results(out, &results)?;
+        Ok(results)
+    }
+}
