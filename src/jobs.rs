@@ -7,6 +7,7 @@ use crate::collect::records::{CollectReport, Progress};
 use crate::collect::run::collect;
 use crate::dataset::MANIFEST;
 use crate::error::{write_atomic, Error, Result};
+use crate::outputs::{check_out, OutLock, Owned};
 use crate::settings::Settings;
 use crate::sim::cell::load_scene;
 use crate::trial::protocol::{Mode, TrialRun};
@@ -17,6 +18,40 @@ use std::path::{Path, PathBuf};
 
 /// Name of a collection's report in its dataset directory.
 pub const COLLECT_REPORT: &str = "collect_report.json";
+
+/// What a collection writes into its dataset folder.
+pub const DATASET: Owned = Owned {
+    marker: MANIFEST,
+    what: "a dataset",
+    entries: &[
+        MANIFEST,
+        "train_*.npz",
+        "test_*.npz",
+        crate::collect::run::LOG,
+        COLLECT_REPORT,
+    ],
+};
+
+/// Checks and locks a dataset folder for a collection: a new or empty one, or (resuming) one
+/// holding a dataset.
+pub fn open_dataset_dir(out: &Path, resume: bool) -> Result<OutLock> {
+    let lock = OutLock::acquire(out, "collect")?;
+    if out.join(MANIFEST).exists() {
+        if !resume {
+            return Err(Error::invalid(
+                "collect",
+                format!(
+                    "{}: already holds a dataset; pass --resume to continue it",
+                    out.display()
+                ),
+            ));
+        }
+    } else {
+        // A folder of other files, or of shards without a manifest, is not a dataset to add to.
+        check_out(out, &DATASET, false, &[])?;
+    }
+    Ok(lock)
+}
 
 /// A simulated collection run (`ssgrasp collect`).
 #[derive(Clone, Debug)]
@@ -50,15 +85,7 @@ impl CollectJob {
         rec: &Recorder,
         progress: &mut dyn FnMut(&Progress),
     ) -> Result<CollectReport> {
-        if out.join(MANIFEST).exists() && !self.resume {
-            return Err(Error::invalid(
-                "collect",
-                format!(
-                    "{}: already holds a dataset; pass --resume to continue it",
-                    out.display()
-                ),
-            ));
-        }
+        let _lock = open_dataset_dir(out, self.resume)?;
         let (spec, lib) = load_scene(&self.scene)?;
         let s = &self.settings;
         let cfg = CollectConfig {
@@ -145,6 +172,7 @@ impl TrialJob {
         rec: &Recorder,
         progress: &mut dyn FnMut(&Attempt),
     ) -> Result<Results> {
+        let _lock = OutLock::acquire(out, "trial")?;
         let scene = self.scene.clone().unwrap_or_else(|| match self.mode {
             Mode::Single => "single".into(),
             Mode::Clutter => "pile".into(),

@@ -12,6 +12,7 @@ pub mod jobs;
 pub mod learn;
 pub mod math;
 pub mod object;
+pub mod outputs;
 pub mod plan;
 pub mod recon;
 pub mod rng;

@@ -4,7 +4,7 @@
 
 use crate::collect::live::{collect_live, LiveConfig};
 use crate::collect::records::Progress;
-use crate::jobs::{CollectJob, COLLECT_REPORT};
+use crate::jobs::{open_dataset_dir, CollectJob, COLLECT_REPORT};
 use crate::robot_file::{AdapterKind, RobotConfig};
 use crate::sim::cell::load_scene;
 use crate::trial::operator::Console;
@@ -156,12 +156,7 @@ fn run_live(a: &CollectArgs, config: &RobotConfig) -> anyhow::Result<()> {
              cell, no truth)"
         );
     }
-    if a.out.join("manifest.json").exists() && !a.resume {
-        anyhow::bail!(
-            "{}: already holds a dataset; pass --resume to continue it",
-            a.out.display()
-        );
-    }
+    let _lock = open_dataset_dir(&a.out, a.resume)?;
     let settings = a.settings.load()?;
     let (spec, _) = load_scene(&a.scene)?;
     let cfg = LiveConfig {

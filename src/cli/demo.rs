@@ -6,9 +6,10 @@ use super::collect::print_progress;
 use super::scene::SceneArgs;
 use super::train::train;
 use super::trial::print_attempt;
-use crate::jobs::{CollectJob, TrialJob};
+use crate::jobs::{CollectJob, TrialJob, DATASET};
 use crate::learn::job::TrainJob;
 use crate::learn::Arch;
+use crate::outputs::{remove_own, OutLock};
 use crate::trial::protocol::Mode;
 use crate::trial::results::results_markdown;
 use crate::viz::Recorder;
@@ -58,10 +59,10 @@ pub fn run(a: &DemoArgs) -> anyhow::Result<()> {
         overwrite: true,
         robot: "sim".into(),
     })?;
+    let _lock = OutLock::acquire(&a.out, "demo")?;
+    // The demo starts its dataset afresh: its own earlier files go, nothing else.
     let dataset = a.out.join("dataset");
-    if dataset.exists() {
-        std::fs::remove_dir_all(&dataset)?;
-    }
+    remove_own(&dataset, &DATASET)?;
     eprintln!(
         "\n== collect: {} samples, 10 views an arrangement",
         a.samples

@@ -7,7 +7,6 @@ pub mod eval;
 pub mod import_bag;
 pub mod label;
 pub mod merge;
-mod out_dir;
 pub mod plan;
 pub mod reconstruct;
 pub mod scene;

@@ -3,6 +3,7 @@
 //! captures with a `truth.json`, accuracy and completeness against the true surfaces.
 
 use crate::camera::Captures;
+use crate::outputs::{check_out, discard_partial, move_into_place, partial_dir, OutLock, Owned};
 use crate::recon::pipeline::{reconstruct, ReconstructConfig, Reconstruction};
 use crate::recon::ply::{write_cloud, write_mesh};
 use crate::recon::truth::{check, TruthCheckConfig, TruthReport, TruthScene};
@@ -95,16 +96,19 @@ impl ReconstructArgs {
     }
 }
 
+/// What `reconstruct` writes into its output folder.
+pub const RECONSTRUCTION: Owned = Owned {
+    marker: "report.json",
+    what: "a reconstruction",
+    entries: &["report.json", "complete.ply", "mesh.ply", "objects"],
+};
+
 /// Runs `ssgrasp reconstruct`.
 pub fn run(a: &ReconstructArgs) -> anyhow::Result<()> {
     let t0 = Instant::now();
     let cfg = a.config()?;
-    if a.out.join("report.json").exists() && !a.overwrite {
-        anyhow::bail!(
-            "{}: already holds a reconstruction (report.json); pass --overwrite to replace it",
-            a.out.display()
-        );
-    }
+    check_out(&a.out, &RECONSTRUCTION, a.overwrite, &[&a.captures])?;
+    let _lock = OutLock::acquire(&a.out, "reconstruct")?;
     let caps = Captures::load(&a.captures)?;
     if caps.frames.is_empty() {
         anyhow::bail!(
@@ -140,10 +144,10 @@ pub fn run(a: &ReconstructArgs) -> anyhow::Result<()> {
     };
     let truth_s = t_truth.elapsed().as_secs_f64();
 
-    let tmp = super::out_dir::partial_dir(&a.out, "objects")?;
+    let tmp = partial_dir(&a.out, "objects")?;
     let written = write_outputs(&tmp, &r);
     if let Err(e) = written {
-        let _ = std::fs::remove_dir_all(&tmp);
+        discard_partial(&tmp);
         return Err(e);
     }
     let seconds = t0.elapsed().as_secs_f64();
@@ -159,16 +163,11 @@ pub fn run(a: &ReconstructArgs) -> anyhow::Result<()> {
     );
     let text = serde_json::to_string_pretty(&report)?;
     if let Err(e) = crate::error::write_atomic(&tmp.join("report.json"), text.as_bytes()) {
-        let _ = std::fs::remove_dir_all(&tmp);
+        discard_partial(&tmp);
         return Err(e.into());
     }
     rec.finish()?;
-    if a.out.exists() {
-        std::fs::remove_dir_all(&a.out)
-            .with_context(|| format!("removing old {}", a.out.display()))?;
-    }
-    std::fs::rename(&tmp, &a.out)
-        .with_context(|| format!("moving {} to {}", tmp.display(), a.out.display()))?;
+    move_into_place(&tmp, &a.out, &RECONSTRUCTION)?;
     print_summary(&a.out, &caps, &r, truth_report.as_ref(), seconds);
     Ok(())
 }

@@ -9,6 +9,7 @@ use crate::collect::capture::{capture_views, CaptureRun};
 
 use crate::hardware::Robot;
 use crate::math::iso_to_rows;
+use crate::outputs::{check_out, discard_partial, move_into_place, partial_dir, OutLock, Owned};
 use crate::recon::views::ViewSphere;
 use crate::robot_file::{AdapterKind, RobotConfig};
 use crate::sim::cell::{load_scene, Cell};
@@ -16,7 +17,6 @@ use crate::sim::record::{log_cell, log_frame, log_poses};
 use crate::sim::sim_robot::{SimRobot, SimTruth};
 use crate::sim::world::PhysicsParams;
 use crate::viz::Recorder;
-use anyhow::Context;
 use clap::Args;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -91,12 +91,8 @@ pub fn run(a: &SceneArgs) -> anyhow::Result<()> {
     }
     let robot = RobotConfig::from_arg(&a.robot)?;
     let final_dir = a.out.clone();
-    if final_dir.join("camera.json").exists() && !a.overwrite {
-        anyhow::bail!(
-            "{}: already holds a capture (camera.json); pass --overwrite to replace it",
-            final_dir.display()
-        );
-    }
+    check_out(&final_dir, &SCENE, a.overwrite, &[])?;
+    let _lock = OutLock::acquire(&final_dir, "scene")?;
     if robot.adapter != AdapterKind::Sim {
         return run_robot(a, &robot, &final_dir);
     }
@@ -124,7 +120,7 @@ pub fn run(a: &SceneArgs) -> anyhow::Result<()> {
     );
 
     // Write into a temporary sibling directory, then rename: a failed run leaves nothing half-written.
-    let tmp = super::out_dir::partial_dir(&final_dir, "meshes")?;
+    let tmp = partial_dir(&final_dir, "meshes")?;
     let mut rec = match &a.rerun {
         Some(p) => Recorder::to_file(p)?,
         None => Recorder::disabled(),
@@ -133,12 +129,12 @@ pub fn run(a: &SceneArgs) -> anyhow::Result<()> {
     let (frames, skipped) = match result {
         Ok(v) => v,
         Err(e) => {
-            let _ = std::fs::remove_dir_all(&tmp);
+            discard_partial(&tmp);
             return Err(e);
         }
     };
     rec.finish()?;
-    move_into_place(&tmp, &final_dir)?;
+    move_into_place(&tmp, &final_dir, &SCENE)?;
     eprintln!(
         "wrote {} frames to {} ({} of {} planned views unreachable or refused, skipped){}",
         frames,
@@ -153,15 +149,12 @@ pub fn run(a: &SceneArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Replaces `final_dir` with the finished temporary directory.
-fn move_into_place(tmp: &Path, final_dir: &Path) -> anyhow::Result<()> {
-    if final_dir.exists() {
-        std::fs::remove_dir_all(final_dir)
-            .with_context(|| format!("removing old {}", final_dir.display()))?;
-    }
-    std::fs::rename(tmp, final_dir)
-        .with_context(|| format!("moving {} to {}", tmp.display(), final_dir.display()))
-}
+/// What `scene` writes into its output folder.
+pub const SCENE: Owned = Owned {
+    marker: "camera.json",
+    what: "a capture",
+    entries: &["camera.json", "depth_*.png", "truth.json", "meshes"],
+};
 
 /// `ssgrasp scene --robot FILE.toml` with a live or replayed adapter: the views captured through
 /// the trait behind the safety layer; captures and camera.json only (no truth, no meshes).
@@ -172,7 +165,7 @@ fn run_robot(a: &SceneArgs, config: &RobotConfig, final_dir: &Path) -> anyhow::R
     let mut robot = config.open(None)?;
     let model = robot.model().clone();
     let views = ViewSphere::default().views(a.views);
-    let tmp = super::out_dir::partial_dir(final_dir, "meshes")?;
+    let tmp = partial_dir(final_dir, "meshes")?;
     let mut records = vec![];
     let result = (|| -> anyhow::Result<CaptureRun> {
         let mut on_frame = |_: &mut _, frame: &DepthFrame| -> crate::Result<()> {
@@ -192,17 +185,17 @@ fn run_robot(a: &SceneArgs, config: &RobotConfig, final_dir: &Path) -> anyhow::R
         Ok(run) => run,
         Err(e) => {
             let _ = robot.stop();
-            let _ = std::fs::remove_dir_all(&tmp);
+            discard_partial(&tmp);
             return Err(e);
         }
     };
     let cam = CameraFile::new(&run.frames[0].intrinsics, records);
     if let Err(e) = cam.write(&tmp.join("camera.json")) {
-        let _ = std::fs::remove_dir_all(&tmp);
+        discard_partial(&tmp);
         return Err(e.into());
     }
     let _ = std::fs::remove_dir(tmp.join("meshes"));
-    move_into_place(&tmp, final_dir)?;
+    move_into_place(&tmp, final_dir, &SCENE)?;
     let stats = robot.stats();
     eprintln!(
         "wrote {} frames to {} from {} ({} unreachable, {} refused by the safety layer; {} \

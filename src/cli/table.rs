@@ -8,9 +8,10 @@ use super::collect::print_progress;
 use super::train::train;
 use super::trial::print_attempt;
 use crate::dataset::MANIFEST;
-use crate::jobs::{CollectJob, TrialJob, COLLECT_REPORT};
+use crate::jobs::{CollectJob, TrialJob, COLLECT_REPORT, DATASET};
 use crate::learn::job::{final_metrics, TrainJob};
 use crate::learn::Arch;
+use crate::outputs::{remove_own, OutLock};
 use crate::trial::protocol::Mode;
 use crate::trial::results::{Results, RESULTS_JSON};
 use crate::viz::Recorder;
@@ -91,6 +92,7 @@ pub fn run(a: &TableArgs) -> anyhow::Result<()> {
     }
     let t0 = std::time::Instant::now();
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let _lock = OutLock::acquire(&a.out, "table")?;
     let path = |p: &str| a.out.join(p);
     let arg = |p: &str| path(p).display().to_string();
     let trial_seed = a.trial_seed.unwrap_or(a.seed);
@@ -104,8 +106,8 @@ pub fn run(a: &TableArgs) -> anyhow::Result<()> {
             eprintln!("keeping {} (collect_report.json present)", arg(&dir));
             continue;
         }
-        if a.fresh && path(&dir).exists() {
-            std::fs::remove_dir_all(path(&dir))?;
+        if a.fresh {
+            remove_own(&path(&dir), &DATASET)?;
         }
         eprintln!("\n== collect {dir}: {} samples", a.samples);
         CollectJob {

@@ -207,6 +207,7 @@ fn run_operator(a: &TrialArgs, config: &RobotConfig) -> anyhow::Result<()> {
         settings: run.settings.clone(),
         ..Default::default()
     };
+    let _lock = crate::outputs::OutLock::acquire(&a.out, "trial")?;
     let mut robot = config.open(None)?;
     let stdin = std::io::stdin();
     let mut console = Console::new(stdin.lock(), std::io::stderr());

@@ -181,19 +181,29 @@ pub(crate) fn prefix(s: &Shard, n: usize) -> Shard {
     }
 }
 
-/// Removes shard files the manifest does not list (written just before a kill, then cut or
-/// never reached again) and temporary files of interrupted writes.
+/// Removes what the dataset writer wrote and the manifest no longer lists: shards numbered past
+/// the listed ones of their split (written just before a kill, then cut or never reached again)
+/// and temporary files of interrupted writes. Anything else in the folder stays.
 pub(crate) fn remove_strays(dir: &Path) -> Result<()> {
     let m = Manifest::load(dir)?;
-    let listed: HashSet<&str> = m.shards.iter().map(|s| s.file.as_str()).collect();
+    let listed = |split: &str| m.shards.iter().filter(|s| s.split.name() == split).count();
+    let ours = |name: &str| {
+        ["train", "test"].iter().any(|split| {
+            name.strip_prefix(&format!("{split}_"))
+                .and_then(|r| r.strip_suffix(".npz"))
+                .filter(|k| k.len() == 5)
+                .and_then(|k| k.parse::<usize>().ok())
+                .is_some_and(|k| k >= listed(split))
+        })
+    };
     let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
     for e in entries.flatten() {
         let name = e.file_name().to_string_lossy().into_owned();
-        let shard = (name.starts_with("train_") || name.starts_with("test_"))
-            && name.ends_with(".npz")
-            && !listed.contains(name.as_str());
-        let tmp = name.starts_with('.') && name.contains(".tmp");
-        if shard || tmp {
+        let tmp = name
+            .strip_prefix('.')
+            .and_then(|n| n.split_once(".tmp"))
+            .is_some_and(|(n, _)| ours(n) || n == MANIFEST);
+        if ours(&name) || tmp {
             remove_if_exists(&e.path())?;
         }
     }

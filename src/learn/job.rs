@@ -6,6 +6,7 @@ use crate::error::{write_atomic, Error, Result};
 use crate::learn::report::{self, SplitSummary, TrainMetrics};
 use crate::learn::{self, data, Arch, Metrics, ModelSpec, Progress, Samples};
 use crate::learn::{TrainFiles, TrainOptions, TrainReport};
+use crate::outputs::OutLock;
 use crate::rng::Rng;
 use std::path::{Path, PathBuf};
 
@@ -141,6 +142,7 @@ impl Prepared<'_> {
     /// Trains, keeps the best model and writes `metrics.json` and `curves.png` beside it.
     pub fn train(self, progress: &mut dyn FnMut(&Progress)) -> Result<Trained> {
         let job = self.job;
+        let _lock = OutLock::acquire(&job.out, "train")?;
         let files = TrainFiles::beside(&job.out);
         let report: TrainReport = learn::train(
             &self.spec,

@@ -24,6 +24,7 @@ pub use super::session::{bag_files, read_session, Session};
 use crate::camera::CaptureWriter;
 use crate::error::{Error, Result};
 use crate::math::Iso3;
+use crate::outputs::{check_out, discard_partial, move_into_place, partial_dir, OutLock, Owned};
 use crate::robot::RobotModel;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -178,6 +179,13 @@ pub struct ImportReport {
     pub warnings: Vec<String>,
 }
 
+/// What `import-bag` writes into its output folder.
+pub const IMPORT: Owned = Owned {
+    marker: crate::camera::capture_io::CAMERA_JSON,
+    what: "a capture",
+    entries: &["camera.json", "depth_*.png", REPORT_JSON],
+};
+
 /// Imports the bag at `bag` into the capture directory `out` (written beside it, then renamed
 /// into place; an existing capture is replaced only with `overwrite`), with `import_report.json`
 /// beside `camera.json`. Fails if no frame could be matched.
@@ -188,15 +196,8 @@ pub fn import_bag(
     opts: &ImportOptions,
     overwrite: bool,
 ) -> Result<ImportReport> {
-    if out.join(crate::camera::capture_io::CAMERA_JSON).exists() && !overwrite {
-        return Err(Error::invalid(
-            "--out",
-            format!(
-                "{} already holds a capture (camera.json); pass --overwrite to replace it",
-                out.display()
-            ),
-        ));
-    }
+    check_out(out, &IMPORT, overwrite, &[bag])?;
+    let _lock = OutLock::acquire(out, "import-bag")?;
     let session = read_session(bag, model, opts)?;
     let r = &session.report;
     if session.frames.is_empty() {
@@ -216,21 +217,20 @@ pub fn import_bag(
             ),
         ));
     }
-    let name = out
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "captures".into());
-    let tmp = out.with_file_name(format!(".{name}.partial{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&tmp);
-    let mut w = CaptureWriter::new(&tmp, &session.intrinsics)?;
-    for f in &session.frames {
-        w.push(f)?;
+    let tmp = partial_dir(out, "")?;
+    let written = (|| {
+        let mut w = CaptureWriter::new(&tmp, &session.intrinsics)?;
+        for f in &session.frames {
+            w.push(f)?;
+        }
+        let json = serde_json::to_string_pretty(&session.report)
+            .map_err(|e| Error::invalid("import report", e.to_string()))?;
+        crate::error::write_atomic(&tmp.join(REPORT_JSON), json.as_bytes())
+    })();
+    if let Err(e) = written {
+        discard_partial(&tmp);
+        return Err(e);
     }
-    let json = serde_json::to_string_pretty(&session.report).expect("report serialises");
-    crate::error::write_atomic(&tmp.join(REPORT_JSON), json.as_bytes())?;
-    if out.exists() {
-        std::fs::remove_dir_all(out).map_err(|e| Error::io(out, e))?;
-    }
-    std::fs::rename(&tmp, out).map_err(|e| Error::io(out, e))?;
+    move_into_place(&tmp, out, &IMPORT)?;
     Ok(session.report)
 }

@@ -11,6 +11,7 @@ mod grasp;
 mod learn;
 mod merge;
 mod operator_trial;
+mod outputs;
 mod plan;
 mod push;
 mod recon;
