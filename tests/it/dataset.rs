@@ -210,6 +210,11 @@ fn python_with_numpy() -> Option<String> {
 /// `numpy.load` reads every shard as it is, and we read what `numpy.savez` writes.
 fn numpy_reads(dir: &Path, m: &Manifest) {
     let Some(py) = python_with_numpy() else {
+        // CI sets SSGRASP_REQUIRE_NUMPY so the check cannot pass there by being skipped.
+        assert!(
+            std::env::var_os("SSGRASP_REQUIRE_NUMPY").is_none(),
+            "SSGRASP_REQUIRE_NUMPY is set but no Python imports numpy (set SSGRASP_PYTHON)"
+        );
         eprintln!("numpy not installed: skipping the numpy.load check (set SSGRASP_PYTHON)");
         return;
     };
