@@ -7,10 +7,11 @@ use crate::dataset::build::{add_scene, SceneOutcome, SceneSource};
 use crate::dataset::{DatasetWriter, Manifest, Split};
 use crate::grasp::cloud::{estimate_table_z, Cloud};
 use crate::grasp::pipeline::LabelConfig;
-use crate::grasp::quality::{load_truth, truth_cloud};
+use crate::grasp::quality::{truth_cloud, PlacedTruth};
 use crate::grasp::views::{merge_views, view_cloud};
 use crate::math::{Pt3, Vec3};
 use crate::object::ObjectLibrary;
+use crate::recon::TruthFile;
 use crate::sim::cell::BUILTIN_LIBRARY;
 use crate::viz::{paths, score_colour, Recorder};
 use anyhow::{bail, Context};
@@ -274,12 +275,12 @@ fn label_one(
         .iter()
         .map(|f| view_cloud(f, store_normals))
         .collect::<crate::Result<Vec<_>>>()?;
-    let truth = match (a.no_truth, captures.join("truth.json").exists()) {
-        (false, true) => {
-            let t = load_truth(captures)?;
-            Some(truth_cloud(&t, library, 0.0015, a.seed)?)
-        }
-        _ => None,
+    let truth = if a.no_truth {
+        None
+    } else {
+        TruthFile::load(captures)?
+            .map(|f| truth_cloud(&PlacedTruth::from_file(&f), library, 0.0015, a.seed))
+            .transpose()?
     };
     let load_s = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();

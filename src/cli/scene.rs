@@ -8,7 +8,7 @@ use crate::camera::DepthFrame;
 use crate::collect::capture::{capture_views, CaptureRun};
 
 use crate::hardware::Robot;
-use crate::math::iso_to_rows;
+use crate::recon::truth_file::{FellOff, ObjectRecord, TableRecord, TruthFile, TRUTH_JSON};
 use crate::recon::views::ViewSphere;
 use crate::robot_file::{AdapterKind, RobotConfig};
 use crate::sim::cell::{load_scene, Cell};
@@ -18,7 +18,6 @@ use crate::sim::world::PhysicsParams;
 use crate::viz::Recorder;
 use anyhow::Context;
 use clap::Args;
-use serde::Serialize;
 use std::path::{Path, PathBuf};
 
 /// Arguments of `ssgrasp scene`.
@@ -58,30 +57,6 @@ fn report_skipped(run: &CaptureRun) {
     for (i, why) in &run.refused {
         eprintln!("view {i}: refused by the safety layer ({why}), skipped");
     }
-}
-
-/// One object of `truth.json`.
-#[derive(Serialize)]
-struct TruthObject {
-    id: u32,
-    name: String,
-    category: String,
-    split: String,
-    #[serde(rename = "T_world_object")]
-    t_world_object: [[f32; 4]; 4],
-    mesh: String,
-}
-
-/// `truth.json`: what a tool needs to rebuild the scene (simulation only).
-#[derive(Serialize)]
-struct Truth {
-    scene: String,
-    seed: u64,
-    table: serde_json::Value,
-    objects: Vec<TruthObject>,
-    fell_off: Vec<serde_json::Value>,
-    views_planned: usize,
-    views_unreachable: usize,
 }
 
 /// Runs `ssgrasp scene`.
@@ -239,12 +214,12 @@ fn capture_scene(
             .expect("placed object");
         let mesh = format!("meshes/{id:02}_{}.obj", p.name());
         p.object.shape.mesh().write_obj(&dir.join(&mesh))?;
-        objects.push(TruthObject {
+        objects.push(ObjectRecord {
             id,
             name: p.name().to_string(),
             category: format!("{:?}", p.object.category()).to_lowercase(),
             split: format!("{:?}", p.object.split()).to_lowercase(),
-            t_world_object: iso_to_rows(&pose),
+            pose,
             mesh,
         });
     }
@@ -273,23 +248,28 @@ fn capture_scene(
     }
     CameraFile::new(&frames[0].intrinsics, records).write(&dir.join("camera.json"))?;
     let t = &cell.spec.table;
-    let truth = Truth {
+    let truth = TruthFile {
         scene: cell.spec.name.clone(),
         seed,
-        table: serde_json::json!({ "top_z": t.top_z, "center": t.center, "size": t.size, "thickness": t.thickness }),
+        table: TableRecord {
+            center: t.center,
+            size: t.size,
+            thickness: t.thickness,
+            top_z: t.top_z,
+        },
         objects,
         fell_off: cell
             .report
             .fell_off
             .iter()
-            .map(|(id, n)| serde_json::json!({"id": id, "name": n}))
+            .map(|(id, n)| FellOff {
+                id: *id,
+                name: n.clone(),
+            })
             .collect(),
         views_planned: views.len(),
         views_unreachable: unreachable,
     };
-    crate::error::write_atomic(
-        &dir.join("truth.json"),
-        serde_json::to_string_pretty(&truth)?.as_bytes(),
-    )?;
+    truth.write(&dir.join(TRUTH_JSON))?;
     Ok((frames.len(), unreachable))
 }

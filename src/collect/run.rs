@@ -25,7 +25,7 @@ use crate::dataset::{DatasetWriter, Manifest, MANIFEST};
 use crate::error::{Error, Result};
 use crate::grasp::closure::Label;
 use crate::grasp::cloud::Cloud;
-use crate::grasp::quality::{truth_cloud, TruthScene};
+use crate::grasp::quality::{truth_cloud, PlacedTruth};
 use crate::grasp::views::view_cloud;
 use crate::hardware::Robot;
 use crate::math::{Iso3, Pt3, Vec3};
@@ -277,7 +277,7 @@ pub fn arrangement(
         .iter()
         .filter_map(|(id, p)| c.placed.iter().find(|x| x.id == *id).map(|x| (*id, *p, x)))
         .collect();
-    let truth = TruthScene {
+    let truth = PlacedTruth {
         objects: on_table
             .iter()
             .map(|(_, p, x)| (x.name().to_string(), *p))

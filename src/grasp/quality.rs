@@ -12,52 +12,39 @@ use crate::grasp::cloud::Cloud;
 use crate::grasp::contacts::Labeller;
 use crate::grasp::pipeline::LabelledGrasp;
 use crate::grasp::surface::sample_object;
-use crate::math::{iso_from_rows, Iso3};
+use crate::math::Iso3;
 use crate::object::ObjectLibrary;
+use crate::recon::TruthFile;
 use crate::rng::Rng;
 use serde::{Deserialize, Serialize};
-use std::path::Path;
 
-/// The objects of a simulated scene (from `truth.json`).
+/// The true placement of a simulated scene: the library name and pose of each object on the
+/// table, and the table top.
 #[derive(Clone, Debug, PartialEq)]
-pub struct TruthScene {
+pub struct PlacedTruth {
     /// Library name and `T_world_object` of each object on the table.
     pub objects: Vec<(String, Iso3)>,
     /// Height of the table top.
     pub table_z: f32,
 }
 
-/// Reads `DIR/truth.json` as `ssgrasp scene` writes it.
-pub fn load_truth(dir: &Path) -> Result<TruthScene> {
-    let path = dir.join("truth.json");
-    let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| Error::parse(&path, e.to_string()))?;
-    let bad = |m: String| Error::parse(&path, m);
-    let table_z = v["table"]["top_z"]
-        .as_f64()
-        .ok_or_else(|| bad("table.top_z: missing or not a number".into()))?
-        as f32;
-    let objs = v["objects"]
-        .as_array()
-        .ok_or_else(|| bad("objects: missing or not a list".into()))?;
-    let mut objects = Vec::with_capacity(objs.len());
-    for (i, o) in objs.iter().enumerate() {
-        let name = o["name"]
-            .as_str()
-            .ok_or_else(|| bad(format!("objects[{i}].name: missing")))?;
-        let rows: [[f32; 4]; 4] = serde_json::from_value(o["T_world_object"].clone())
-            .map_err(|e| bad(format!("objects[{i}].T_world_object: {e}")))?;
-        let pose =
-            iso_from_rows(&rows).map_err(|m| bad(format!("objects[{i}].T_world_object: {m}")))?;
-        objects.push((name.to_string(), pose));
+impl PlacedTruth {
+    /// The placement a capture's `truth.json` records.
+    pub fn from_file(file: &TruthFile) -> PlacedTruth {
+        PlacedTruth {
+            objects: file
+                .objects
+                .iter()
+                .map(|o| (o.name.clone(), o.pose))
+                .collect(),
+            table_z: file.table.top_z,
+        }
     }
-    Ok(TruthScene { objects, table_z })
 }
 
 /// The true surfaces of the scene's objects sampled every ~`spacing` metres, exact normals.
 pub fn truth_cloud(
-    truth: &TruthScene,
+    truth: &PlacedTruth,
     library: &ObjectLibrary,
     spacing: f32,
     seed: u64,

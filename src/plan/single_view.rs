@@ -12,6 +12,7 @@ use crate::grasp::views::{view_points, ViewPoints};
 use crate::grasp::{Candidate, CandidateSampler, Cloud};
 use crate::math::{iso_to_rows, Iso3, Pt3, Vec3};
 use crate::plan::{GraspPlanner, Plan, RankedGrasp};
+use crate::recon::segment::fit_plane;
 use crate::rng::Rng;
 use crate::robot::{Approach, GripperGeometry, RobotModel};
 use std::time::Instant;
@@ -183,16 +184,10 @@ impl<S: Scorer> SingleViewPlanner<S> {
     /// The table stage: RANSAC's table plane, the points above it, those in the workspace.
     fn table_stage(&mut self, view: &View) -> Scene {
         let cfg = &self.config;
-        let table = ransac_table(
-            &view.points,
-            cfg.ransac_iterations,
-            cfg.ransac_threshold,
-            &mut self.rng,
-        );
-        let is_above =
-            |p: &Pt3| table.is_none_or(|(n, d, _)| n.dot(&p.coords) + d > cfg.ransac_threshold);
+        let table = fit_plane(&view.points, &table_fit(cfg), &mut self.rng);
+        let is_above = |p: &Pt3| table.is_none_or(|t| t.distance(p) > cfg.ransac_threshold);
         let mut scene = Scene {
-            table_z: table.map(|(n, d, _)| -d / n.z),
+            table_z: table.map(|t| t.offset / t.normal.z),
             above_points: vec![],
             above_normals: vec![],
             ws_points: vec![],

@@ -6,7 +6,7 @@ use super::hand::*;
 use crate::camera::DepthFrame;
 use crate::grasp::views::{view_points, ViewPoints};
 use crate::math::{Iso3, Pt3, Vec3};
-use crate::rng::Rng;
+use crate::recon::segment::{PlaneFit, Tilt};
 use crate::robot::{GripperGeometry, RobotModel};
 
 /// Points (world) and normals of a frame within the depth range and workspace box; normals from
@@ -56,60 +56,20 @@ pub fn select(view: &ViewPoints, cfg: &PlannerConfig) -> (Vec<Pt3>, Vec<Vec3>, V
     (pts, nrm, inside)
 }
 
-/// RANSAC plane among points whose normals are near vertical: returns (unit normal pointing up, d)
-/// with n·p + d = 0, and the inlier count.
-pub fn ransac_table(
-    points: &[Pt3],
-    iterations: usize,
-    threshold: f32,
-    rng: &mut Rng,
-) -> Option<(Vec3, f32, usize)> {
-    if points.len() < 3 {
-        return None;
+/// The planner's table fit: hypotheses drawn from 4000 scored points, normals within acos 0.9
+/// of +z, inliers strictly within `ransac_threshold`, no refinement.
+pub fn table_fit(cfg: &PlannerConfig) -> PlaneFit {
+    PlaneFit {
+        iterations: cfg.ransac_iterations,
+        // Strictly within the threshold: at most the float just below it.
+        inlier_distance: cfg.ransac_threshold.next_down(),
+        score_sample: 4000,
+        draw_from_sample: true,
+        distinct: false,
+        up: Vec3::z(),
+        tilt: Some(Tilt::MinCos(0.9)),
+        refine: false,
     }
-    let mut best: Option<(Vec3, f32, usize)> = None;
-    // Score on a subsample for speed; refit count on all points at the end.
-    let sub: Vec<&Pt3> = if points.len() > 4000 {
-        (0..4000)
-            .map(|_| &points[rng.below(points.len())])
-            .collect()
-    } else {
-        points.iter().collect()
-    };
-    for _ in 0..iterations {
-        let (a, b, c) = (
-            sub[rng.below(sub.len())],
-            sub[rng.below(sub.len())],
-            sub[rng.below(sub.len())],
-        );
-        let Some(mut n) = (b - a).cross(&(c - a)).try_normalize(1e-12) else {
-            continue;
-        };
-        if n.z < 0.0 {
-            n = -n;
-        }
-        if n.z < 0.9 {
-            continue;
-        }
-        let d = -n.dot(&a.coords);
-        let count = sub
-            .iter()
-            .filter(|p| (n.dot(&p.coords) + d).abs() < threshold)
-            .count();
-        if best.is_none_or(|(_, _, c)| count > c) {
-            best = Some((n, d, count));
-        }
-    }
-    best.map(|(n, d, _)| {
-        (
-            n,
-            d,
-            points
-                .iter()
-                .filter(|p| (n.dot(&p.coords) + d).abs() < threshold)
-                .count(),
-        )
-    })
 }
 
 /// Drops points within `margin` of the robot's own hand (fingers at full opening, palm,

@@ -7,6 +7,7 @@ pub mod pipeline;
 pub mod ply;
 pub mod segment;
 pub mod truth;
+pub mod truth_file;
 pub mod tsdf;
 pub mod views;
 
@@ -14,4 +15,5 @@ pub use cloud::{Aabb, PointCloud};
 pub use matching::{acc_match, AccMatch, CloudIndex};
 pub use pipeline::{reconstruct, ReconstructConfig, Reconstruction};
 pub use segment::{segment, Plane, SegmentConfig, Segmentation};
+pub use truth_file::{TruthFile, TRUTH_JSON};
 pub use tsdf::{TsdfConfig, TsdfVolume};

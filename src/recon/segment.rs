@@ -1,5 +1,6 @@
 //! Segmentation of a tabletop cloud: the table plane by RANSAC (refined by least squares on its
-//! inliers), then the points above it grouped into objects by Euclidean clustering.
+//! inliers), then the points above it grouped into objects by Euclidean clustering. The RANSAC
+//! plane fit ([`fit_plane`]) is the one the planner's table stage uses too.
 
 use super::cloud::PointCloud;
 use super::matching::CloudIndex;
@@ -118,69 +119,123 @@ impl Default for SegmentConfig {
     }
 }
 
-/// Points scored per RANSAC hypothesis (a fixed random subset of the cloud).
-const SCORE_SAMPLE: usize = 20_000;
+/// How far a RANSAC hypothesis's normal may tilt from the up axis.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Tilt {
+    /// `|normal · up|` must be at least this cosine.
+    MinCos(f32),
+    /// The angle between the normal and the up axis must be at most this (radians).
+    MaxAngle(f32),
+}
 
-/// RANSAC plane of `points`: the hypothesis (normal within `max_tilt` of `up` if given) with
-/// the most points within `inlier_distance`, refined by least squares on its inliers and
-/// oriented towards `up` (+z without one). `None` when no plane is found.
-pub fn fit_plane_ransac(
-    points: &[Pt3],
-    iterations: usize,
-    inlier_distance: f32,
-    up: Option<(Vec3, f32)>,
-    rng: &mut Rng,
-) -> Option<Plane> {
+/// Settings of [`fit_plane`], the one RANSAC plane fit (table segmentation and the planner).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlaneFit {
+    /// Hypotheses drawn.
+    pub iterations: usize,
+    /// A point within this distance of a plane (inclusive) is an inlier (m).
+    pub inlier_distance: f32,
+    /// Points scored per hypothesis: a random subset (drawn with replacement, at least 1)
+    /// when the cloud has more points than this.
+    pub score_sample: usize,
+    /// Draw a hypothesis's three points from the scored subset (else from the whole cloud).
+    pub draw_from_sample: bool,
+    /// Skip a hypothesis whose three draws repeat a point index.
+    pub distinct: bool,
+    /// The side the normal faces; the axis of `tilt`.
+    pub up: Vec3,
+    /// The tilt limit of a hypothesis's normal (`None`: any normal).
+    pub tilt: Option<Tilt>,
+    /// Refine the best hypothesis by two rounds of least squares on its inliers.
+    pub refine: bool,
+}
+
+/// RANSAC plane of `points`: the hypothesis (within `cfg.tilt`) with the most scored points
+/// within `cfg.inlier_distance`, refined if `cfg.refine`, its normal facing `cfg.up`. `None`
+/// with fewer than three points or when no hypothesis is accepted.
+pub fn fit_plane(points: &[Pt3], cfg: &PlaneFit, rng: &mut Rng) -> Option<Plane> {
     if points.len() < 3 {
         return None;
     }
-    let sample: Vec<usize> = if points.len() > SCORE_SAMPLE {
-        (0..SCORE_SAMPLE).map(|_| rng.below(points.len())).collect()
+    let n = cfg.score_sample.max(1);
+    let sample: Vec<usize> = if points.len() > n {
+        (0..n).map(|_| rng.below(points.len())).collect()
     } else {
         (0..points.len()).collect()
     };
-    let score = |pl: &Plane| {
-        sample
-            .iter()
-            .filter(|&&i| pl.distance(&points[i]).abs() <= inlier_distance)
-            .count()
+    let within = |pl: &Plane, p: &Pt3| pl.distance(p).abs() <= cfg.inlier_distance;
+    let mut draw = || {
+        if cfg.draw_from_sample {
+            sample[rng.below(sample.len())]
+        } else {
+            rng.below(points.len())
+        }
     };
-    let mut best: Option<(usize, Plane)> = None;
-    for _ in 0..iterations.max(1) {
-        let (a, b, c) = (
-            rng.below(points.len()),
-            rng.below(points.len()),
-            rng.below(points.len()),
-        );
-        if a == b || b == c || a == c {
+    let mut best: Option<(usize, Plane, usize)> = None;
+    for _ in 0..cfg.iterations {
+        let (a, b, c) = (draw(), draw(), draw());
+        if cfg.distinct && (a == b || b == c || a == c) {
             continue;
         }
         let Some(pl) = Plane::through(&points[a], &points[b], &points[c]) else {
             continue;
         };
-        if let Some((u, max_tilt)) = up {
-            if pl.normal.dot(&u).abs().min(1.0).acos() > max_tilt {
-                continue;
-            }
+        let cos = pl.normal.dot(&cfg.up).abs();
+        let tilted = match cfg.tilt {
+            None => false,
+            Some(Tilt::MinCos(min)) => cos < min,
+            Some(Tilt::MaxAngle(max)) => cos.min(1.0).acos() > max,
+        };
+        if tilted {
+            continue;
         }
-        let s = score(&pl);
-        if best.is_none_or(|(bs, _)| s > bs) {
-            best = Some((s, pl));
+        let s = sample.iter().filter(|&&i| within(&pl, &points[i])).count();
+        if best.is_none_or(|(bs, _, _)| s > bs) {
+            best = Some((s, pl, a));
         }
     }
-    let (_, mut plane) = best?;
+    let (_, mut plane, a) = best?;
+    if !cfg.refine {
+        // The hypothesis, its offset measured along the normal once it faces `up`.
+        let normal = if plane.normal.dot(&cfg.up) < 0.0 {
+            -plane.normal
+        } else {
+            plane.normal
+        };
+        return Some(Plane {
+            normal,
+            offset: normal.dot(&points[a].coords),
+        });
+    }
     // Two rounds of least squares on the inliers (the second with the refined plane).
     for _ in 0..2 {
-        let inl = points
-            .iter()
-            .copied()
-            .filter(|p| plane.distance(p).abs() <= inlier_distance);
+        let inl = points.iter().copied().filter(|p| within(&plane, p));
         if let Some(p) = Plane::fit(inl) {
             plane = p;
         }
     }
-    let up = up.map_or(Vec3::z(), |u| u.0);
-    Some(plane.facing(&up))
+    Some(plane.facing(&cfg.up))
+}
+
+/// Points scored per RANSAC hypothesis (a fixed random subset of the cloud).
+const SCORE_SAMPLE: usize = 20_000;
+
+impl SegmentConfig {
+    /// The table fit these settings ask for: 20 000 scored points, hypotheses from the whole
+    /// cloud, least-squares refinement, the normal within `max_tilt_deg` of +z (90: any).
+    pub fn plane_fit(&self) -> PlaneFit {
+        PlaneFit {
+            iterations: self.iterations.max(1),
+            inlier_distance: self.inlier_distance,
+            score_sample: SCORE_SAMPLE,
+            draw_from_sample: false,
+            distinct: true,
+            up: Vec3::z(),
+            tilt: (self.max_tilt_deg < 90.0)
+                .then(|| Tilt::MaxAngle(self.max_tilt_deg.to_radians())),
+            refine: true,
+        }
+    }
 }
 
 /// Groups points into clusters whose members are chained by gaps of at most `tolerance`;
@@ -250,15 +305,7 @@ impl Segmentation {
 /// Finds the table plane (RANSAC) and clusters the points above it into objects.
 pub fn segment(cloud: &PointCloud, cfg: &SegmentConfig) -> Result<Segmentation> {
     let mut rng = Rng::new(cfg.seed);
-    let up = (cfg.max_tilt_deg < 90.0).then(|| (Vec3::z(), cfg.max_tilt_deg.to_radians()));
-    let plane = fit_plane_ransac(
-        &cloud.points,
-        cfg.iterations,
-        cfg.inlier_distance,
-        up,
-        &mut rng,
-    )
-    .ok_or_else(|| {
+    let plane = fit_plane(&cloud.points, &cfg.plane_fit(), &mut rng).ok_or_else(|| {
         Error::invalid(
             "segmentation",
             format!(
@@ -315,6 +362,55 @@ mod tests {
             .map(|(x, y)| Pt3::new(x, y, 2.0 + 0.1 * x));
         let f = Plane::fit(pts.iter().copied()).unwrap().facing(&Vec3::z());
         assert!(pts.iter().all(|q| f.distance(q).abs() < 1e-5));
+    }
+
+    #[test]
+    fn fit_plane_finds_the_table_and_none_without_one() {
+        let mut rng = Rng::new(3);
+        let mut pts = Vec::new();
+        for _ in 0..30_000 {
+            let (x, y) = (rng.range(-0.3, 0.3), rng.range(-0.3, 0.3));
+            if rng.f32() < 0.3 {
+                pts.push(Pt3::new(x * 0.2, y * 0.2, rng.range(0.01, 0.1)));
+            } else {
+                pts.push(Pt3::new(x, y, 0.05 + 0.1 * x + 0.0005 * rng.normal()));
+            }
+        }
+        let want = Vec3::new(-0.1, 0.0, 1.0).normalize();
+        let segment = SegmentConfig::default().plane_fit();
+        let mut planner = segment;
+        planner.score_sample = 4000;
+        planner.draw_from_sample = true;
+        planner.distinct = false;
+        planner.tilt = Some(Tilt::MinCos(0.9));
+        planner.refine = false;
+        planner.inlier_distance = 0.004;
+        for (cfg, angle, offset) in [(segment, 0.01, 0.001), (planner, 0.1, 0.004)] {
+            let p = fit_plane(&pts, &cfg, &mut rng).unwrap();
+            assert!(p.normal.angle(&want) < angle, "{p:?}");
+            assert!(
+                p.distance(&Pt3::new(0.0, 0.0, 0.05)).abs() < offset,
+                "{p:?}"
+            );
+            // Asked to face down, the normal faces down.
+            let down = PlaneFit {
+                up: -Vec3::z(),
+                ..cfg
+            };
+            let q = fit_plane(&pts, &down, &mut rng).unwrap();
+            assert!(q.normal.angle(&-want) < angle, "{q:?}");
+            // A wall is not within the tilt limit.
+            let wall: Vec<Pt3> = (0..5000)
+                .map(|_| Pt3::new(0.3, rng.range(-0.3, 0.3), rng.range(0.0, 0.3)))
+                .collect();
+            assert_eq!(fit_plane(&wall, &cfg, &mut rng), None);
+        }
+        let line: Vec<Pt3> = (0..100)
+            .map(|i| Pt3::new(i as f32 * 0.01, 0.0, 0.0))
+            .collect();
+        assert_eq!(fit_plane(&line, &segment, &mut rng), None);
+        assert_eq!(fit_plane(&line[..2], &segment, &mut rng), None);
+        assert_eq!(fit_plane(&[], &segment, &mut rng), None);
     }
 
     #[test]

@@ -8,40 +8,15 @@
 
 use super::cloud::Aabb;
 use super::matching::CloudIndex;
+use super::truth_file::TruthFile;
 use crate::camera::deproject::world_to_pixel;
 use crate::camera::DepthFrame;
 use crate::error::{Error, Result};
-use crate::math::{iso_from_rows, Pt3, Vec3};
+use crate::math::{Pt3, Vec3};
 use crate::rng::Rng;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use std::collections::HashMap;
 use std::path::Path;
-
-/// Name of the truth file in a capture directory.
-pub const TRUTH_JSON: &str = "truth.json";
-
-#[derive(Deserialize)]
-struct TruthFile {
-    table: TableRecord,
-    objects: Vec<ObjectRecord>,
-}
-
-#[derive(Deserialize)]
-struct TableRecord {
-    top_z: f32,
-    center: [f32; 2],
-    size: [f32; 2],
-    thickness: f32,
-}
-
-#[derive(Deserialize)]
-struct ObjectRecord {
-    id: u32,
-    name: String,
-    #[serde(rename = "T_world_object")]
-    t_world_object: [[f32; 4]; 4],
-    mesh: String,
-}
 
 /// One true object: id, name and its surface triangles in the world frame.
 #[derive(Clone, Debug)]
@@ -84,20 +59,13 @@ impl TruthScene {
     /// Loads `dir/truth.json` and the meshes it names; `Ok(None)` when there is no truth file
     /// (real captures).
     pub fn load(dir: &Path) -> Result<Option<TruthScene>> {
-        let path = dir.join(TRUTH_JSON);
-        if !path.exists() {
+        let Some(file) = TruthFile::load(dir)? else {
             return Ok(None);
-        }
-        let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
-        let file: TruthFile =
-            serde_json::from_str(&text).map_err(|e| Error::parse(&path, e.to_string()))?;
+        };
         let mut objects = Vec::new();
-        for (i, o) in file.objects.iter().enumerate() {
-            let pose = iso_from_rows(&o.t_world_object)
-                .map_err(|m| Error::parse(&path, format!("objects[{i}].T_world_object: {m}")))?;
-            let mesh_path = dir.join(&o.mesh);
-            let (verts, faces) = read_obj(&mesh_path)?;
-            let triangles = faces.iter().map(|f| f.map(|k| pose * verts[k])).collect();
+        for o in &file.objects {
+            let (verts, faces) = read_obj(&dir.join(&o.mesh))?;
+            let triangles = faces.iter().map(|f| f.map(|k| o.pose * verts[k])).collect();
             objects.push(TruthObject {
                 id: o.id,
                 name: o.name.clone(),
