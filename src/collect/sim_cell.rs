@@ -13,7 +13,7 @@ use super::config::CollectConfig;
 use super::records::{LogLine, PushRecord};
 use super::run::push_once;
 use crate::error::{Error, Result};
-use crate::grasp::quality::{truth_cloud, TruthScene};
+use crate::grasp::quality::{truth_cloud, PlacedTruth};
 use crate::hardware::Robot;
 use crate::math::Pt3;
 use crate::object::{ObjectLibrary, SceneSpec};
@@ -163,7 +163,7 @@ impl CollectCell for SimCollect<'_> {
             .into_iter()
             .filter_map(|(id, p)| c.placed.iter().find(|x| x.id == id).map(|x| (id, p, x)))
             .collect();
-        let scene = TruthScene {
+        let scene = PlacedTruth {
             objects: on_table
                 .iter()
                 .map(|(_, p, x)| (x.name().to_string(), *p))
