@@ -10,12 +10,14 @@ use ros2_client::{
     QosProfile, Subscription,
 };
 use ssgrasp::error::Error;
-use ssgrasp::hardware::ros2::msg::*;
 use ssgrasp::hardware::ros2::now_s;
 use ssgrasp::hardware::Robot;
 use ssgrasp::math::Iso3;
 use ssgrasp::robot::{RobotModel, DOF};
 use ssgrasp::robot_file::RobotConfig;
+use ssgrasp::ros::msgs::{
+    CameraInfo, Float64MultiArray, Header, Image, JointStateMsg, JointTrajectoryMsg, Time,
+};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -115,8 +117,8 @@ fn start_fake(domain: u16, ns: &str, model: &RobotModel) -> Fake {
     let traj: Subscription<JointTrajectoryMsg> = node.create_subscription(&t_traj, None).unwrap();
     let grip: Subscription<Float64MultiArray> = node.create_subscription(&t_grip, None).unwrap();
     let js: Publisher<JointStateMsg> = node.create_publisher(&t_js, None).unwrap();
-    let img: Publisher<ImageMsg> = node.create_publisher(&t_img, None).unwrap();
-    let info: Publisher<CameraInfoMsg> = node.create_publisher(&t_info, None).unwrap();
+    let img: Publisher<Image> = node.create_publisher(&t_img, None).unwrap();
+    let info: Publisher<CameraInfo> = node.create_publisher(&t_info, None).unwrap();
     let seen = Arc::new(Mutex::new(Seen::default()));
     let freeze = Arc::new(AtomicBool::new(false));
     let quit = Arc::new(AtomicBool::new(false));
@@ -208,7 +210,7 @@ fn start_fake(domain: u16, ns: &str, model: &RobotModel) -> Fake {
                     };
                     let mut k = [0.0; 9];
                     (k[0], k[2], k[4], k[5], k[8]) = (27.0, 15.5, 27.0, 11.5, 1.0);
-                    let _ = info.publish(CameraInfoMsg {
+                    let _ = info.publish(CameraInfo {
                         header: header.clone(),
                         height: H,
                         width: W,
@@ -220,7 +222,7 @@ fn start_fake(domain: u16, ns: &str, model: &RobotModel) -> Fake {
                     let mut data: Vec<u8> = (0..W * H).flat_map(|_| 500u16.to_le_bytes()).collect();
                     data[0] = 0;
                     data[1] = 0;
-                    let _ = img.publish(ImageMsg {
+                    let _ = img.publish(Image {
                         header,
                         height: H,
                         width: W,

@@ -30,7 +30,10 @@ use crate::camera::{DepthFrame, Intrinsics};
 use crate::error::{Error, Result};
 use crate::math::{line_poses, Iso3};
 use crate::robot::{ArmQ, IkOptions, RobotModel, DOF};
-use crate::ros::msgs as ros_msgs;
+use crate::ros::msgs::{
+    CameraInfo, Float64MultiArray, Header, Image, JointStateMsg, JointTrajectoryMsg, Time,
+    TrajectoryPoint,
+};
 use ros2_client::{
     Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher,
     QosProfile, Subscription,
@@ -39,170 +42,6 @@ use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
-
-/// The ROS 2 messages the adapter uses, as serde types in CDR field order.
-pub mod msg {
-    use serde::{Deserialize, Serialize};
-
-    /// `builtin_interfaces/msg/Time` (also the layout of `builtin_interfaces/msg/Duration`).
-    #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-    pub struct Time {
-        /// Seconds.
-        pub sec: i32,
-        /// Nanoseconds.
-        pub nanosec: u32,
-    }
-
-    impl Time {
-        /// From seconds (non-negative).
-        pub fn from_secs(s: f64) -> Self {
-            let sec = s.floor();
-            Time {
-                sec: sec as i32,
-                nanosec: (((s - sec) * 1e9).round() as u32).min(999_999_999),
-            }
-        }
-        /// In seconds.
-        pub fn secs(&self) -> f64 {
-            self.sec as f64 + self.nanosec as f64 * 1e-9
-        }
-    }
-
-    /// `std_msgs/msg/Header`.
-    #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-    pub struct Header {
-        /// Stamp.
-        pub stamp: Time,
-        /// Frame.
-        pub frame_id: String,
-    }
-
-    /// `sensor_msgs/msg/JointState`.
-    #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-    pub struct JointStateMsg {
-        /// Header.
-        pub header: Header,
-        /// Joint names.
-        pub name: Vec<String>,
-        /// Positions (rad or m).
-        pub position: Vec<f64>,
-        /// Velocities.
-        pub velocity: Vec<f64>,
-        /// Efforts.
-        pub effort: Vec<f64>,
-    }
-
-    /// `trajectory_msgs/msg/JointTrajectoryPoint`.
-    #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-    pub struct TrajectoryPoint {
-        /// Positions.
-        pub positions: Vec<f64>,
-        /// Velocities.
-        pub velocities: Vec<f64>,
-        /// Accelerations.
-        pub accelerations: Vec<f64>,
-        /// Efforts.
-        pub effort: Vec<f64>,
-        /// Time from the trajectory's start (`builtin_interfaces/msg/Duration`).
-        pub time_from_start: Time,
-    }
-
-    /// `trajectory_msgs/msg/JointTrajectory`.
-    #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-    pub struct JointTrajectoryMsg {
-        /// Header (stamp 0 = start now).
-        pub header: Header,
-        /// Joint names.
-        pub joint_names: Vec<String>,
-        /// Points (none = stop and hold).
-        pub points: Vec<TrajectoryPoint>,
-    }
-
-    /// `std_msgs/msg/MultiArrayDimension`.
-    #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-    pub struct MultiArrayDimension {
-        /// Label.
-        pub label: String,
-        /// Size.
-        pub size: u32,
-        /// Stride.
-        pub stride: u32,
-    }
-
-    /// `std_msgs/msg/Float64MultiArray`.
-    #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-    pub struct Float64MultiArray {
-        /// `layout.dim`.
-        pub dim: Vec<MultiArrayDimension>,
-        /// `layout.data_offset`.
-        pub data_offset: u32,
-        /// Data.
-        pub data: Vec<f64>,
-    }
-
-    /// `sensor_msgs/msg/Image`.
-    #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-    pub struct ImageMsg {
-        /// Header.
-        pub header: Header,
-        /// Rows.
-        pub height: u32,
-        /// Columns.
-        pub width: u32,
-        /// Encoding (`16UC1`, `32FC1`).
-        pub encoding: String,
-        /// Big endian pixels.
-        pub is_bigendian: u8,
-        /// Bytes per row.
-        pub step: u32,
-        /// Pixels.
-        pub data: Vec<u8>,
-    }
-
-    /// `sensor_msgs/msg/RegionOfInterest`.
-    #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-    pub struct RegionOfInterest {
-        /// x offset.
-        pub x_offset: u32,
-        /// y offset.
-        pub y_offset: u32,
-        /// Height.
-        pub height: u32,
-        /// Width.
-        pub width: u32,
-        /// Rectify.
-        pub do_rectify: bool,
-    }
-
-    /// `sensor_msgs/msg/CameraInfo`.
-    #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-    pub struct CameraInfoMsg {
-        /// Header.
-        pub header: Header,
-        /// Rows.
-        pub height: u32,
-        /// Columns.
-        pub width: u32,
-        /// Distortion model.
-        pub distortion_model: String,
-        /// Distortion.
-        pub d: Vec<f64>,
-        /// Intrinsic matrix, row-major.
-        pub k: [f64; 9],
-        /// Rectification.
-        pub r: [f64; 9],
-        /// Projection.
-        pub p: [f64; 12],
-        /// Binning x.
-        pub binning_x: u32,
-        /// Binning y.
-        pub binning_y: u32,
-        /// ROI.
-        pub roi: RegionOfInterest,
-    }
-}
-
-use msg::*;
 
 /// Seconds since the Unix epoch (the ROS wall clock).
 pub fn now_s() -> f64 {
@@ -360,10 +199,10 @@ impl Ros2Robot {
             .create_subscription::<JointStateMsg>(&t_js, None)
             .map_err(|e| ros_err("joint state subscription", e))?;
         let depth = node
-            .create_subscription::<ImageMsg>(&t_depth, None)
+            .create_subscription::<Image>(&t_depth, None)
             .map_err(|e| ros_err("depth subscription", e))?;
         let info = node
-            .create_subscription::<CameraInfoMsg>(&t_info, None)
+            .create_subscription::<CameraInfo>(&t_info, None)
             .map_err(|e| ros_err("camera info subscription", e))?;
         let shared = Arc::new(Shared {
             state: Mutex::new(State::default()),
@@ -614,8 +453,8 @@ fn arm_q(s: &State) -> Option<ArmQ> {
 fn read_loop(
     shared: &Shared,
     js: Subscription<JointStateMsg>,
-    depth: Subscription<ImageMsg>,
-    info: Subscription<CameraInfoMsg>,
+    depth: Subscription<Image>,
+    info: Subscription<CameraInfo>,
     arm_names: &[String],
     finger_names: &[String],
 ) {
@@ -664,28 +503,15 @@ fn read_loop(
         }
         while let Ok(Some((m, _))) = depth.take() {
             any = true;
-            let img = ros_msgs::Image {
-                header: ros_msgs::Header {
-                    stamp_ns: m.header.stamp.sec as i64 * 1_000_000_000
-                        + m.header.stamp.nanosec as i64,
-                    frame_id: m.header.frame_id.clone(),
-                },
-                height: m.height,
-                width: m.width,
-                encoding: m.encoding,
-                is_bigendian: m.is_bigendian != 0,
-                step: m.step,
-                data: m.data,
-            };
             let mut s = shared.lock();
             s.frames += 1;
             let seq = s.frames;
             s.frame = Some(Frame {
                 stamp: m.header.stamp.secs(),
                 seq,
-                width: img.width,
-                height: img.height,
-                depth: img.depth_m(),
+                width: m.width,
+                height: m.height,
+                depth: m.depth_m(),
             });
         }
         if any {

@@ -1,8 +1,13 @@
-//! The ROS 2 messages a recorded grasp session holds, decoded from CDR: `sensor_msgs/msg/Image`,
-//! `sensor_msgs/msg/CameraInfo`, `sensor_msgs/msg/JointState` and `tf2_msgs/msg/TFMessage`
-//! (fields in the order of the `.msg` files of ROS 2 Humble and later).
+//! The ROS 2 messages the harness reads from bags and exchanges with a live robot, defined once:
+//! serde types whose fields follow the `.msg` files of ROS 2 Humble and later in order (the CDR
+//! layout ros2-client serialises), each with a hand CDR `decode` for bag reading.
+//!
+//! Nested messages whose fields are all fixed-size (`geometry_msgs/Transform`,
+//! `std_msgs/MultiArrayLayout`) are flattened into their parent: plain CDR has no framing or
+//! alignment of its own for a nested struct, so the bytes are the same.
 
 use super::cdr::Cdr;
+use serde::{Deserialize, Serialize};
 
 /// Schema name of `sensor_msgs/msg/Image`.
 pub const IMAGE: &str = "sensor_msgs/msg/Image";
@@ -13,28 +18,68 @@ pub const JOINT_STATE: &str = "sensor_msgs/msg/JointState";
 /// Schema name of `tf2_msgs/msg/TFMessage`.
 pub const TF_MESSAGE: &str = "tf2_msgs/msg/TFMessage";
 
+/// `builtin_interfaces/msg/Time` (also the layout of `builtin_interfaces/msg/Duration`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Time {
+    /// Seconds.
+    pub sec: i32,
+    /// Nanoseconds.
+    pub nanosec: u32,
+}
+
+impl Time {
+    /// From seconds (non-negative).
+    pub fn from_secs(s: f64) -> Self {
+        let sec = s.floor();
+        Time {
+            sec: sec as i32,
+            nanosec: (((s - sec) * 1e9).round() as u32).min(999_999_999),
+        }
+    }
+
+    /// In seconds.
+    pub fn secs(&self) -> f64 {
+        self.sec as f64 + self.nanosec as f64 * 1e-9
+    }
+
+    /// In nanoseconds (sec · 10⁹ + nanosec).
+    pub fn nanos(&self) -> i64 {
+        self.sec as i64 * 1_000_000_000 + self.nanosec as i64
+    }
+
+    fn read(c: &mut Cdr) -> Result<Self, String> {
+        Ok(Time {
+            sec: c.i32()?,
+            nanosec: c.u32()?,
+        })
+    }
+}
+
 /// `std_msgs/msg/Header`.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Header {
-    /// `stamp` in nanoseconds (sec · 10⁹ + nanosec).
-    pub stamp_ns: i64,
-    /// `frame_id`.
+    /// Stamp (acquisition time of the data).
+    pub stamp: Time,
+    /// Coordinate frame of the data.
     pub frame_id: String,
 }
 
 impl Header {
+    /// The stamp in nanoseconds (sec · 10⁹ + nanosec).
+    pub fn stamp_ns(&self) -> i64 {
+        self.stamp.nanos()
+    }
+
     fn read(c: &mut Cdr) -> Result<Self, String> {
-        let sec = c.i32()? as i64;
-        let nanosec = c.u32()? as i64;
         Ok(Header {
-            stamp_ns: sec * 1_000_000_000 + nanosec,
+            stamp: Time::read(c)?,
             frame_id: c.string()?,
         })
     }
 }
 
 /// `sensor_msgs/msg/Image`.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Image {
     /// Header (stamp = acquisition time, frame_id = optical frame).
     pub header: Header,
@@ -44,8 +89,8 @@ pub struct Image {
     pub width: u32,
     /// Pixel encoding, e.g. `16UC1` or `32FC1`.
     pub encoding: String,
-    /// Whether multi-byte pixels are big endian.
-    pub is_bigendian: bool,
+    /// Whether multi-byte pixels are big endian (a `uint8`: 0 = little endian).
+    pub is_bigendian: u8,
     /// Bytes per row.
     pub step: u32,
     /// Pixel bytes.
@@ -61,7 +106,7 @@ impl Image {
             height: c.u32()?,
             width: c.u32()?,
             encoding: c.string()?,
-            is_bigendian: c.u8()? != 0,
+            is_bigendian: c.u8()?,
             step: c.u32()?,
             data: c.bytes()?.to_vec(),
         })
@@ -97,7 +142,7 @@ impl Image {
             for px in row.chunks_exact(bpp) {
                 let z = if bpp == 2 {
                     let b = [px[0], px[1]];
-                    let v = if self.is_bigendian {
+                    let v = if self.is_bigendian != 0 {
                         u16::from_be_bytes(b)
                     } else {
                         u16::from_le_bytes(b)
@@ -105,7 +150,7 @@ impl Image {
                     v as f32 / 1000.0
                 } else {
                     let b = [px[0], px[1], px[2], px[3]];
-                    let v = if self.is_bigendian {
+                    let v = if self.is_bigendian != 0 {
                         f32::from_be_bytes(b)
                     } else {
                         f32::from_le_bytes(b)
@@ -123,8 +168,23 @@ impl Image {
     }
 }
 
-/// `sensor_msgs/msg/CameraInfo` (the region of interest is read and ignored).
-#[derive(Clone, Debug, PartialEq)]
+/// `sensor_msgs/msg/RegionOfInterest`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RegionOfInterest {
+    /// Leftmost column of the region.
+    pub x_offset: u32,
+    /// Topmost row of the region.
+    pub y_offset: u32,
+    /// Rows (0 = the full image).
+    pub height: u32,
+    /// Columns (0 = the full image).
+    pub width: u32,
+    /// Whether the region is to be rectified.
+    pub do_rectify: bool,
+}
+
+/// `sensor_msgs/msg/CameraInfo`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct CameraInfo {
     /// Header.
     pub header: Header,
@@ -146,13 +206,15 @@ pub struct CameraInfo {
     pub binning_x: u32,
     /// Vertical binning.
     pub binning_y: u32,
+    /// Region of interest (the bag import ignores it).
+    pub roi: RegionOfInterest,
 }
 
 impl CameraInfo {
     /// Decodes a CDR message.
     pub fn decode(data: &[u8]) -> Result<Self, String> {
         let mut c = Cdr::new(data)?;
-        let info = CameraInfo {
+        Ok(CameraInfo {
             header: Header::read(&mut c)?,
             height: c.u32()?,
             width: c.u32()?,
@@ -163,18 +225,19 @@ impl CameraInfo {
             p: c.f64_array()?,
             binning_x: c.u32()?,
             binning_y: c.u32()?,
-        };
-        // roi: x_offset, y_offset, height, width, do_rectify.
-        for _ in 0..4 {
-            c.u32()?;
-        }
-        c.bool()?;
-        Ok(info)
+            roi: RegionOfInterest {
+                x_offset: c.u32()?,
+                y_offset: c.u32()?,
+                height: c.u32()?,
+                width: c.u32()?,
+                do_rectify: c.bool()?,
+            },
+        })
     }
 }
 
 /// `sensor_msgs/msg/JointState`.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct JointStateMsg {
     /// Header.
     pub header: Header,
@@ -202,16 +265,17 @@ impl JointStateMsg {
     }
 }
 
-/// `geometry_msgs/msg/TransformStamped`: `child_frame_id` in `header.frame_id` coordinates.
-#[derive(Clone, Debug, PartialEq)]
+/// `geometry_msgs/msg/TransformStamped`: `child_frame_id` in `header.frame_id` coordinates
+/// (`transform` flattened into `translation` and `rotation`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct TransformStamped {
     /// Header (frame_id = parent frame).
     pub header: Header,
     /// Child frame.
     pub child_frame_id: String,
-    /// Translation (x, y, z) in metres.
+    /// `transform.translation` (x, y, z) in metres.
     pub translation: [f64; 3],
-    /// Rotation quaternion (x, y, z, w).
+    /// `transform.rotation`, a quaternion (x, y, z, w).
     pub rotation: [f64; 4],
 }
 
@@ -230,3 +294,55 @@ pub fn decode_tf(data: &[u8]) -> Result<Vec<TransformStamped>, String> {
         })
         .collect()
 }
+
+/// `trajectory_msgs/msg/JointTrajectoryPoint`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TrajectoryPoint {
+    /// Positions (rad or m).
+    pub positions: Vec<f64>,
+    /// Velocities (may be empty).
+    pub velocities: Vec<f64>,
+    /// Accelerations (may be empty).
+    pub accelerations: Vec<f64>,
+    /// Efforts (may be empty).
+    pub effort: Vec<f64>,
+    /// Time from the trajectory's start (`builtin_interfaces/msg/Duration`).
+    pub time_from_start: Time,
+}
+
+/// `trajectory_msgs/msg/JointTrajectory`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct JointTrajectoryMsg {
+    /// Header (stamp 0 = start now).
+    pub header: Header,
+    /// Joint names.
+    pub joint_names: Vec<String>,
+    /// Points (none = stop and hold).
+    pub points: Vec<TrajectoryPoint>,
+}
+
+/// `std_msgs/msg/MultiArrayDimension`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct MultiArrayDimension {
+    /// Name of the dimension.
+    pub label: String,
+    /// Elements along the dimension.
+    pub size: u32,
+    /// Elements spanned by one step along the dimension and those below it.
+    pub stride: u32,
+}
+
+/// `std_msgs/msg/Float64MultiArray` (`layout` flattened into `dim` and `data_offset`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Float64MultiArray {
+    /// `layout.dim`.
+    pub dim: Vec<MultiArrayDimension>,
+    /// `layout.data_offset`.
+    pub data_offset: u32,
+    /// Data.
+    pub data: Vec<f64>,
+}
+
+#[cfg(test)]
+#[path = "msgs_tests.rs"]
+mod tests;

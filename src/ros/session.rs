@@ -364,7 +364,7 @@ fn read_joint_states(
         };
         match arm_positions(&js, &names) {
             Some(q) => states.push(Stamped {
-                t_ns: stamp(js.header.stamp_ns, log),
+                t_ns: stamp(js.header.stamp_ns(), log),
                 msg: q,
             }),
             None => report.joint_states_skipped += 1,
@@ -413,7 +413,7 @@ fn read_images(
     for (log, data) in messages(files, depth_topic) {
         match Image::decode(data) {
             Ok(im) => images.push(Stamped {
-                t_ns: stamp(im.header.stamp_ns, log),
+                t_ns: stamp(im.header.stamp_ns(), log),
                 msg: im,
             }),
             Err(_) => undecodable += 1,

@@ -51,7 +51,7 @@ impl TfBuffer {
     ) -> Result<usize, String> {
         let ts = decode_tf(data).map_err(|m| format!("bad TFMessage: {m}"))?;
         for t in &ts {
-            self.add(t, stamp(t.header.stamp_ns, log_time), is_static)?;
+            self.add(t, stamp(t.header.stamp_ns(), log_time), is_static)?;
         }
         Ok(ts.len())
     }
@@ -143,8 +143,8 @@ mod tests {
     fn tf(parent: &str, child: &str, x: f64, qw: f64) -> TransformStamped {
         TransformStamped {
             header: Header {
-                stamp_ns: 0,
                 frame_id: parent.into(),
+                ..Default::default()
             },
             child_frame_id: child.into(),
             translation: [x, 0.0, 0.0],

@@ -14,10 +14,6 @@ const LONG_FILES: &[(&str, &str)] = &[
         "one volume: integration, the sparse block store and marching cubes share its layout",
     ),
     (
-        "src/hardware/ros2.rs",
-        "one adapter: the ROS 2 node, its topics and the Robot impl over them",
-    ),
-    (
         "src/recon/truth.rs",
         "one check: the fused surface against the true meshes, with its report",
     ),
