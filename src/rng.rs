@@ -90,6 +90,77 @@ impl Rng {
     }
 }
 
+/// Seeded corruptions of a valid input, for the robustness tests of the file parsers.
+#[cfg(test)]
+pub(crate) mod mutate {
+    use super::Rng;
+
+    /// Values a corrupted length or count field is overwritten with.
+    pub const SIZES: [u64; 4] = [0, 1 << 31, u32::MAX as u64, u64::MAX];
+
+    /// Overwrites `width` (≤ 8) bytes at `at` with `v` little endian (truncated to the width),
+    /// as far as they lie inside `b`.
+    pub fn put(b: &mut [u8], at: usize, width: usize, v: u64) {
+        for (k, byte) in v.to_le_bytes()[..width].iter().enumerate() {
+            if let Some(x) = b.get_mut(at + k) {
+                *x = *byte;
+            }
+        }
+    }
+
+    /// `count` corrupted copies of `valid`: first every known field (`(offset, width)`) set to
+    /// each of [`SIZES`], then random mixes of one to three of: a truncation at a random
+    /// length, bit flips, a known field or a random 4/8-byte-aligned word set to one of
+    /// [`SIZES`] (or to a random value).
+    pub fn mutants<'a>(
+        valid: &'a [u8],
+        fields: &'a [(usize, usize)],
+        seed: u64,
+        count: usize,
+    ) -> impl Iterator<Item = Vec<u8>> + 'a {
+        let fixed: Vec<(usize, usize, u64)> = fields
+            .iter()
+            .flat_map(|&(at, w)| SIZES.iter().map(move |&v| (at, w, v)))
+            .collect();
+        let mut rng = Rng::new(seed);
+        (0..count).map(move |i| {
+            let mut b = valid.to_vec();
+            if let Some(&(at, w, v)) = fixed.get(i) {
+                put(&mut b, at, w, v);
+                return b;
+            }
+            for _ in 0..1 + rng.below(3) {
+                if b.is_empty() {
+                    break;
+                }
+                let value = match rng.below(5) {
+                    4 => rng.next_u64(),
+                    k => SIZES[k],
+                };
+                match rng.below(4) {
+                    0 => b.truncate(rng.below(b.len())),
+                    1 => {
+                        for _ in 0..1 + rng.below(4) {
+                            let bit = rng.below(b.len() * 8);
+                            b[bit / 8] ^= 1 << (bit % 8);
+                        }
+                    }
+                    2 if !fields.is_empty() => {
+                        let (at, w) = fields[rng.below(fields.len())];
+                        put(&mut b, at, w, value);
+                    }
+                    _ => {
+                        let w = if rng.below(2) == 0 { 4 } else { 8 };
+                        let at = rng.below(b.len().div_ceil(w)) * w;
+                        put(&mut b, at, w, value);
+                    }
+                }
+            }
+            b
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

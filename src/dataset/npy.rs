@@ -54,10 +54,11 @@ const MAGIC: &[u8] = b"\x93NUMPY";
 impl NpyArray {
     /// An array; `Err` when the shape's product differs from the data length.
     pub fn new(shape: Vec<usize>, data: NpyData) -> Result<Self, String> {
-        let n: usize = shape.iter().product();
-        if n != data.len() {
+        let n = elements(&shape);
+        if n != Some(data.len()) {
             return Err(format!(
-                "shape {shape:?} holds {n} elements but {} were given",
+                "shape {shape:?} holds {} elements but {} were given",
+                n.map_or("over 2^64".to_string(), |n| n.to_string()),
                 data.len()
             ));
         }
@@ -116,7 +117,8 @@ impl NpyArray {
             _ => return Err(format!(".npy format {major}.{minor} is not supported")),
         };
         let header = b
-            .get(start..start + hlen)
+            .get(start..)
+            .and_then(|rest| rest.get(..hlen))
             .ok_or("the .npy header runs past the end")?;
         let header = std::str::from_utf8(header).map_err(|_| "the .npy header is not text")?;
         let descr = dict_value(header, "descr").ok_or("the .npy header has no 'descr'")?;
@@ -138,13 +140,14 @@ impl NpyArray {
                     .map_err(|_| format!("bad shape {shape_s}"))
             })
             .collect::<Result<_, _>>()?;
-        let n: usize = shape.iter().product();
         let body = &b[start + hlen..];
+        // The data the shape declares must be in the file before anything is allocated for it.
         let need = |size: usize| -> Result<&[u8], String> {
-            body.get(..n * size).ok_or_else(|| {
+            let bytes = elements(&shape).and_then(|n| n.checked_mul(size));
+            bytes.and_then(|n| body.get(..n)).ok_or_else(|| {
                 format!(
                     "shape {shape:?} needs {} bytes of data, the file has {}",
-                    n * size,
+                    bytes.map_or("over 2^64".to_string(), |n| n.to_string()),
                     body.len()
                 )
             })
@@ -203,6 +206,11 @@ impl NpyArray {
             d => Err(format!("dtype {} where uint32 was expected", d.descr())),
         }
     }
+}
+
+/// The number of elements of `shape`; `None` when it overflows.
+fn elements(shape: &[usize]) -> Option<usize> {
+    shape.iter().try_fold(1usize, |n, &d| n.checked_mul(d))
 }
 
 /// The text of `'key': VALUE` in a Python dict literal (a tuple value kept whole).
@@ -281,5 +289,51 @@ mod tests {
             .contains("bytes"));
         assert!(NpyArray::from_bytes(b"hello world").is_err());
         assert!(NpyArray::new(vec![2, 2], NpyData::U8(vec![1])).is_err());
+    }
+
+    /// Seeded corruptions of valid arrays (format 1.0 and 2.0): truncations, bit flips, the
+    /// header length and random aligned words set to 0, 2^31, 2^32−1, 2^64−1, and shapes whose
+    /// element count is huge or overflows: every parse is Ok or Err, none panics or allocates
+    /// what the bytes do not hold.
+    #[test]
+    fn mutated_arrays_are_errors_not_panics() {
+        use crate::rng::mutate::mutants;
+        let a = NpyArray::new(
+            vec![2, 3, 4],
+            NpyData::F32((0..24).map(|i| i as f32).collect()),
+        )
+        .unwrap();
+        let v1 = a.to_bytes();
+        // 2.0: a u32 header length.
+        let mut v2 = v1[..8].to_vec();
+        v2[6] = 2;
+        let hlen = u16::from_le_bytes([v1[8], v1[9]]) as u32;
+        v2.extend_from_slice(&hlen.to_le_bytes());
+        v2.extend_from_slice(&v1[10..]);
+        assert_eq!(NpyArray::from_bytes(&v2).unwrap(), a);
+        let (mut tried, mut errors) = (0, 0);
+        for (valid, field) in [(&v1, (8, 2)), (&v2, (8, 4))] {
+            for m in mutants(valid, &[field], 19, 10_000) {
+                tried += 1;
+                errors += NpyArray::from_bytes(&m).is_err() as usize;
+            }
+        }
+        let at = v1.windows(9).position(|w| w == b"(2, 3, 4)").unwrap();
+        for shape in [
+            "(1099511627776,)",
+            "(18446744073709551615,)",
+            "(4294967296, 4294967296)",
+            "(4611686018427387904, 2)",
+            "(2147483648, 3)",
+        ] {
+            let b = [&v1[..at], shape.as_bytes(), &v1[at + 9..]].concat();
+            let t = std::time::Instant::now();
+            let e = NpyArray::from_bytes(&b).unwrap_err();
+            assert!(e.contains("bytes of data"), "{shape}: {e}");
+            assert!(t.elapsed().as_secs_f32() < 1.0, "{shape}");
+            tried += 1;
+            errors += 1;
+        }
+        eprintln!("npy: {tried} malformed inputs, {errors} errors, 0 panics");
     }
 }

@@ -47,16 +47,23 @@ fn u32le(out: &mut Vec<u8>, v: u32) {
 
 /// The bytes of an `.npz` holding `arrays` as `NAME.npy` members, in the given order.
 pub fn write_npz(arrays: &[(&str, &NpyArray)]) -> Result<Vec<u8>, String> {
+    let members: Vec<(String, Vec<u8>)> = arrays
+        .iter()
+        .map(|(name, a)| (format!("{name}.npy"), a.to_bytes()))
+        .collect();
+    write_stored(&members)
+}
+
+/// The bytes of a ZIP archive of `members` (file name, contents), stored, in the given order.
+pub(crate) fn write_stored(members: &[(String, Vec<u8>)]) -> Result<Vec<u8>, String> {
     let mut out = Vec::new();
     let mut central = Vec::new();
     let big = |v: usize, what: &str| -> Result<u32, String> {
         u32::try_from(v).map_err(|_| format!("{what} of {v} bytes needs ZIP64 (over 4 GiB)"))
     };
-    for (name, a) in arrays {
-        let file = format!("{name}.npy");
-        let data = a.to_bytes();
-        let crc = crc32(&data);
-        let size = big(data.len(), &file)?;
+    for (file, data) in members {
+        let crc = crc32(data);
+        let size = big(data.len(), file)?;
         let offset = big(out.len(), "archive")?;
         for (sig, buf) in [(LOCAL, &mut out), (CENTRAL, &mut central)] {
             u32le(buf, sig);
@@ -82,12 +89,12 @@ pub fn write_npz(arrays: &[(&str, &NpyArray)]) -> Result<Vec<u8>, String> {
             }
             buf.extend_from_slice(file.as_bytes());
         }
-        out.extend_from_slice(&data);
+        out.extend_from_slice(data);
     }
     let cd_offset = big(out.len(), "archive")?;
     let cd_size = big(central.len(), "central directory")?;
     out.extend_from_slice(&central);
-    let n = u16::try_from(arrays.len()).map_err(|_| "more than 65535 members".to_string())?;
+    let n = u16::try_from(members.len()).map_err(|_| "more than 65535 members".to_string())?;
     u32le(&mut out, END);
     u16le(&mut out, 0);
     u16le(&mut out, 0);
@@ -99,20 +106,24 @@ pub fn write_npz(arrays: &[(&str, &NpyArray)]) -> Result<Vec<u8>, String> {
     Ok(out)
 }
 
-fn rd16(b: &[u8], at: usize) -> Result<u16, String> {
-    b.get(at..at + 2)
-        .map(|s| u16::from_le_bytes([s[0], s[1]]))
+/// `n` bytes of `b` at `at` (offsets come from the file: the end is computed checked).
+fn field(b: &[u8], at: usize, n: usize) -> Result<&[u8], String> {
+    at.checked_add(n)
+        .and_then(|end| b.get(at..end))
         .ok_or_else(|| "the archive is truncated".to_string())
+}
+fn rd16(b: &[u8], at: usize) -> Result<u16, String> {
+    field(b, at, 2).map(|s| u16::from_le_bytes([s[0], s[1]]))
 }
 fn rd32(b: &[u8], at: usize) -> Result<u32, String> {
-    b.get(at..at + 4)
-        .map(|s| u32::from_le_bytes([s[0], s[1], s[2], s[3]]))
-        .ok_or_else(|| "the archive is truncated".to_string())
+    field(b, at, 4).map(|s| u32::from_le_bytes([s[0], s[1], s[2], s[3]]))
 }
 fn rd64(b: &[u8], at: usize) -> Result<u64, String> {
-    b.get(at..at + 8)
-        .map(|s| u64::from_le_bytes(s.try_into().expect("8 bytes")))
-        .ok_or_else(|| "the archive is truncated".to_string())
+    field(b, at, 8).map(|s| u64::from_le_bytes(s.try_into().expect("8 bytes")))
+}
+/// An offset or size read from the archive, as an index (too large ones cannot be in it).
+fn index(v: u64) -> usize {
+    usize::try_from(v).unwrap_or(usize::MAX)
 }
 
 /// The members of an `.npz` (name without `.npy`, array), in archive order.
@@ -129,15 +140,18 @@ pub fn read_npz(b: &[u8]) -> Result<Vec<(String, NpyArray)>, String> {
         && eocd >= 20
         && rd32(b, eocd - 20)? == END64_LOCATOR
     {
-        let at = rd64(b, eocd - 20 + 8)? as usize;
+        let at = index(rd64(b, eocd - 20 + 8)?);
         if rd32(b, at)? != END64 {
             return Err("bad ZIP64 end-of-central-directory record".into());
         }
         entries = rd64(b, at + 32)?;
         cd_offset = rd64(b, at + 48)?;
     }
-    let mut at = cd_offset as usize;
+    let mut at = index(cd_offset);
     let mut out = Vec::new();
+    // Members of a ZIP do not overlap: central entries pointing at one member many times
+    // would parse (and allocate) it once each.
+    let mut member_bytes = 0usize;
     for _ in 0..entries {
         if rd32(b, at)? != CENTRAL {
             return Err("bad central directory entry".into());
@@ -151,9 +165,7 @@ pub fn read_npz(b: &[u8]) -> Result<Vec<(String, NpyArray)>, String> {
         let elen = rd16(b, at + 30)? as usize;
         let clen = rd16(b, at + 32)? as usize;
         let mut local = rd32(b, at + 42)? as u64;
-        let name = b
-            .get(at + 46..at + 46 + nlen)
-            .ok_or("the archive is truncated")?;
+        let name = field(b, at + 46, nlen)?;
         let name = String::from_utf8_lossy(name).into_owned();
         // ZIP64 extra field: the 0xFFFFFFFF fields, in the order usize, csize, offset.
         let mut e = at + 46 + nlen;
@@ -184,14 +196,19 @@ pub fn read_npz(b: &[u8]) -> Result<Vec<(String, NpyArray)>, String> {
         if csize != usize_ {
             return Err(format!("{name}: stored member with differing sizes"));
         }
-        let l = local as usize;
+        let l = index(local);
         if rd32(b, l)? != LOCAL {
             return Err(format!("{name}: bad local header"));
         }
         let start = l + 30 + rd16(b, l + 26)? as usize + rd16(b, l + 28)? as usize;
-        let data = b
-            .get(start..start + csize as usize)
-            .ok_or_else(|| format!("{name}: the archive is truncated"))?;
+        let data = field(b, start, index(csize))
+            .map_err(|_| format!("{name}: the archive is truncated"))?;
+        member_bytes += data.len();
+        if member_bytes > b.len() {
+            return Err(format!(
+                "{name}: members overlap (their sizes add up past the archive's end)"
+            ));
+        }
         if crc32(data) != crc {
             return Err(format!("{name}: CRC mismatch (corrupt archive)"));
         }
@@ -242,5 +259,154 @@ mod tests {
         assert!(read_npz(&deflated)
             .unwrap_err()
             .contains("savez_compressed"));
+    }
+
+    /// `bytes` (an archive from [`write_npz`]) rewritten with ZIP64 records: each central
+    /// entry's sizes and offset in a ZIP64 extra field, a ZIP64 end record and its locator.
+    fn zip64(bytes: &[u8]) -> Vec<u8> {
+        let eocd = bytes.len() - 22;
+        let n = rd16(bytes, eocd + 10).unwrap() as usize;
+        let cd = rd32(bytes, eocd + 16).unwrap() as usize;
+        let mut out = bytes[..cd].to_vec();
+        let mut at = cd;
+        for _ in 0..n {
+            let nlen = rd16(bytes, at + 28).unwrap() as usize;
+            let mut e = bytes[at..at + 46 + nlen].to_vec();
+            let extra: Vec<u8> = [1u16.to_le_bytes(), 24u16.to_le_bytes()]
+                .concat()
+                .into_iter()
+                .chain(
+                    [24, 20, 42]
+                        .iter()
+                        .flat_map(|&f| (rd32(bytes, at + f).unwrap() as u64).to_le_bytes()),
+                )
+                .collect();
+            for f in [20, 24, 42] {
+                e[f..f + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+            }
+            e[30..32].copy_from_slice(&(extra.len() as u16).to_le_bytes());
+            e.extend_from_slice(&extra);
+            out.extend_from_slice(&e);
+            at += 46 + nlen;
+        }
+        let end64 = out.len() as u64;
+        let cd_size = end64 - cd as u64;
+        u32le(&mut out, END64);
+        out.extend_from_slice(&44u64.to_le_bytes());
+        u16le(&mut out, 45);
+        u16le(&mut out, 45);
+        u32le(&mut out, 0);
+        u32le(&mut out, 0);
+        for v in [n as u64, n as u64, cd_size, cd as u64] {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+        u32le(&mut out, END64_LOCATOR);
+        u32le(&mut out, 0);
+        out.extend_from_slice(&end64.to_le_bytes());
+        u32le(&mut out, 1);
+        u32le(&mut out, END);
+        u32le(&mut out, 0);
+        for _ in 0..2 {
+            u16le(&mut out, 0xFFFF);
+        }
+        for _ in 0..2 {
+            u32le(&mut out, u32::MAX);
+        }
+        u16le(&mut out, 0);
+        out
+    }
+
+    /// The offsets and widths of the size, count and offset fields of an archive: the end
+    /// records, each central entry, each local header.
+    fn size_fields(b: &[u8]) -> Vec<(usize, usize)> {
+        let eocd = b.len() - 22;
+        let mut f = vec![(eocd + 10, 2), (eocd + 12, 4), (eocd + 16, 4)];
+        let (mut n, mut at) = (
+            rd16(b, eocd + 10).unwrap() as u64,
+            rd32(b, eocd + 16).unwrap() as u64,
+        );
+        if n == 0xFFFF {
+            let end64 = rd64(b, eocd - 12).unwrap() as usize;
+            f.extend([
+                (eocd - 12, 8),
+                (end64 + 32, 8),
+                (end64 + 40, 8),
+                (end64 + 48, 8),
+            ]);
+            (n, at) = (rd64(b, end64 + 32).unwrap(), rd64(b, end64 + 48).unwrap());
+        }
+        let mut at = at as usize;
+        for _ in 0..n {
+            let (nlen, elen) = (
+                rd16(b, at + 28).unwrap() as usize,
+                rd16(b, at + 30).unwrap() as usize,
+            );
+            f.extend([
+                (at + 20, 4),
+                (at + 24, 4),
+                (at + 28, 2),
+                (at + 30, 2),
+                (at + 42, 4),
+            ]);
+            let e = at + 46 + nlen;
+            if elen > 0 {
+                f.extend([(e + 2, 2), (e + 4, 8), (e + 12, 8), (e + 20, 8)]);
+            }
+            let local = match elen {
+                0 => rd32(b, at + 42).unwrap() as usize,
+                _ => rd64(b, e + 20).unwrap() as usize,
+            };
+            f.extend([
+                (local + 18, 4),
+                (local + 22, 4),
+                (local + 26, 2),
+                (local + 28, 2),
+            ]);
+            at = e + elen + rd16(b, at + 32).unwrap() as usize;
+        }
+        f
+    }
+
+    /// Seeded corruptions of valid archives (plain and ZIP64): truncations, bit flips, every
+    /// size, count and offset field and random aligned words set to 0, 2^31, 2^32−1, 2^64−1:
+    /// every parse is Ok or Err, none panics or allocates what the bytes do not hold.
+    #[test]
+    fn mutated_archives_are_errors_not_panics() {
+        use crate::rng::mutate::mutants;
+        let a =
+            NpyArray::new(vec![2, 3], NpyData::F32(vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0])).unwrap();
+        let l = NpyArray::new(vec![3], NpyData::U8(vec![1, 0, 1])).unwrap();
+        let plain = write_npz(&[("points", &a), ("label", &l)]).unwrap();
+        let wide = zip64(&plain);
+        assert_eq!(read_npz(&wide).unwrap(), read_npz(&plain).unwrap());
+        let (mut tried, mut errors) = (0, 0);
+        for (k, valid) in [plain, wide].iter().enumerate() {
+            let fields = size_fields(valid);
+            for m in mutants(valid, &fields, 23 + k as u64, 10_000) {
+                tried += 1;
+                errors += read_npz(&m).is_err() as usize;
+            }
+        }
+        eprintln!("npz: {tried} malformed inputs, {errors} errors, 0 panics");
+    }
+
+    #[test]
+    fn entries_pointing_at_one_member_many_times_are_refused() {
+        let a = NpyArray::new(vec![64], NpyData::U8(vec![7; 64])).unwrap();
+        let b = write_npz(&[("a", &a)]).unwrap();
+        let eocd = b.len() - 22;
+        let cd = rd32(&b, eocd + 16).unwrap() as usize;
+        let entry = b[cd..eocd].to_vec();
+        let mut out = b[..cd].to_vec();
+        for _ in 0..100 {
+            out.extend_from_slice(&entry);
+        }
+        out.extend_from_slice(&b[eocd..]);
+        let eocd = out.len() - 22;
+        out[eocd + 8..eocd + 12].copy_from_slice(&[100, 0, 100, 0]);
+        let size = (entry.len() * 100) as u32;
+        out[eocd + 12..eocd + 16].copy_from_slice(&size.to_le_bytes());
+        let e = read_npz(&out).unwrap_err();
+        assert!(e.contains("overlap"), "{e}");
     }
 }

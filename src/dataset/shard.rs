@@ -244,3 +244,61 @@ impl Shard {
         Shard::from_npz(&bytes, path)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::npz::write_stored;
+    use crate::rng::mutate::mutants;
+
+    /// Seeded corruptions of a shard, of the whole archive (its CRCs catch most) and of single
+    /// members re-zipped with valid CRCs (so they reach the array and shape checks): every read
+    /// is Ok or an Err naming the file.
+    #[test]
+    fn mutated_shards_are_errors_naming_the_file() {
+        let mut shard = Shard::new(8, true);
+        for i in 0..3u32 {
+            let pts: Vec<[f32; 3]> = (0..8).map(|k| [k as f32, i as f32, 0.5]).collect();
+            shard
+                .push(&Sample {
+                    normals: Some(vec![[0.0, 0.0, 1.0]; 8]),
+                    points: pts,
+                    label: (i % 2) as u8,
+                    mu: 0.5,
+                    pose: Iso3::identity(),
+                    width: 0.03,
+                    scene: i,
+                    view: 0,
+                })
+                .unwrap();
+        }
+        let valid = shard.to_npz();
+        let path = Path::new("shards/train_00007.npz");
+        assert_eq!(Shard::from_npz(&valid, path).unwrap(), shard);
+        let members: Vec<(String, Vec<u8>)> = read_npz(&valid)
+            .unwrap()
+            .into_iter()
+            .map(|(name, a)| (format!("{name}.npy"), a.to_bytes()))
+            .collect();
+        let (mut tried, mut errors) = (0, 0);
+        let mut check = |bytes: &[u8]| {
+            tried += 1;
+            if let Err(e) = Shard::from_npz(bytes, path) {
+                errors += 1;
+                let e = e.to_string();
+                assert!(e.contains("train_00007.npz"), "{e}");
+            }
+        };
+        for m in mutants(&valid, &[], 29, 4_000) {
+            check(&m);
+        }
+        for (k, (_, member)) in members.iter().enumerate() {
+            for m in mutants(member, &[(8, 2)], 31 + k as u64, 1_000) {
+                let mut zip = members.clone();
+                zip[k].1 = m;
+                check(&write_stored(&zip).unwrap());
+            }
+        }
+        eprintln!("shard npz: {tried} malformed inputs, {errors} errors, 0 panics");
+    }
+}

@@ -64,6 +64,11 @@ pub fn write_container(path: &Path, header: &Header, blobs: &[&[u8]]) -> Result<
 /// Reads a container, checking the magic, version and lengths.
 pub fn read_container(path: &Path) -> Result<(Header, Vec<Vec<u8>>)> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    parse_container(&bytes, path)
+}
+
+/// Parses container bytes (read from `path`, which errors name).
+pub(crate) fn parse_container(bytes: &[u8], path: &Path) -> Result<(Header, Vec<Vec<u8>>)> {
     let bad = |msg: String| Error::parse(path, msg);
     if bytes.len() < 20 || &bytes[..8] != MAGIC {
         let what = if bytes.starts_with(b"BURN") || bytes.starts_with(b"BPK") {
@@ -81,24 +86,57 @@ pub fn read_container(path: &Path) -> Result<(Header, Vec<Vec<u8>>)> {
             "model file format version {version}; this build reads version {FORMAT_VERSION}"
         )));
     }
-    let mut at = 12usize;
-    let mut take = |n: usize, what: &str| -> Result<&[u8]> {
-        if bytes.len() < at + n {
-            return Err(bad(format!("truncated in the {what}")));
-        }
-        at += n;
-        Ok(&bytes[at - n..at])
-    };
-    let hlen = u64::from_le_bytes(take(8, "header length")?.try_into().unwrap()) as usize;
-    let header: Header =
-        serde_json::from_slice(take(hlen, "header")?).map_err(|e| bad(format!("header: {e}")))?;
-    let count = u32::from_le_bytes(take(4, "blob count")?.try_into().unwrap()) as usize;
-    let mut blobs = Vec::with_capacity(count);
+    let mut r = Fields { b: bytes, at: 12 };
+    let hlen = r.u64("header length").map_err(bad)?;
+    let header: Header = serde_json::from_slice(r.take(hlen, "header").map_err(bad)?)
+        .map_err(|e| bad(format!("header: {e}")))?;
+    let count = r.u32("blob count").map_err(bad)?;
+    // Each blob needs at least its 8-byte length, so the count is bounded by the bytes left.
+    if u64::from(count) > r.left() / 8 {
+        return Err(bad(format!(
+            "blob count {count} does not fit the {} bytes left",
+            r.left()
+        )));
+    }
+    let mut blobs = Vec::with_capacity(count as usize);
     for i in 0..count {
-        let len = u64::from_le_bytes(take(8, "blob length")?.try_into().unwrap()) as usize;
-        blobs.push(take(len, &format!("blob {i}"))?.to_vec());
+        let len = r.u64("blob length").map_err(bad)?;
+        blobs.push(r.take(len, &format!("blob {i}")).map_err(bad)?.to_vec());
     }
     Ok((header, blobs))
+}
+
+/// A cursor over the container's fields; every length it is given is checked against the
+/// bytes left before anything is sliced or allocated.
+struct Fields<'a> {
+    b: &'a [u8],
+    at: usize,
+}
+
+impl<'a> Fields<'a> {
+    fn left(&self) -> u64 {
+        (self.b.len() - self.at) as u64
+    }
+
+    fn take(&mut self, n: u64, what: &str) -> std::result::Result<&'a [u8], String> {
+        if n > self.left() {
+            return Err(format!(
+                "truncated in the {what}: {n} bytes declared, {} left",
+                self.left()
+            ));
+        }
+        let s = &self.b[self.at..self.at + n as usize];
+        self.at += n as usize;
+        Ok(s)
+    }
+
+    fn u32(&mut self, what: &str) -> std::result::Result<u32, String> {
+        Ok(u32::from_le_bytes(self.take(4, what)?.try_into().unwrap()))
+    }
+
+    fn u64(&mut self, what: &str) -> std::result::Result<u64, String> {
+        Ok(u64::from_le_bytes(self.take(8, what)?.try_into().unwrap()))
+    }
 }
 
 /// The network's weights as burnpack bytes.
@@ -120,6 +158,23 @@ pub fn net_from_bytes(
 ) -> Result<Net> {
     spec.check()
         .map_err(|e| Error::parse(path, format!("header: {e}")))?;
+    // The network is built from the header before the weights are loaded into it: a header
+    // describing more weights than the blob holds (as f32, what this build writes) would make
+    // that build allocate what the file cannot justify.
+    let weights = spec.min_weights();
+    if weights.is_none_or(|w| w > bytes.len() as u64 / 4) {
+        return Err(Error::parse(
+            path,
+            format!(
+                "weights do not fit the {} network its header describes: it has {} weights, \
+                 the {} bytes of weights hold {} as f32",
+                spec.arch(),
+                weights.map_or("over 2^64".to_string(), |w| format!("at least {w}")),
+                bytes.len(),
+                bytes.len() / 4
+            ),
+        ));
+    }
     let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes))
         .map_err(|e| Error::parse(path, format!("weights: {e}")))?;
     Net::new(spec, 0, device)

@@ -13,6 +13,11 @@ use crate::{Error, Result};
 /// spans about ±1 along the closing axis.
 pub const DEFAULT_INPUT_SCALE: f32 = 1.0 / 0.035;
 
+/// The most points, centroid-group members or image pixels a spec may ask for per crop (the
+/// paper's crops: 1024 points): what the planner and the input conversion allocate per crop
+/// follows from them, and a model file's header must not ask for more than memory allows.
+pub const MAX_CROP: usize = 1 << 16;
+
 /// Which network.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -162,9 +167,62 @@ impl ModelSpec {
             ));
         }
         match &self.arch {
-            ArchConfig::PointNet(c) => c.check(),
-            ArchConfig::PointNet2(c) => c.check(),
-            ArchConfig::Gpd(c) => c.check(),
+            ArchConfig::PointNet(c) => c.check()?,
+            ArchConfig::PointNet2(c) => c.check()?,
+            ArchConfig::Gpd(c) => c.check()?,
+        }
+        let arch_sizes = match &self.arch {
+            ArchConfig::PointNet2(c) => Some((
+                "centroids × group_size",
+                c.centroids.checked_mul(c.group_size),
+            )),
+            ArchConfig::Gpd(c) => Some(("image pixels", c.image.checked_mul(c.image))),
+            ArchConfig::PointNet(_) => None,
+        };
+        let sizes = [("num_points", Some(self.num_points))]
+            .into_iter()
+            .chain(arch_sizes);
+        for (what, n) in sizes {
+            if n.is_none_or(|n| n > MAX_CROP) {
+                let n = n.map_or("over 2^64".to_string(), |n| n.to_string());
+                return Err(Error::invalid(
+                    "model spec",
+                    format!("{what} {n} is over the {MAX_CROP} per crop this build allows"),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// A lower bound on the network's weights (the products of consecutive layer widths); `None`
+    /// when it overflows.
+    pub fn min_weights(&self) -> Option<u64> {
+        // Σ a·b over consecutive widths of a chain of dense (or, ×25, 5×5 conv) layers.
+        fn chain(widths: &[usize]) -> Option<u64> {
+            widths.windows(2).try_fold(0u64, |sum, w| {
+                sum.checked_add((w[0] as u64).checked_mul(w[1] as u64)?)
+            })
+        }
+        let cat = |parts: &[&[usize]]| parts.concat();
+        match &self.arch {
+            ArchConfig::PointNet(c) => chain(&cat(&[&[3], &c.point_mlp, &c.head, &[2]])),
+            ArchConfig::PointNet2(c) => {
+                let c1 = c.local_mlp.last().copied().unwrap_or(0);
+                chain(&cat(&[&[3], &c.local_mlp]))?.checked_add(chain(&cat(&[
+                    &[c1.saturating_add(3)],
+                    &c.global_mlp,
+                    &c.head,
+                    &[2],
+                ]))?)
+            }
+            ArchConfig::Gpd(c) => {
+                let side = c.final_side() as u64;
+                let fc_in = (c.conv[1] as u64).checked_mul(side.checked_mul(side)?)?;
+                chain(&[CHANNELS, c.conv[0], c.conv[1]])?
+                    .checked_mul(25)?
+                    .checked_add(fc_in.checked_mul(c.fc as u64)?)?
+                    .checked_add((c.fc as u64).checked_mul(2)?)
+            }
         }
     }
 

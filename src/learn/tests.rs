@@ -152,3 +152,118 @@ fn baselines_forward_save_load_and_learn() {
         std::fs::remove_dir_all(&dir).ok();
     }
 }
+
+/// The offsets of the size and count fields of a container from [`file::write_container`].
+fn container_fields(b: &[u8]) -> Vec<(usize, usize)> {
+    let hlen = u64::from_le_bytes(b[12..20].try_into().unwrap()) as usize;
+    let count = u32::from_le_bytes(b[20 + hlen..24 + hlen].try_into().unwrap());
+    let mut f = vec![(12, 8), (20 + hlen, 4)];
+    let mut at = 24 + hlen;
+    for _ in 0..count {
+        f.push((at, 8));
+        at += 8 + u64::from_le_bytes(b[at..at + 8].try_into().unwrap()) as usize;
+    }
+    f
+}
+
+/// Seeded corruptions of a checkpoint-shaped container (header length, blob count, each blob
+/// length and random aligned words set to 0, 2^31, 2^32−1, 2^64−1, truncations, bit flips):
+/// every parse is Ok or an Err naming the file, none panics or allocates what it lacks.
+#[test]
+fn mutated_containers_are_errors_naming_the_file() {
+    use crate::rng::mutate::mutants;
+    let dir = std::env::temp_dir().join(format!("ssgrasp-container-{}", std::process::id()));
+    let path = dir.join("crafted.ckpt");
+    let header = file::Header {
+        kind: file::FileKind::Checkpoint,
+        spec: ModelSpec::pointnet(PointNetConfig::tiny()),
+        info: serde_json::json!({"epoch": 3}),
+    };
+    let (w, o) = (vec![7u8; 300], vec![9u8; 120]);
+    file::write_container(&path, &header, &[&w, &o]).unwrap();
+    let valid = std::fs::read(&path).unwrap();
+    assert_eq!(file::read_container(&path).unwrap().1, vec![w, o]);
+    let (mut tried, mut errors) = (0, 0);
+    for m in mutants(&valid, &container_fields(&valid), 47, 10_000) {
+        tried += 1;
+        if let Err(e) = file::parse_container(&m, &path) {
+            errors += 1;
+            let e = e.to_string();
+            assert!(e.contains("crafted.ckpt"), "{e}");
+        }
+    }
+    eprintln!("model container: {tried} malformed inputs, {errors} errors, 0 panics");
+    // The reported files: lengths of 2^64−1 and a count of 2^32−1, through the file reader.
+    let hlen = 12;
+    let count_at = 20 + u64::from_le_bytes(valid[12..20].try_into().unwrap()) as usize;
+    for (at, width) in [(hlen, 8), (count_at, 4), (count_at + 4, 8)] {
+        let mut b = valid.clone();
+        crate::rng::mutate::put(&mut b, at, width, u64::MAX);
+        std::fs::write(&path, &b).unwrap();
+        let e = file::read_container(&path).unwrap_err().to_string();
+        assert!(e.contains("crafted.ckpt") && e.contains("left"), "{e}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Seeded corruptions of a whole tiny model through `load_model` (a network is built for each
+/// that gets past the container, so fewer than the container's 10^4: 2000), and headers asking
+/// for huge networks or crops: every load is Ok or an Err naming the file, and the huge ones
+/// fail before building.
+#[test]
+fn mutated_models_are_errors_naming_the_file() {
+    use crate::rng::mutate::mutants;
+    let dev = cpu();
+    let dir = std::env::temp_dir().join(format!("ssgrasp-model-fuzz-{}", std::process::id()));
+    let path = dir.join("crafted.ssg");
+    let spec = ModelSpec {
+        num_points: 32,
+        ..ModelSpec::pointnet(PointNetConfig::tiny())
+    };
+    file::save_model(
+        &path,
+        &spec,
+        &Net::new(&spec, 1, &dev),
+        serde_json::json!({}),
+    )
+    .unwrap();
+    let valid = std::fs::read(&path).unwrap();
+    let (mut tried, mut errors) = (0, 0);
+    let mut load = |b: &[u8]| -> Option<String> {
+        std::fs::write(&path, b).unwrap();
+        tried += 1;
+        let e = file::load_model(&path, &dev).err()?.to_string();
+        errors += 1;
+        assert!(e.contains("crafted.ssg"), "{e}");
+        Some(e)
+    };
+    for m in mutants(&valid, &container_fields(&valid), 53, 2_000) {
+        load(&m);
+    }
+    let (header, blobs) = file::parse_container(&valid, &path).unwrap();
+    let huge = [
+        r#"{"pointnet":{"point_mlp":[1048576,1048576],"head":[16],"tnet":false,"dropout":0.0}}"#,
+        r#"{"pointnet":{"point_mlp":[4294967296,4294967296],"head":[16],"tnet":false,"dropout":0.0}}"#,
+        r#"{"pointnet2":{"centroids":16,"radius":0.4,"group_size":16,"local_mlp":[65536],"global_mlp":[65536],"head":[16],"dropout":0.0}}"#,
+        r#"{"gpd":{"image":60,"half_extent":[0.1,0.1,0.1],"conv":[4,8],"fc":1000000,"dropout":0.0}}"#,
+    ];
+    for arch in huge {
+        let mut h = header.clone();
+        h.spec.arch = serde_json::from_str(arch).unwrap();
+        file::write_container(&path, &h, &[&blobs[0]]).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let t = std::time::Instant::now();
+        let e = load(&bytes).expect("refused");
+        assert!(e.contains("weights"), "{e}");
+        assert!(t.elapsed().as_secs_f32() < 1.0, "{arch}");
+    }
+    for n in [1usize << 40, usize::MAX] {
+        let mut h = header.clone();
+        h.spec.num_points = n;
+        file::write_container(&path, &h, &[&blobs[0]]).unwrap();
+        let e = load(&std::fs::read(&path).unwrap()).expect("refused");
+        assert!(e.contains("num_points"), "{e}");
+    }
+    eprintln!("model file: {tried} malformed inputs, {errors} errors, 0 panics");
+    std::fs::remove_dir_all(&dir).ok();
+}

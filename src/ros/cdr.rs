@@ -35,7 +35,8 @@ impl<'a> Cdr<'a> {
 
     /// Bytes not read yet.
     pub fn remaining(&self) -> usize {
-        self.b.len() - self.p
+        // Alignment padding may have moved the cursor past the end of a cut-off message.
+        self.b.len().saturating_sub(self.p)
     }
 
     fn align(&mut self, n: usize) {

@@ -4,6 +4,9 @@
 //! `ros2 bag record --storage mcap`) are read; any other is an error naming it. Chunk CRCs are checked when the writer set them. Summary, index,
 //! attachment and metadata records are skipped. A file that ends without a footer (an
 //! interrupted recording) is read up to its last complete record and flagged as truncated.
+//!
+//! Hand-written rather than the `mcap` crate: that comes in only with the optional `rerun`
+//! feature, and a `--no-default-features` build must import bags too.
 
 use crate::error::{Error, Result};
 use std::collections::BTreeMap;
@@ -266,14 +269,53 @@ fn read_record(op: u8, body: &[u8], ctx: Ctx, out: &mut McapFile) -> Result<()> 
     Ok(())
 }
 
-/// Decodes the zstd frames of a chunk holding `size` bytes uncompressed.
+/// Decodes the zstd frames of a chunk holding `size` bytes uncompressed. `size` comes from the
+/// file, so nothing is reserved for it: the output grows with what is decoded and stops past
+/// `size`, and the decoder's window is held to the size (above an 8 MiB floor for writers that
+/// declare a window larger than their data).
 fn zstd_decompress(data: &[u8], size: usize) -> std::result::Result<Vec<u8>, String> {
+    use ruzstd::decoding::errors::{FrameDecoderError, ReadFrameHeaderError};
+    use ruzstd::decoding::{BlockDecodingStrategy, FrameDecoder, DEFAULT_MAX_WINDOW_SIZE};
+    use std::io::Read;
+    let mut dec = FrameDecoder::new();
+    dec.set_max_window_size(DEFAULT_MAX_WINDOW_SIZE.min((size as u64).max(8 << 20)));
+    let mut input = data;
     let mut out = Vec::new();
-    out.try_reserve_exact(size)
-        .map_err(|_| format!("cannot allocate the {size} bytes its header announces"))?;
-    ruzstd::decoding::FrameDecoder::new()
-        .decode_all_to_vec(data, &mut out)
-        .map_err(|e| e.to_string())?;
+    let mut buf = vec![0u8; 1 << 16];
+    while !input.is_empty() {
+        match dec.init(&mut input) {
+            Ok(()) => {}
+            Err(FrameDecoderError::ReadFrameHeaderError(ReadFrameHeaderError::SkipFrame {
+                length,
+                ..
+            })) => {
+                input = input
+                    .get(length as usize..)
+                    .ok_or("a skippable frame runs past the chunk")?;
+                continue;
+            }
+            Err(e) => return Err(e.to_string()),
+        }
+        loop {
+            dec.decode_blocks(&mut input, BlockDecodingStrategy::UptoBytes(1 << 20))
+                .map_err(|e| e.to_string())?;
+            loop {
+                let n = dec.read(&mut buf).map_err(|e| e.to_string())?;
+                if n == 0 {
+                    break;
+                }
+                if out.len() + n > size {
+                    return Err(format!(
+                        "decodes to more than the {size} bytes its header announces"
+                    ));
+                }
+                out.extend_from_slice(&buf[..n]);
+            }
+            if dec.is_finished() {
+                break;
+            }
+        }
+    }
     Ok(out)
 }
 
@@ -285,8 +327,8 @@ fn read_chunk(body: &[u8], ctx: Ctx, out: &mut McapFile) -> Result<()> {
     let size = r.u64()?;
     let crc = r.u32()?;
     let compression = r.string()?;
-    let n = r.u64()? as usize;
-    let data = r.take(n)?;
+    let n = r.u64()?;
+    let data = r.take(usize::try_from(n).unwrap_or(usize::MAX))?;
     let size = usize::try_from(size).map_err(|_| ctx.err("chunk size does not fit in memory"))?;
     let raw = match compression.as_str() {
         "" => data.to_vec(),
@@ -377,5 +419,196 @@ mod tests {
         b.extend_from_slice(&100u64.to_le_bytes());
         let f = parse_mcap(&b, p).unwrap();
         assert!(f.truncated && f.messages.is_empty());
+    }
+
+    /// Record bodies (and whole files) with the offsets of their size fields.
+    #[derive(Default)]
+    struct Buf {
+        b: Vec<u8>,
+        fields: Vec<(usize, usize)>,
+    }
+
+    impl Buf {
+        fn u16(&mut self, v: u16) -> &mut Self {
+            self.b.extend_from_slice(&v.to_le_bytes());
+            self
+        }
+        fn u32(&mut self, v: u32) -> &mut Self {
+            self.b.extend_from_slice(&v.to_le_bytes());
+            self
+        }
+        fn u64(&mut self, v: u64) -> &mut Self {
+            self.b.extend_from_slice(&v.to_le_bytes());
+            self
+        }
+        /// A u32-length-prefixed string or byte field.
+        fn str(&mut self, v: &[u8]) -> &mut Self {
+            self.fields.push((self.b.len(), 4));
+            self.u32(v.len() as u32);
+            self.b.extend_from_slice(v);
+            self
+        }
+        /// A record: opcode, u64 length, `body` (its fields kept, shifted).
+        fn record(&mut self, op: u8, body: &Buf) -> &mut Self {
+            self.b.push(op);
+            self.fields.push((self.b.len(), 8));
+            self.u64(body.b.len() as u64);
+            let at = self.b.len();
+            self.fields
+                .extend(body.fields.iter().map(|&(o, w)| (at + o, w)));
+            self.b.extend_from_slice(&body.b);
+            self
+        }
+    }
+
+    fn message(channel: u16, seq: u32, data: &[u8]) -> Buf {
+        let mut m = Buf::default();
+        m.u16(channel)
+            .u32(seq)
+            .u64(1_000 + seq as u64)
+            .u64(2_000 + seq as u64);
+        m.b.extend_from_slice(data);
+        m
+    }
+
+    /// A chunk of `records` compressed with `compression` (lz4 and zstd: one stored/raw block),
+    /// with the CRC or 0; the fields inside are kept for an uncompressed chunk only.
+    fn chunk(records: &Buf, compression: &str, with_crc: bool) -> Buf {
+        let raw = &records.b;
+        let data = match compression {
+            "" => raw.clone(),
+            "lz4" => {
+                let mut f = FRAME_LZ4.to_vec();
+                f.extend_from_slice(&(0x8000_0000u32 | raw.len() as u32).to_le_bytes());
+                f.extend_from_slice(raw);
+                f.extend_from_slice(&0u32.to_le_bytes());
+                f
+            }
+            _ => {
+                assert!(raw.len() < 256);
+                let mut f = vec![0x28, 0xB5, 0x2F, 0xFD, 0x20, raw.len() as u8];
+                f.extend_from_slice(&((raw.len() as u32) << 3 | 1).to_le_bytes()[..3]);
+                f.extend_from_slice(raw);
+                f
+            }
+        };
+        let mut c = Buf::default();
+        c.u64(1_000).u64(2_000);
+        c.fields.push((c.b.len(), 8));
+        c.u64(raw.len() as u64)
+            .u32(if with_crc { crc32(raw) } else { 0 })
+            .str(compression.as_bytes());
+        c.fields.push((c.b.len(), 8));
+        c.u64(data.len() as u64);
+        if compression.is_empty() {
+            let at = c.b.len();
+            c.fields
+                .extend(records.fields.iter().map(|&(o, w)| (at + o, w)));
+        }
+        c.b.extend_from_slice(&data);
+        c
+    }
+
+    /// An LZ4 frame header: magic, FLG (version 1), BD, HC.
+    const FRAME_LZ4: [u8; 7] = [0x04, 0x22, 0x4D, 0x18, 0x40, 0x40, 0x00];
+
+    /// A small valid MCAP: header, schema and channel in a chunk, messages in plain (with and
+    /// without CRC), lz4 and zstd chunks and outside them, data end, footer; with its size fields.
+    fn small_mcap() -> Buf {
+        let mut f = Buf::default();
+        f.b.extend_from_slice(MAGIC);
+        let mut h = Buf::default();
+        h.str(b"ros2").str(b"ssgrasp test");
+        f.record(0x01, &h);
+        let mut sc = Buf::default();
+        sc.u16(1)
+            .str(b"sensor_msgs/msg/JointState")
+            .str(b"ros2msg")
+            .str(b"float64[] position");
+        let mut ch = Buf::default();
+        ch.u16(3).u16(1).str(b"/joint_states").str(b"cdr").u32(0);
+        let mut first = Buf::default();
+        first
+            .record(0x03, &sc)
+            .record(0x04, &ch)
+            .record(0x05, &message(3, 0, b"\0\x01\0\0abcd"));
+        f.record(0x06, &chunk(&first, "", false));
+        for (k, (compression, crc)) in [("", true), ("lz4", false), ("zstd", false)]
+            .into_iter()
+            .enumerate()
+        {
+            let mut r = Buf::default();
+            r.record(0x05, &message(3, 1 + k as u32, b"\0\x01\0\0wxyz"));
+            f.record(0x06, &chunk(&r, compression, crc));
+        }
+        f.record(0x05, &message(3, 9, b"\0\x01\0\0outside"));
+        let mut end = Buf::default();
+        end.u32(0);
+        f.record(0x0F, &end);
+        let mut footer = Buf::default();
+        footer.u64(0).u64(0).u32(0);
+        f.record(0x02, &footer);
+        f.b.extend_from_slice(MAGIC);
+        f
+    }
+
+    /// Seeded corruptions of a small MCAP built here (every record, string, chunk and inner
+    /// record length set to 0, 2^31, 2^32−1, 2^64−1 and random mixes of truncations, bit
+    /// flips and aligned words) and, fewer, of the lz4 and zstd fixtures: every scan is Ok or
+    /// an Err naming the file.
+    #[test]
+    fn mutated_files_are_errors_naming_the_file() {
+        use crate::rng::mutate::mutants;
+        let valid = small_mcap();
+        let p = Path::new("bags/crafted.mcap");
+        let f = parse_mcap(&valid.b, p).unwrap();
+        assert!(!f.truncated);
+        assert_eq!(f.messages.len(), 5);
+        assert_eq!(f.chunks.values().sum::<usize>(), 4);
+        assert_eq!(
+            f.schema_name(f.channel(3).unwrap()),
+            "sensor_msgs/msg/JointState"
+        );
+        let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+        let lz4 = std::fs::read(fixtures.join("session_lz4.mcap")).unwrap();
+        let zstd = std::fs::read(fixtures.join("session_zstd.mcap")).unwrap();
+        let (mut tried, mut errors) = (0, 0);
+        let none = vec![];
+        let inputs = [
+            (&valid.b, &valid.fields, 10_000),
+            (&lz4, &none, 300),
+            (&zstd, &none, 300),
+        ];
+        for (k, (bytes, fields, n)) in inputs.into_iter().enumerate() {
+            for m in mutants(bytes, fields, 41 + k as u64, n) {
+                tried += 1;
+                if let Err(e) = parse_mcap(&m, p) {
+                    errors += 1;
+                    let e = e.to_string();
+                    assert!(e.contains("crafted.mcap"), "{e}");
+                }
+            }
+        }
+        eprintln!("mcap: {tried} malformed inputs, {errors} errors, 0 panics");
+    }
+
+    #[test]
+    fn chunks_declaring_huge_sizes_are_errors() {
+        for compression in ["", "lz4", "zstd"] {
+            let mut r = Buf::default();
+            r.record(0x05, &message(1, 0, b"data"));
+            let mut c = chunk(&r, compression, false);
+            c.b[16..24].copy_from_slice(&(1u64 << 40).to_le_bytes());
+            let mut f = Buf::default();
+            f.b.extend_from_slice(MAGIC);
+            f.record(0x06, &c);
+            let e = parse_mcap(&f.b, Path::new("big.mcap"))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("big.mcap") && e.contains("chunk"),
+                "{compression}: {e}"
+            );
+        }
     }
 }

@@ -80,8 +80,15 @@ impl Image {
                 ))
             }
         };
+        if w == 0 || h == 0 {
+            return Ok(vec![]);
+        }
         let step = self.step as usize;
-        if step < w * bpp || self.data.len() < step * h.saturating_sub(1) + w * bpp {
+        // The sizes come from the message: the bytes they need, checked, before any allocation.
+        let need = step
+            .checked_mul(h - 1)
+            .and_then(|n| n.checked_add(w.checked_mul(bpp)?));
+        if step < w.saturating_mul(bpp) || need.is_none_or(|n| self.data.len() < n) {
             return Err(format!(
                 "{}×{} {} image with step {} holds only {} bytes",
                 w,
@@ -229,4 +236,170 @@ pub fn decode_tf(data: &[u8]) -> Result<Vec<TransformStamped>, String> {
             })
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::mutate::mutants;
+
+    /// A little-endian plain-CDR writer that keeps the offsets of its size fields.
+    struct W {
+        b: Vec<u8>,
+        fields: Vec<(usize, usize)>,
+    }
+
+    impl W {
+        fn new() -> W {
+            W {
+                b: vec![0, 1, 0, 0],
+                fields: vec![],
+            }
+        }
+        fn align(&mut self, n: usize) {
+            while !(self.b.len() - 4).is_multiple_of(n) {
+                self.b.push(0);
+            }
+        }
+        fn u8(&mut self, v: u8) {
+            self.b.push(v);
+        }
+        fn u32(&mut self, v: u32) {
+            self.align(4);
+            self.b.extend_from_slice(&v.to_le_bytes());
+        }
+        /// A u32 that is a length, count or image size.
+        fn size(&mut self, v: u32) {
+            self.align(4);
+            self.fields.push((self.b.len(), 4));
+            self.u32(v);
+        }
+        fn f64(&mut self, v: f64) {
+            self.align(8);
+            self.b.extend_from_slice(&v.to_le_bytes());
+        }
+        fn f64s(&mut self, v: &[f64]) {
+            self.size(v.len() as u32);
+            v.iter().for_each(|&x| self.f64(x));
+        }
+        fn string(&mut self, s: &str) {
+            self.size(s.len() as u32 + 1);
+            self.b.extend_from_slice(s.as_bytes());
+            self.b.push(0);
+        }
+        fn header(&mut self, frame: &str) {
+            self.u32(12);
+            self.u32(345);
+            self.string(frame);
+        }
+    }
+
+    fn image(encoding: &str, bpp: u32) -> W {
+        let mut w = W::new();
+        w.header("camera_optical");
+        w.size(3);
+        w.size(4);
+        w.string(encoding);
+        w.u8(0);
+        w.size(4 * bpp);
+        w.size(12 * bpp);
+        w.b.extend((0..12 * bpp).map(|i| (i * 37 % 251) as u8));
+        w
+    }
+
+    fn camera_info() -> W {
+        let mut w = W::new();
+        w.header("camera_optical");
+        w.size(3);
+        w.size(4);
+        w.string("plumb_bob");
+        w.f64s(&[0.1, -0.2, 0.0, 0.0, 0.01]);
+        for n in [9, 9, 12] {
+            (0..n).for_each(|i| w.f64(i as f64));
+        }
+        w.u32(1);
+        w.u32(1);
+        (0..4).for_each(|_| w.u32(0));
+        w.u8(0);
+        w
+    }
+
+    fn joint_state() -> W {
+        let mut w = W::new();
+        w.header("");
+        w.size(2);
+        w.string("joint_1");
+        w.string("joint_2");
+        w.f64s(&[0.5, -1.0]);
+        w.f64s(&[0.0, 0.0]);
+        w.f64s(&[]);
+        w
+    }
+
+    fn tf() -> W {
+        let mut w = W::new();
+        w.size(2);
+        for child in ["link_1", "camera"] {
+            w.header("base");
+            w.string(child);
+            [0.1, 0.2, 0.3, 0.0, 0.0, 0.0, 1.0]
+                .iter()
+                .for_each(|&x| w.f64(x));
+        }
+        w
+    }
+
+    /// Seeded corruptions of each message the bag import decodes (truncations, bit flips,
+    /// every string length, sequence count and image size and random aligned words set to 0,
+    /// 2^31, 2^32−1, 2^64−1): every decode, and the depth conversion of every image that
+    /// decodes, is Ok or Err, none panics or allocates what the bytes do not hold.
+    #[test]
+    fn mutated_messages_are_errors_not_panics() {
+        type Decode = fn(&[u8]) -> Result<(), String>;
+        let cases: [(&str, W, Decode); 5] = [
+            ("Image 16UC1", image("16UC1", 2), |b| {
+                Image::decode(b)?.depth_m().map(drop)
+            }),
+            ("Image 32FC1", image("32FC1", 4), |b| {
+                Image::decode(b)?.depth_m().map(drop)
+            }),
+            ("CameraInfo", camera_info(), |b| {
+                CameraInfo::decode(b).map(drop)
+            }),
+            ("JointState", joint_state(), |b| {
+                JointStateMsg::decode(b).map(drop)
+            }),
+            ("TFMessage", tf(), |b| decode_tf(b).map(drop)),
+        ];
+        for (k, (name, w, decode)) in cases.into_iter().enumerate() {
+            decode(&w.b).unwrap_or_else(|e| panic!("{name}: {e}"));
+            let (mut tried, mut errors) = (0, 0);
+            for m in mutants(&w.b, &w.fields, 43 + k as u64, 10_000) {
+                tried += 1;
+                errors += decode(&m).is_err() as usize;
+            }
+            eprintln!("cdr {name}: {tried} malformed inputs, {errors} errors, 0 panics");
+        }
+    }
+
+    #[test]
+    fn huge_image_sizes_are_errors() {
+        for (encoding, bpp) in [("16UC1", 2), ("32FC1", 4)] {
+            let mut w = image(encoding, bpp);
+            let at: Vec<usize> = w.fields.iter().map(|f| f.0).collect();
+            // height, width, step: the fields after the two strings. The first overflows the
+            // byte count a 32FC1 image needs.
+            for (h, wd, step) in [
+                (u32::MAX, u32::MAX, u32::MAX),
+                (u32::MAX, 1, 0),
+                (1 << 20, 1 << 20, 1 << 21),
+            ] {
+                for (i, v) in [(1, h), (2, wd), (4, step)] {
+                    w.b[at[i]..at[i] + 4].copy_from_slice(&v.to_le_bytes());
+                }
+                let e = Image::decode(&w.b).unwrap().depth_m().unwrap_err();
+                assert!(e.contains("holds only"), "{encoding}: {e}");
+            }
+        }
+    }
 }

@@ -6,6 +6,7 @@ mod camera;
 mod cell;
 mod collect;
 mod collect_live;
+mod crafted;
 mod dataset;
 mod grasp;
 mod learn;
