@@ -32,21 +32,11 @@ pub const DATASET: Owned = Owned {
     ],
 };
 
-/// Checks and locks a dataset folder for a collection: a new or empty one, or (resuming) one
-/// holding a dataset.
-pub fn open_dataset_dir(out: &Path, resume: bool) -> Result<OutLock> {
+/// Locks a dataset folder for a collection and refuses one holding other files.
+pub fn open_dataset_dir(out: &Path) -> Result<OutLock> {
     let lock = OutLock::acquire(out, "collect")?;
-    if out.join(MANIFEST).exists() {
-        if !resume {
-            return Err(Error::invalid(
-                "collect",
-                format!(
-                    "{}: already holds a dataset; pass --resume to continue it",
-                    out.display()
-                ),
-            ));
-        }
-    } else {
+    // A dataset there is refused without resuming by `collect::resume::open_dataset`.
+    if !out.join(MANIFEST).exists() {
         // A folder of other files, or of shards without a manifest, is not a dataset to add to.
         check_out(out, &DATASET, false, &[])?;
     }
@@ -85,7 +75,7 @@ impl CollectJob {
         rec: &Recorder,
         progress: &mut dyn FnMut(&Progress),
     ) -> Result<CollectReport> {
-        let _lock = open_dataset_dir(out, self.resume)?;
+        let _lock = open_dataset_dir(out)?;
         let (spec, lib) = load_scene(&self.scene)?;
         let s = &self.settings;
         let cfg = CollectConfig {

@@ -156,7 +156,7 @@ fn run_live(a: &CollectArgs, config: &RobotConfig) -> anyhow::Result<()> {
              cell, no truth)"
         );
     }
-    let _lock = open_dataset_dir(&a.out, a.resume)?;
+    let _lock = open_dataset_dir(&a.out)?;
     let settings = a.settings.load()?;
     let (spec, _) = load_scene(&a.scene)?;
     let cfg = LiveConfig {

@@ -47,7 +47,7 @@ pub struct Prepared<'a> {
 pub struct Trained {
     /// Validation metrics of the kept model.
     pub best: Metrics,
-    /// Its epoch (1-based) and the epochs trained in all.
+    /// Epoch (1-based) of the kept model.
     pub best_epoch: usize,
     /// Epochs in the history (including a resumed run's earlier ones).
     pub epochs: usize,
