@@ -17,6 +17,7 @@ use ssgrasp::viz::Recorder;
 fn one_arrangement(c: &mut Criterion) {
     let (spec, lib) = load_scene("pile").expect("built-in pile");
     let cfg = CollectConfig {
+        safety: Default::default(),
         samples: 1_000_000,
         seed: 1,
         views: 6,

@@ -7,9 +7,13 @@ use crate::collect::records::{CollectReport, Progress};
 use crate::collect::run::collect;
 use crate::dataset::MANIFEST;
 use crate::error::{write_atomic, Error, Result};
+use crate::hardware::safety::SafetyConfig;
 use crate::outputs::{check_out, OutLock, Owned};
+use crate::robot::RobotModel;
+use crate::robot_file::RobotConfig;
 use crate::settings::Settings;
 use crate::sim::cell::load_scene;
+use crate::trial::executor::ExecConfig;
 use crate::trial::protocol::{Mode, TrialRun};
 use crate::trial::results::{write_results, Attempt, Results};
 use crate::trial::sim_cell::{run_sim_trial, SimCellConfig};
@@ -88,6 +92,7 @@ impl CollectJob {
             label: s.label.clone(),
             push: s.push.clone(),
             robot: s.cell.clone(),
+            safety: SafetyConfig::default(),
             max_arrangements: 1000,
             truth_labels: self.truth_labels,
         };
@@ -174,10 +179,13 @@ impl TrialJob {
             s.planner.clone(),
             s.approach.clone(),
         )?;
+        let safety = RobotConfig::from_arg(&self.robot)?.safety;
+        check_exec_within(&s.exec, &safety)?;
         let cell = SimCellConfig {
             exec: s.exec.clone(),
             approach: s.approach.clone(),
             robot: s.cell.clone(),
+            safety,
         };
         let results = run_sim_trial(
             &base,
@@ -191,4 +199,44 @@ impl TrialJob {
         write_results(out, &results)?;
         Ok(results)
     }
+}
+
+/// Refuses, before any attempt, executor settings that the safety layer would refuse at every
+/// attempt (grip force, speeds, timeout), naming the setting and the limit.
+fn check_exec_within(exec: &ExecConfig, safety: &SafetyConfig) -> Result<()> {
+    let l = safety.resolve(&RobotModel::default_arm())?;
+    let refuse = |key: &str, msg: String| {
+        Err(Error::invalid(
+            format!("exec.{key}"),
+            format!("{msg}: the safety layer would refuse every attempt"),
+        ))
+    };
+    let f = exec.grip_force;
+    if !(f >= l.min_grip_force && f <= l.max_grip_force) {
+        return refuse(
+            "grip_force",
+            format!(
+                "{f} N outside the safety limits [{}, {}] N",
+                l.min_grip_force, l.max_grip_force
+            ),
+        );
+    }
+    for (key, v) in [("speed", exec.speed), ("lift_speed", exec.lift_speed)] {
+        if v > l.max_tcp_speed {
+            return refuse(
+                key,
+                format!("{v} m/s above safety.max_tcp_speed {} m/s", l.max_tcp_speed),
+            );
+        }
+    }
+    if exec.timeout > l.max_timeout_s {
+        return refuse(
+            "timeout",
+            format!(
+                "{} s above safety.max_timeout_s {} s",
+                exec.timeout, l.max_timeout_s
+            ),
+        );
+    }
+    Ok(())
 }

@@ -164,6 +164,21 @@ impl RobotConfig {
         }
         let model = c.model()?;
         c.safety_limits(&model)?;
+        if let Some(sim) = &c.sim {
+            sim.check(&model, "sim")
+                .map_err(|m| Error::parse(path, m))?;
+        }
+        let tol = c.topics.joint_tolerance;
+        let max_tol = Topics::default().joint_tolerance;
+        if !(tol.is_finite() && tol > 0.0 && tol <= max_tol) {
+            return Err(Error::parse(
+                path,
+                format!(
+                    "topics.joint_tolerance = {tol} rad must lie in (0, {max_tol}] rad (a robot \
+                     file may only tighten limits)"
+                ),
+            ));
+        }
         Ok(c)
     }
 

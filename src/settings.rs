@@ -100,6 +100,8 @@ impl Settings {
             .try_into()
             .map_err(|e: toml::de::Error| e.to_string().trim().to_string())?;
         s.approach.check()?;
+        s.cell
+            .check(&crate::robot::RobotModel::default_arm(), "cell")?;
         Ok(s)
     }
 

@@ -80,7 +80,10 @@ pub fn run(a: &SceneArgs) -> anyhow::Result<()> {
     }
     let t0 = std::time::Instant::now();
     let mut cell = Cell::build(spec, &lib, seed, PhysicsParams::default(), config)?;
-    robot.prepare_sim(&mut cell.robot)?;
+    robot.prepare_sim(cell.sim_mut())?;
+    // The simulated robot runs behind the same safety layer as a real one, with this file's
+    // limits (the hand-eye override applied first, so the layer's model has it too).
+    let mut cell = cell.with_safety(&robot.safety)?;
     for (id, name) in &cell.report.fell_off {
         eprintln!(
             "warning: object {id} ({name}) fell off the table while settling and was removed"
@@ -89,7 +92,7 @@ pub fn run(a: &SceneArgs) -> anyhow::Result<()> {
     eprintln!(
         "scene {} seed {seed}: {} objects settled in {:.2} s simulated ({:.3} s wall)",
         cell.spec.name,
-        cell.robot.object_ids().len(),
+        cell.sim().object_ids().len(),
         cell.report.settle_seconds,
         t0.elapsed().as_secs_f64()
     );
@@ -100,7 +103,7 @@ pub fn run(a: &SceneArgs) -> anyhow::Result<()> {
         Some(p) => Recorder::to_file(p)?,
         None => Recorder::disabled(),
     };
-    let result = capture_scene(a, &robot, &mut cell, &tmp, &mut rec, seed);
+    let result = capture_scene(a, &mut cell, &tmp, &mut rec, seed);
     let (frames, skipped) = match result {
         Ok(v) => v,
         Err(e) => {
@@ -188,13 +191,12 @@ fn run_robot(a: &SceneArgs, config: &RobotConfig, final_dir: &Path) -> anyhow::R
 
 fn capture_scene(
     a: &SceneArgs,
-    config: &RobotConfig,
     cell: &mut Cell,
     dir: &Path,
     rec: &mut Recorder,
     seed: u64,
 ) -> anyhow::Result<(usize, usize)> {
-    let robot = &mut cell.robot;
+    let robot = cell.sim();
     rec.set_time(robot.time());
     log_cell(rec, robot, &cell.placed)?;
     // Truth and meshes first (object poses after settling; the arm does not touch them).
@@ -218,21 +220,18 @@ fn capture_scene(
     }
     let views = ViewSphere::default().views(a.views);
     let model = robot.model.clone();
-    let ik = robot.ik.clone();
-    // The simulated robot runs behind the same safety layer as a real one.
-    let mut safe = config.guard(robot)?;
-    safe.ik = ik;
+    let safe = &mut cell.robot;
     let mut records = vec![];
     let mut on_frame = |robot: &mut _, frame: &DepthFrame| -> crate::Result<()> {
         let file = format!("depth_{:03}.png", records.len());
         write_depth_png(&dir.join(&file), frame)?;
         records.push(FrameRecord::new(&file, frame));
         rec.set_time(frame.timestamp);
-        let robot: &crate::hardware::safety::Safe<&mut SimRobot> = robot;
+        let robot: &crate::hardware::safety::Safe<SimRobot> = robot;
         log_poses(rec, robot.inner())?;
         log_frame(rec, frame)
     };
-    let run = capture_views(&mut safe, &model, &views, &mut on_frame)?;
+    let run = capture_views(safe, &model, &views, &mut on_frame)?;
     report_skipped(&run);
     let unreachable = run.unreachable.len() + run.refused.len();
     let frames = run.frames;

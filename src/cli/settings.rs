@@ -1,6 +1,7 @@
 //! The settings flags every tuning command shares (`--config FILE`, `--set key=value`), and
 //! `ssgrasp settings`, which prints the resolved settings as TOML.
 
+use crate::robot_file::RobotConfig;
 use crate::settings::{Settings, SettingsSource};
 use anyhow::Context;
 use clap::Args;
@@ -36,10 +37,21 @@ pub struct SettingsCmdArgs {
     /// The settings to resolve.
     #[command(flatten)]
     pub settings: SettingsArgs,
+    /// Also print the safety layer's resolved limits for this robot (`sim` or a robot file),
+    /// the envelope its `[safety]` may only tighten.
+    #[arg(long, value_name = "sim|FILE.toml")]
+    pub robot: Option<String>,
 }
 
 /// Runs `ssgrasp settings`.
 pub fn run(a: &SettingsCmdArgs) -> anyhow::Result<()> {
     print!("{}", a.settings.load()?.to_toml());
+    if let Some(arg) = &a.robot {
+        let robot = RobotConfig::from_arg(arg)?;
+        let limits = robot.safety_limits(&robot.model()?)?;
+        let text = toml::to_string(&limits).context("printing the safety limits")?;
+        println!("\n# The safety layer's limits for --robot {arg} (not a settings section).");
+        print!("[robot_safety]\n{text}");
+    }
     Ok(())
 }

@@ -4,6 +4,7 @@ use crate::collect::push::PushConfig;
 use crate::dataset::merge::shard_quota;
 use crate::error::{Error, Result};
 use crate::grasp::pipeline::LabelConfig;
+use crate::hardware::safety::SafetyConfig;
 use crate::object::SceneSpec;
 use crate::recon::pipeline::ReconstructConfig;
 use crate::sim::sim_robot::SimRobotConfig;
@@ -30,6 +31,8 @@ pub struct CollectConfig {
     pub push: PushConfig,
     /// Simulated robot settings.
     pub robot: SimRobotConfig,
+    /// The safety layer's limits over the simulated robot (a robot file's `[safety]`).
+    pub safety: SafetyConfig,
     /// Give up after this many arrangements in one process (guards against a scene that
     /// yields nothing).
     pub max_arrangements: u64,

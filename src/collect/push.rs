@@ -3,9 +3,11 @@
 
 use crate::camera::DepthFrame;
 use crate::error::Result;
+use crate::hardware::moves::move_in_steps;
 use crate::hardware::Robot;
 use crate::math::{frame_from_xy, Iso3, Pt3, Vec3};
 use crate::rng::Rng;
+use crate::robot::RobotModel;
 use serde::{Deserialize, Serialize};
 
 /// Settings of the pushes.
@@ -165,11 +167,12 @@ pub fn plan_pushes(
     scored.into_iter().map(|(_, _, p)| p).collect()
 }
 
-/// Executes a push through the robot: closed fingers, top-down, down at the start, straight to the
-/// end, back up. The tcp is the centre of the closing region, so it runs half a finger above the
+/// Executes a push through the robot (`model`: the arm's, for the checked steps to the start):
+/// closed fingers, top-down, down at the start, straight to the end, back up. The tcp is the centre of the closing region, so it runs half a finger above the
 /// fingertips.
 pub fn execute_push<R: Robot + ?Sized>(
     robot: &mut R,
+    model: &RobotModel,
     push: &Push,
     finger_length: f32,
     cfg: &PushConfig,
@@ -185,7 +188,9 @@ pub fn execute_push<R: Robot + ?Sized>(
     let mut rot = None;
     for sign in [1.0f32, -1.0] {
         let r = frame_from_xy(&Vec3::new(0.0, 0.0, -1.0), &(dir * sign));
-        match robot.move_pose(&Iso3::from_parts((s + above + lift).into(), r), 15.0) {
+        // In checked joint steps: from home the wrist may turn by more than one step allows.
+        let start = Iso3::from_parts((s + above + lift).into(), r);
+        match move_in_steps(robot, model, &start, 15.0) {
             Ok(()) => {
                 rot = Some(r);
                 break;

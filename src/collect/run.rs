@@ -441,7 +441,8 @@ pub(crate) fn push_once<C: CollectCell + ?Sized>(
         }
         out.attempts += 1;
         out.push = Some(push);
-        match execute_push(cell.robot(), &push, frame.finger_length, cfg) {
+        let model = cell.model().clone();
+        match execute_push(cell.robot(), &model, &push, frame.finger_length, cfg) {
             Ok(()) => {
                 out.executed = true;
                 out.error = None;

@@ -14,6 +14,7 @@ use super::records::{LogLine, PushRecord};
 use super::run::push_once;
 use crate::error::{Error, Result};
 use crate::grasp::quality::{truth_cloud, PlacedTruth};
+use crate::hardware::moves::go_home;
 use crate::hardware::Robot;
 use crate::math::Pt3;
 use crate::object::{ObjectLibrary, SceneSpec};
@@ -25,6 +26,9 @@ use crate::sim::cell::Cell;
 use crate::sim::sim_robot::SimTruth;
 use crate::viz::Recorder;
 use std::time::Instant;
+
+/// Timeout of each joint step of going home (simulated seconds).
+const HOME_TIMEOUT_S: f64 = 15.0;
 
 fn episode_seed(seed: u64, episode: u64) -> u64 {
     Rng::new(seed).fork(0xE915_0DE0 + episode).next_u64()
@@ -91,7 +95,7 @@ impl CollectCell for SimCollect<'_> {
     }
 
     fn model(&self) -> &RobotModel {
-        &self.cell().robot.model
+        self.cell().robot.model()
     }
 
     fn first(&self, done: u64) -> u64 {
@@ -112,7 +116,8 @@ impl CollectCell for SimCollect<'_> {
             .is_none_or(|(e, s, _)| *e != episode || *s > step)
         {
             let seed = episode_seed(self.cfg.seed, episode);
-            let c = Cell::seeded(self.base.clone(), self.lib, seed, &self.cfg.robot)?;
+            let c = Cell::seeded(self.base.clone(), self.lib, seed, &self.cfg.robot)?
+                .with_safety(&self.cfg.safety)?;
             self.resets += 1;
             self.cell = Some((episode, 0, c));
         }
@@ -125,7 +130,7 @@ impl CollectCell for SimCollect<'_> {
         let next = self.cell.as_ref().expect("built").1;
         for p in next..step {
             let c = self.cell_mut();
-            let model = c.robot.model.clone();
+            let model = c.robot.model().clone();
             let cap = capture_views(&mut c.robot, &model, &views, &mut |_, _| Ok(()))?;
             let r = reconstruct(&cap.frames, &cfg.recon, &off)?;
             let objects: Vec<Vec<Pt3>> = r.objects.iter().map(|o| o.points.clone()).collect();
@@ -158,7 +163,7 @@ impl CollectCell for SimCollect<'_> {
     fn truth(&self, seed: u64) -> Result<Option<CellTruth<'_>>> {
         let c = self.cell();
         let on_table: Vec<_> = c
-            .robot
+            .sim()
             .object_poses()
             .into_iter()
             .filter_map(|(id, p)| c.placed.iter().find(|x| x.id == id).map(|x| (id, p, x)))
@@ -191,7 +196,7 @@ impl CollectCell for SimCollect<'_> {
         PushFrame {
             table_z: c.spec.table.top_z,
             center: c.spec.table.center,
-            finger_length: c.robot.gripper.finger_length,
+            finger_length: c.sim().gripper.finger_length,
         }
     }
 
@@ -202,17 +207,17 @@ impl CollectCell for SimCollect<'_> {
 
     fn go_home(&mut self) -> Result<()> {
         let c = self.cell_mut();
-        let home = c.robot.model.home();
-        let open = c.robot.gripper.max_opening;
-        c.robot.teleport(&home, open)
+        let open = c.sim().gripper.max_opening;
+        c.robot.open_gripper(open)?;
+        go_home(&mut c.robot, HOME_TIMEOUT_S)
     }
 
     fn clear_fallen(&mut self) -> Result<Vec<u32>> {
         let c = self.cell_mut();
         let mut removed = vec![];
-        for (id, pose) in c.robot.object_poses() {
+        for (id, pose) in c.sim().object_poses() {
             if !c.spec.table.on_table(&pose) {
-                c.robot.remove_object(id);
+                c.sim_mut().remove_object(id);
                 removed.push(id);
             }
         }

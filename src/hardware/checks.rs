@@ -15,8 +15,8 @@ const PATH_DEPTH: u32 = 12;
 /// Initial pieces of a joint path are cut so their tcp displacement bound is at most this (m).
 const PATH_PIECE_M: f32 = 0.02;
 /// Waypoint spacing of the linear-move check: 5 mm of translation or 0.05 rad of rotation.
-const LINE_STEP_M: f32 = 0.005;
-const LINE_STEP_RAD: f32 = 0.05;
+pub(crate) const LINE_STEP_M: f32 = 0.005;
+pub(crate) const LINE_STEP_RAD: f32 = 0.05;
 
 fn limit(joint: impl Into<String>, msg: impl Into<String>) -> Error {
     Error::Limit {

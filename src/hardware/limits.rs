@@ -56,8 +56,9 @@ impl WorkspaceBox {
     }
 }
 
-/// Safety settings (TOML / JSON). Values left out come from the URDF via the robot model; a
-/// configuration may only tighten the URDF's limits.
+/// Safety settings (TOML / JSON). Values left out come from the URDF via the robot model or
+/// are the defaults below; a configuration may only tighten both: every value must lie on the
+/// strict side of the URDF's limit and of the default (the layer's own envelope).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SafetyConfig {
@@ -121,6 +122,33 @@ impl Default for SafetyConfig {
             watchdog_s: 2.0,
         }
     }
+}
+
+/// `Ok` when `v` (the robot file's `safety.field`) is at most the layer's own limit `bound`: a
+/// robot file may only tighten.
+fn at_most(field: &str, v: f32, bound: f32, unit: &str) -> Result<()> {
+    if v <= bound * (1.0 + 1e-6) + 1e-9 {
+        return Ok(());
+    }
+    Err(loosens(field, v, "above", bound, unit))
+}
+
+/// `Ok` when `v` is at least the layer's own limit `bound` (a larger value is the tighter one).
+fn at_least(field: &str, v: f32, bound: f32, unit: &str) -> Result<()> {
+    if v >= bound - bound.abs() * 1e-6 - 1e-9 {
+        return Ok(());
+    }
+    Err(loosens(field, v, "below", bound, unit))
+}
+
+fn loosens(field: &str, v: f32, side: &str, bound: f32, unit: &str) -> Error {
+    Error::invalid(
+        format!("safety.{field}"),
+        format!(
+            "{v} {unit} is {side} the safety layer's own limit {bound} {unit}: a robot file may \
+             only tighten limits"
+        ),
+    )
 }
 
 /// The resolved limits the layer enforces (all values concrete).
@@ -279,11 +307,32 @@ impl SafetyConfig {
             }
         }
         let velocity: ArmQ = std::array::from_fn(|i| base_v[i] * s);
+        let d = SafetyConfig::default();
         positive("acceleration_time", self.acceleration_time as f64)?;
+        at_least(
+            "acceleration_time",
+            self.acceleration_time,
+            d.acceleration_time,
+            "s",
+        )?;
         let acceleration = per_joint("max_acceleration", &self.max_acceleration)?.unwrap_or(
             std::array::from_fn(|i| velocity[i] / self.acceleration_time),
         );
+        for i in 0..DOF {
+            at_most(
+                &format!("max_acceleration[{i}]"),
+                acceleration[i],
+                urdf_v[i] / d.acceleration_time,
+                "rad/s²",
+            )?;
+        }
         positive("max_joint_step", self.max_joint_step as f64)?;
+        at_most(
+            "max_joint_step",
+            self.max_joint_step,
+            d.max_joint_step,
+            "rad",
+        )?;
         if model.link(TCP_LINK).is_none() {
             return Err(Error::invalid(
                 "robot model",
@@ -296,24 +345,28 @@ impl SafetyConfig {
                 .next()
                 .map(|j| j.origin.translation.vector.norm())
                 .unwrap_or(0.0);
+        let (reach_min, reach_max) = ([-reach, -reach, 0.0], [reach, reach, reach]);
         let workspace = WorkspaceBox {
-            min: self.workspace_min.unwrap_or([-reach, -reach, 0.0]),
-            max: self.workspace_max.unwrap_or([reach, reach, reach]),
+            min: self.workspace_min.unwrap_or(reach_min),
+            max: self.workspace_max.unwrap_or(reach_max),
         };
         for a in 0..3 {
             let (lo, hi) = (workspace.min[a], workspace.max[a]);
+            let axis = ["x", "y", "z"][a];
             if !(lo.is_finite() && hi.is_finite() && lo < hi) {
                 return Err(bad(
                     "workspace_min",
-                    format!(
-                        "axis {}: [{lo}, {hi}] is not a finite range with min < max",
-                        ["x", "y", "z"][a]
-                    ),
+                    format!("axis {axis}: [{lo}, {hi}] is not a finite range with min < max"),
                 ));
             }
+            at_least(&format!("workspace_min[{a}]"), lo, reach_min[a], "m")?;
+            at_most(&format!("workspace_max[{a}]"), hi, reach_max[a], "m")?;
         }
         positive("max_tcp_speed", self.max_tcp_speed as f64)?;
+        at_most("max_tcp_speed", self.max_tcp_speed, d.max_tcp_speed, "m/s")?;
         positive("max_tcp_angular_speed", self.max_tcp_angular_speed as f64)?;
+        let (w, dw) = (self.max_tcp_angular_speed, d.max_tcp_angular_speed);
+        at_most("max_tcp_angular_speed", w, dw, "rad/s")?;
         let effort = model.finger_joints()[0].limits.effort;
         let max_grip_force = self.max_grip_force.unwrap_or(effort);
         positive("max_grip_force", max_grip_force as f64)?;
@@ -330,6 +383,12 @@ impl SafetyConfig {
                 format!("{f0} N must lie in [0, max_grip_force = {max_grip_force}) N"),
             ));
         }
+        at_least(
+            "min_grip_force",
+            f0,
+            d.min_grip_force.min(max_grip_force),
+            "N",
+        )?;
         let urdf_open = model.max_opening();
         let max_opening = self.max_opening.unwrap_or(urdf_open);
         positive("max_opening", max_opening as f64)?;
@@ -339,10 +398,23 @@ impl SafetyConfig {
                 format!("{max_opening} m exceeds the URDF gripper's opening {urdf_open} m"),
             ));
         }
-        positive("max_timeout_s", self.max_timeout_s)?;
-        positive("watchdog_margin_s", self.watchdog_margin_s)?;
-        positive("gripper_watchdog_s", self.gripper_watchdog_s)?;
-        positive("watchdog_s", self.watchdog_s)?;
+        for (field, v, dv) in [
+            ("max_timeout_s", self.max_timeout_s, d.max_timeout_s),
+            (
+                "watchdog_margin_s",
+                self.watchdog_margin_s,
+                d.watchdog_margin_s,
+            ),
+            (
+                "gripper_watchdog_s",
+                self.gripper_watchdog_s,
+                d.gripper_watchdog_s,
+            ),
+            ("watchdog_s", self.watchdog_s, d.watchdog_s),
+        ] {
+            positive(field, v)?;
+            at_most(field, v as f32, dv as f32, "s")?;
+        }
         Ok(SafetyLimits {
             joint_names: names,
             lower,

@@ -1,11 +1,12 @@
-//! Checked multi-step moves over the [`Robot`] trait: long joint moves as waypoints a safety
-//! layer checks one by one, and going home.
+//! Checked multi-step moves over the [`Robot`] trait: long joint moves and long straight lines
+//! as pieces a safety layer checks one by one, and going home.
 
+use super::checks::{LINE_STEP_M, LINE_STEP_RAD};
 use super::safety::Safe;
 use super::Robot;
 use crate::error::{Error, Result};
-use crate::math::Iso3;
-use crate::robot::RobotModel;
+use crate::math::{line_poses, Iso3};
+use crate::robot::{IkOptions, RobotModel};
 
 /// Largest joint change of one waypoint of [`move_in_steps`] (rad).
 pub const WAYPOINT_STEP: f32 = 0.75;
@@ -63,6 +64,48 @@ fn steps_from<R: Robot + ?Sized>(
         robot.move_joints(&q, timeout)?;
     }
     Ok(())
+}
+
+/// A straight tcp line to `target` at `speed`, sent as consecutive pieces of the same line,
+/// each moving no joint more than [`WAYPOINT_STEP`] from where the piece starts (IK along the
+/// line from the measured joints, seeded step by step as the safety layer solves it).
+pub fn linear_in_steps<R: Robot + ?Sized>(
+    robot: &mut R,
+    model: &RobotModel,
+    target: &Iso3,
+    speed: f32,
+    timeout: f64,
+) -> Result<()> {
+    let q0 = robot.joint_state()?.positions;
+    let start = model.tcp_pose(&q0)?;
+    let local = IkOptions {
+        restarts: 0,
+        ..IkOptions::default()
+    };
+    let (mut q, mut piece_start, mut prev) = (q0.clone(), q0, start);
+    let mut cuts = vec![];
+    for (s, pose) in line_poses(&start, target, LINE_STEP_M, LINE_STEP_RAD) {
+        let next = model.ik(&pose, &q, &local).map_err(|e| {
+            Error::Unreachable(format!(
+                "straight line blocked at {:.0} % of the way: {e}",
+                s * 100.0
+            ))
+        })?;
+        let far = next
+            .iter()
+            .zip(&piece_start)
+            .any(|(a, b)| (a - b).abs() > WAYPOINT_STEP);
+        if far && q != piece_start {
+            cuts.push(prev);
+            piece_start.clone_from(&q);
+        }
+        q = next.to_vec();
+        prev = pose;
+    }
+    for cut in &cuts {
+        robot.move_linear(cut, speed, timeout)?;
+    }
+    robot.move_linear(target, speed, timeout)
 }
 
 /// Moves to the robot model's home (view) pose in checked joint steps.

@@ -34,7 +34,8 @@
 //! - **Gripper**: opening within `[0, max_opening]`, grip force within
 //!   `[min_grip_force, max_grip_force]`.
 //! - **Timeouts and waits** at most `max_timeout_s`.
-//! - **Watchdog**: each inner call runs under a wall-clock limit (a move's timeout plus
+//! - **Watchdog** (real time only; see [`Safe::on_simulated_time`]): each inner call runs under
+//!   a wall-clock limit (a move's timeout plus
 //!   `watchdog_margin_s`; `gripper_watchdog_s` for the gripper; `watchdog_s` for reads and
 //!   captures). A call that overruns returns [`Error::Timeout`], the stop hook (see
 //!   [`Safe::set_stop_hook`]) runs as soon as the deadline passes, and the layer latches
@@ -81,6 +82,7 @@ pub struct Safe<R: Robot> {
     pub ik: IkOptions,
     lever: ArmQ,
     watchdog: Watchdog,
+    wall_clock: bool,
     stopped: Option<String>,
     stats: SafetyStats,
 }
@@ -102,9 +104,18 @@ impl<R: Robot> Safe<R> {
             ik: IkOptions::default(),
             lever,
             watchdog: Watchdog::new(),
+            wall_clock: true,
             stopped: None,
             stats: SafetyStats::default(),
         }
+    }
+
+    /// The same layer over an adapter that runs in simulated time: every check applies, but
+    /// the wall-clock watchdog is off, since a simulated move ends by its own timeout in
+    /// simulated seconds and a wall-clock limit would make results depend on the machine's load.
+    pub fn on_simulated_time(mut self) -> Self {
+        self.wall_clock = false;
+        self
     }
 
     /// The wrapped adapter (read only).
@@ -177,6 +188,9 @@ impl<R: Robot> Safe<R> {
         f: impl FnOnce(&mut R) -> Result<T>,
     ) -> Result<T> {
         let inner = &mut self.inner;
+        if !self.wall_clock {
+            return f(inner);
+        }
         let (out, overrun) = self.watchdog.run(what, limit_s, || f(inner));
         if let Some(Overrun {
             what,

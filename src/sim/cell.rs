@@ -2,6 +2,7 @@
 //! and the arm, ready to be driven through the [`crate::hardware::Robot`] trait.
 
 use crate::error::{Error, Result};
+use crate::hardware::safety::{Safe, SafetyConfig};
 use crate::math::Iso3;
 use crate::object::{arrange, ObjectLibrary, PlacedObject, SceneSpec};
 use crate::robot::RobotModel;
@@ -46,10 +47,12 @@ pub struct CellReport {
     pub fell_off: Vec<(u32, String)>,
 }
 
-/// A built cell: the simulated robot plus what was placed.
+/// A built cell: the simulated robot behind the safety layer, plus what was placed.
 pub struct Cell {
-    /// The robot and its world.
-    pub robot: SimRobot,
+    /// The robot and its world, behind the same safety layer as a real arm (in simulated time:
+    /// see [`Safe::on_simulated_time`]). Truth and resets go through [`Cell::sim`] and
+    /// [`Cell::sim_mut`].
+    pub robot: Safe<SimRobot>,
     /// Objects placed by the arrangement (initial poses; fallen ones included).
     pub placed: Vec<PlacedObject>,
     /// The scene it came from.
@@ -108,7 +111,8 @@ impl Cell {
                 world.remove_object(p.id);
             }
         }
-        let robot = SimRobot::new(world, RobotModel::default_arm(), config)?;
+        let sim = SimRobot::new(world, RobotModel::default_arm(), config)?;
+        let robot = behind_safety(sim, &SafetyConfig::default())?;
         Ok(Cell {
             robot,
             placed,
@@ -121,9 +125,47 @@ impl Cell {
         })
     }
 
+    /// The same cell with its safety layer's limits from `safety` (a robot file's `[safety]`),
+    /// resolved against the simulated arm's URDF.
+    pub fn with_safety(self, safety: &SafetyConfig) -> Result<Cell> {
+        let Cell {
+            robot,
+            placed,
+            spec,
+            report,
+        } = self;
+        Ok(Cell {
+            robot: behind_safety(robot.into_inner(), safety)?,
+            placed,
+            spec,
+            report,
+        })
+    }
+
+    /// The simulated robot, read only: simulator truth, its model and gripper.
+    pub fn sim(&self) -> &SimRobot {
+        self.robot.inner()
+    }
+
+    /// The simulated robot itself: calls through it **bypass the safety layer**, for what only
+    /// a simulator can do (removing objects, settling, resets).
+    pub fn sim_mut(&mut self) -> &mut SimRobot {
+        self.robot.inner_mut()
+    }
+
     /// Current true pose of each remaining object.
     pub fn object_poses(&self) -> Vec<(u32, Iso3)> {
         use crate::sim::sim_robot::SimTruth;
-        self.robot.object_poses()
+        self.sim().object_poses()
     }
+}
+
+/// `sim` behind the safety layer with `safety` resolved against its model, on simulated time,
+/// with the simulator's IK settings.
+pub fn behind_safety(sim: SimRobot, safety: &SafetyConfig) -> Result<Safe<SimRobot>> {
+    let model = sim.model.clone();
+    let ik = sim.ik.clone();
+    let mut safe = Safe::new(sim, model, safety)?.on_simulated_time();
+    safe.ik = ik;
+    Ok(safe)
 }

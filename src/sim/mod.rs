@@ -2,6 +2,8 @@
 
 pub mod arm_build;
 pub mod cell;
+pub mod contacts;
 pub mod record;
 pub mod sim_robot;
+pub mod truth;
 pub mod world;

@@ -5,6 +5,7 @@ use crate::camera::noise::NoiseModel;
 use crate::camera::raycast::RenderScene;
 use crate::camera::{DepthFrame, Intrinsics};
 use crate::error::{Error, Result};
+use crate::hardware::safety::SafetyConfig;
 use crate::hardware::{JointState, Robot};
 use crate::math::{line_poses, Iso3, Vec3};
 use crate::rng::Rng;
@@ -12,6 +13,8 @@ use crate::robot::GripperGeometry;
 use crate::robot::{IkOptions, RobotModel};
 use crate::sim::arm_build::{arm_build, ArmBuild};
 use crate::sim::world::World;
+
+pub use super::truth::SimTruth;
 use serde::{Deserialize, Serialize};
 
 /// Settings of the simulated robot beyond the physics: motion, gripper and camera.
@@ -20,8 +23,12 @@ use serde::{Deserialize, Serialize};
 pub struct SimRobotConfig {
     /// Joint speed used to interpolate joint-space moves (rad/s).
     pub joint_speed: f32,
-    /// A move has arrived when every joint is within this many radians of its target.
+    /// A move has arrived when every joint is within this many radians of its target and the
+    /// tcp within `tcp_tolerance`.
     pub joint_tolerance: f32,
+    /// A move has arrived when the tcp is within this many metres of the target joints' tcp
+    /// (and every joint within `joint_tolerance`).
+    pub tcp_tolerance: f32,
     /// Force used to open the fingers (N).
     pub open_force: f32,
     /// Depth camera intrinsics.
@@ -39,11 +46,68 @@ pub struct SimRobotConfig {
     pub seed: u64,
 }
 
+impl SimRobotConfig {
+    /// Checks the motion and gripper settings against `model`'s URDF; the message names
+    /// `section.key` (e.g. `sim.joint_speed`).
+    pub fn check(&self, model: &RobotModel, section: &str) -> std::result::Result<(), String> {
+        let fastest = model
+            .arm_joints()
+            .map(|j| j.limits.velocity)
+            .fold(0.0f32, f32::max);
+        let v = self.joint_speed;
+        if !(v.is_finite() && v > 0.0) {
+            return Err(format!(
+                "{section}.joint_speed = {v} must be a positive number (rad/s)"
+            ));
+        }
+        if v > fastest * (1.0 + 1e-6) {
+            return Err(format!(
+                "{section}.joint_speed = {v} rad/s exceeds the URDF's fastest joint ({fastest} rad/s); \
+                 the simulator moves no joint faster than its URDF limit"
+            ));
+        }
+        let d = SimRobotConfig::default();
+        for (key, tol, max_tol, unit) in [
+            (
+                "joint_tolerance",
+                self.joint_tolerance,
+                d.joint_tolerance,
+                "rad",
+            ),
+            ("tcp_tolerance", self.tcp_tolerance, d.tcp_tolerance, "m"),
+        ] {
+            if !(tol.is_finite() && tol > 0.0 && tol <= max_tol) {
+                return Err(format!(
+                    "{section}.{key} = {tol} {unit} must lie in (0, {max_tol}] {unit}"
+                ));
+            }
+        }
+        let effort = model
+            .finger_joints()
+            .first()
+            .map_or(f32::INFINITY, |j| j.limits.effort);
+        let f = self.open_force;
+        if !(f.is_finite() && f > 0.0 && f <= effort * (1.0 + 1e-6)) {
+            return Err(format!(
+                "{section}.open_force = {f} N must lie in (0, {effort}] N (the fingers' URDF effort)"
+            ));
+        }
+        if !(self.max_range.is_finite() && self.max_range > 0.0) {
+            return Err(format!(
+                "{section}.max_range = {} m must be a positive number",
+                self.max_range
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl Default for SimRobotConfig {
     fn default() -> Self {
         SimRobotConfig {
             joint_speed: 1.5,
             joint_tolerance: 0.01,
+            tcp_tolerance: 0.001,
             open_force: 40.0,
             intrinsics: Intrinsics::default(),
             max_range: 2.0,
@@ -55,29 +119,14 @@ impl Default for SimRobotConfig {
     }
 }
 
-/// Privileged simulator truth: object poses and contacts. Used only to judge trials and to
-/// measure data quality, never to make labels.
-pub trait SimTruth {
-    /// World pose of every object in the scene, by id.
-    fn object_poses(&self) -> Vec<(u32, Iso3)>;
-    /// Ids of objects the robot (any arm link or finger) touches now.
-    fn objects_touching_robot(&self) -> Vec<u32>;
-    /// Ids of objects touching the fingers now.
-    fn objects_touching_fingers(&self) -> Vec<u32>;
-    /// Whether object `id` touches the table now.
-    fn touches_table(&self, id: u32) -> bool;
-    /// Removes an object from the scene (after a successful grasp).
-    fn remove_object(&mut self, id: u32) -> bool;
-    /// Simulated time (s).
-    fn time(&self) -> f64;
-    /// Height of the table top (m).
-    fn table_top(&self) -> f32;
-    /// World pose of object `id`, if it is in the scene.
-    fn object_pose(&self, id: u32) -> Option<Iso3>;
-    /// Ids of the objects touching each finger now (−y finger first).
-    fn objects_touching_each_finger(&self) -> [Vec<u32>; 2];
-    /// Contact force (N) between each finger and object `id` now (−y finger first).
-    fn finger_forces(&self, id: u32) -> [f32; 2];
+/// What the fingers' controller drives toward: goal joint positions and the force cap; `hold`
+/// once a grip has closed (the fingers then squeeze from position targets, see
+/// [`SimRobot::close_gripper`], and the drive rests).
+#[derive(Clone, Copy, Debug)]
+struct FingerDrive {
+    goal: [f32; 2],
+    force: f32,
+    hold: bool,
 }
 
 /// The simulated arm, gripper and wrist camera in a rapier world.
@@ -100,7 +149,11 @@ pub struct SimRobot {
     touches: std::collections::BTreeSet<u32>,
     arm_dofs: usize,
     hand_body: usize,
-    finger_force: f32,
+    fingers: FingerDrive,
+    /// Joint positions after the last step and the fastest speed of each joint (arm joints,
+    /// then fingers) since [`SimRobot::reset_peak_speeds`].
+    last_q: Vec<f32>,
+    peak_speeds: Vec<f32>,
 }
 
 impl SimRobot {
@@ -123,6 +176,9 @@ impl SimRobot {
 
     /// Builds the arm into `world` at the model's zero pose, then moves it to home instantly.
     pub fn new(mut world: World, model: RobotModel, config: SimRobotConfig) -> Result<Self> {
+        config
+            .check(&model, "sim")
+            .map_err(|m| Error::invalid("simulated robot settings", m))?;
         let build = arm_build(&model)?;
         world.add_articulation(&Iso3::identity(), &build.links, &build.joints)?;
         let gripper = GripperGeometry::default();
@@ -145,9 +201,16 @@ impl SimRobot {
             rng,
             arm_dofs,
             hand_body,
-            finger_force: 40.0,
+            fingers: FingerDrive {
+                goal: [0.0; 2],
+                force: 0.0,
+                hold: false,
+            },
             touches: Default::default(),
+            last_q: vec![],
+            peak_speeds: vec![],
         };
+        robot.fingers.force = robot.config.open_force;
         let home = robot.model.home();
         robot.teleport(&home, robot.gripper.max_opening)?;
         Ok(robot)
@@ -157,8 +220,14 @@ impl SimRobot {
     pub fn teleport(&mut self, q: &[f32], width: f32) -> Result<()> {
         self.check_len(q)?;
         let mut all = q.to_vec();
-        all.extend(self.model.finger_positions_for_width(width));
-        self.world.set_joint_positions(&all)
+        let fingers = self.model.finger_positions_for_width(width);
+        all.extend(fingers);
+        self.world.set_joint_positions(&all)?;
+        self.fingers.goal = fingers;
+        self.fingers.hold = false;
+        // A reset is no motion: speeds are measured from here.
+        self.last_q.clear();
+        Ok(())
     }
 
     fn check_len(&self, q: &[f32]) -> Result<()> {
@@ -185,6 +254,82 @@ impl SimRobot {
             .unwrap_or_default()
     }
 
+    /// Speed limit of arm joint `i` in the simulator: the URDF's, capped by `joint_speed`.
+    fn joint_velocity(&self, i: usize) -> f32 {
+        let urdf = self
+            .model
+            .arm_joints()
+            .nth(i)
+            .map_or(self.config.joint_speed, |j| j.limits.velocity);
+        urdf.min(self.config.joint_speed).max(1e-3)
+    }
+
+    /// Duration of a smooth (cubic) rest-to-rest move of arm joint `i` over `d` radians whose
+    /// peak speed (1.5·d/T) and peak acceleration (6·d/T²) stay within the joint's velocity
+    /// limit and the safety layer's default acceleration (velocity / acceleration time).
+    fn smooth_move_time(&self, i: usize, d: f32) -> f32 {
+        let v = self.joint_velocity(i);
+        let a = v / SafetyConfig::default().acceleration_time;
+        (1.5 * d / v).max((6.0 * d / a).sqrt())
+    }
+
+    /// Sets the fingers' goal (joint positions) and force cap, then steps until the width has
+    /// been still for 50 ms (arrived or blocked), `done(width)` holds, or `max_s` simulated
+    /// seconds passed. Returns the final width.
+    fn move_fingers(
+        &mut self,
+        goal: [f32; 2],
+        force: f32,
+        max_s: f64,
+        done: impl Fn(f32) -> bool,
+    ) -> Result<f32> {
+        self.fingers = FingerDrive {
+            goal,
+            force,
+            hold: false,
+        };
+        let dt = self.world.params.dt as f64;
+        let t0 = self.world.time;
+        let mut last = self.gripper_width()?;
+        let mut still = 0.0;
+        while self.world.time - t0 < max_s {
+            self.step();
+            let w = self.gripper_width()?;
+            still = if (w - last).abs() < 2e-6 {
+                still + dt
+            } else {
+                0.0
+            };
+            last = w;
+            if still > 0.05 || done(w) {
+                break;
+            }
+        }
+        Ok(last)
+    }
+
+    /// One step of the fingers' controller: each finger is driven toward its goal at a speed
+    /// proportional to the distance left, at most its URDF velocity, with the force capped.
+    fn drive_fingers(&mut self) -> Result<()> {
+        const GAIN: f32 = 50.0; // 1/s: full speed until 2 mm (at 0.1 m/s) from the goal
+        if self.fingers.hold {
+            return Ok(());
+        }
+        let n = self.arm_dofs;
+        let v = self
+            .model
+            .finger_joints()
+            .first()
+            .map_or(0.1, |j| j.limits.velocity);
+        let q = self.world.joint_positions()?;
+        for k in 0..2 {
+            let cmd = (GAIN * (self.fingers.goal[k] - q[n + k])).clamp(-v, v);
+            self.world
+                .drive_joint_velocity(n + k, cmd, self.fingers.force)?;
+        }
+        Ok(())
+    }
+
     fn arm_q(&self) -> Result<Vec<f32>> {
         let mut q = self.world.joint_positions()?;
         q.truncate(self.arm_dofs);
@@ -201,6 +346,7 @@ impl SimRobot {
     /// Steps the world until the arm is within tolerance of `q` or `timeout` simulated seconds pass.
     fn settle_arm(&mut self, q: &[f32], timeout: f64) -> Result<()> {
         let start = self.world.time;
+        let goal = self.model.tcp_pose(q)?.translation.vector;
         loop {
             let now = self.arm_q()?;
             let err = now
@@ -209,7 +355,10 @@ impl SimRobot {
                 .map(|(a, b)| (a - b).abs())
                 .fold(0.0, f32::max);
             if err < self.config.joint_tolerance {
-                return Ok(());
+                let off = (self.model.tcp_pose(&now)?.translation.vector - goal).norm();
+                if off < self.config.tcp_tolerance {
+                    return Ok(());
+                }
             }
             if self.world.time - start > timeout {
                 let worst = now
@@ -219,10 +368,13 @@ impl SimRobot {
                     .max_by(|a, b| (a.1 .0 - a.1 .1).abs().total_cmp(&(b.1 .0 - b.1 .1).abs()))
                     .map(|(i, _)| i)
                     .unwrap_or(0);
+                let off = (self.model.tcp_pose(&now)?.translation.vector - goal).norm();
                 return Err(Error::Timeout(format!(
-                    "arm did not reach its target within {timeout:.1} s (joint {} off by {:.3} rad; blocked by a contact?)",
+                    "arm did not reach its target within {timeout:.1} s (joint {} off by {:.3} rad, \
+                     tcp by {:.1} mm; blocked by a contact?)",
                     self.joint_name(worst),
-                    err
+                    err,
+                    off * 1e3
                 )));
             }
             self.step();
@@ -237,12 +389,38 @@ impl SimRobot {
         Ok(self.model.camera_pose(q)? * err)
     }
 
-    /// Advances the world one step and records which objects the robot touches (sim-only truth).
+    /// Advances the world one step and records which objects the robot touches and how fast
+    /// each joint moved (sim-only truth).
     pub fn step(&mut self) {
+        if let Err(e) = self.drive_fingers() {
+            debug_assert!(false, "finger drive: {e}");
+        }
         self.world.step();
         for id in self.objects_touching_robot() {
             self.touches.insert(id);
         }
+        if let Ok(q) = self.world.joint_positions() {
+            let dt = self.world.params.dt;
+            if self.last_q.len() == q.len() {
+                self.peak_speeds.resize(q.len(), 0.0);
+                for (i, (a, b)) in q.iter().zip(&self.last_q).enumerate() {
+                    self.peak_speeds[i] = self.peak_speeds[i].max((a - b).abs() / dt);
+                }
+            }
+            self.last_q = q;
+        }
+    }
+
+    /// The fastest speed of each joint (arm joints in chain order, then the two fingers; rad/s
+    /// or m/s) over the steps since the last [`SimRobot::reset_peak_speeds`].
+    pub fn peak_speeds(&self) -> &[f32] {
+        &self.peak_speeds
+    }
+
+    /// Starts measuring [`SimRobot::peak_speeds`] afresh.
+    pub fn reset_peak_speeds(&mut self) {
+        self.peak_speeds.clear();
+        self.last_q.clear();
     }
 
     /// Forgets the recorded touches.
@@ -305,12 +483,9 @@ impl Robot for SimRobot {
             }
         }
         let start_q = self.arm_q()?;
-        let span = start_q
-            .iter()
-            .zip(target)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f32::max);
-        let duration = (span / self.config.joint_speed.max(1e-3)) as f64;
+        let duration = (0..target.len())
+            .map(|i| self.smooth_move_time(i, (target[i] - start_q[i]).abs()))
+            .fold(0.0f32, f32::max) as f64;
         let t0 = self.world.time;
         let mut q = start_q.clone();
         while self.world.time - t0 < duration {
@@ -367,9 +542,15 @@ impl Robot for SimRobot {
         }
         let dt_per = (dist.max(ang * 0.1) / speed.max(1e-3)) as f64 / steps as f64;
         let t0 = self.world.time;
+        let mut prev = self.arm_q()?;
         for qk in &path {
             self.set_arm_targets(qk)?;
-            let until = self.world.time + dt_per;
+            // No joint faster than its limit between waypoints, whatever the tcp speed asks.
+            let dt_joints = (0..qk.len())
+                .map(|i| (qk[i] - prev[i]).abs() / self.joint_velocity(i))
+                .fold(0.0f32, f32::max) as f64;
+            prev.clone_from(qk);
+            let until = self.world.time + dt_per.max(dt_joints);
             while self.world.time < until {
                 self.step();
             }
@@ -394,19 +575,9 @@ impl Robot for SimRobot {
                 ),
             });
         }
-        let [cl, cr] = self.model.finger_positions_for_width(width);
-        let n = self.arm_dofs;
-        self.world
-            .set_joint_target(n, cl, Some(self.config.open_force))?;
-        self.world
-            .set_joint_target(n + 1, cr, Some(self.config.open_force))?;
-        let t0 = self.world.time;
-        while self.world.time - t0 < 1.0 {
-            self.step();
-            if (self.gripper_width()? - width).abs() < 5e-4 {
-                break;
-            }
-        }
+        let goal = self.model.finger_positions_for_width(width);
+        let force = self.config.open_force;
+        self.move_fingers(goal, force, 1.0, |w| (w - width).abs() < 5e-4)?;
         Ok(())
     }
 
@@ -418,28 +589,22 @@ impl Robot for SimRobot {
                 msg: format!("grip force {force} N outside (0, {effort}] N"),
             });
         }
-        self.finger_force = force;
-        // Drive past closed (the joint limit stops it); the force cap makes the squeeze `force`.
+        // Drive toward past closed (the joint limit stops it) at the fingers' speed limit until
+        // blocked; then hold each finger by a stiff position target `force / stiffness` inside
+        // where it stopped, so the squeeze is `force` and the pair stays centred (two
+        // force-capped drives alone leave the object free to drift between them). A finger
+        // that loses its object moves that far and no farther.
+        const PAST_CLOSED: f32 = -0.02;
+        let width = self.move_fingers([PAST_CLOSED; 2], force, 1.5, |_| false)?;
         let n = self.arm_dofs;
-        self.world.set_joint_target(n, -0.02, Some(force))?;
-        self.world.set_joint_target(n + 1, -0.02, Some(force))?;
-        let t0 = self.world.time;
-        let mut last = self.gripper_width()?;
-        let mut still = 0.0;
-        while self.world.time - t0 < 1.5 {
-            self.step();
-            let w = self.gripper_width()?;
-            still = if (w - last).abs() < 2e-6 {
-                still + self.world.params.dt as f64
-            } else {
-                0.0
-            };
-            last = w;
-            if still > 0.05 {
-                break;
-            }
+        let q = self.world.joint_positions()?;
+        let inside = force / self.world.params.finger_stiffness;
+        for k in 0..2 {
+            self.world
+                .set_joint_target(n + k, q[n + k] - inside, Some(2.0 * force))?;
         }
-        Ok(last)
+        self.fingers.hold = true;
+        Ok(width)
     }
 
     fn gripper_width(&mut self) -> Result<f32> {
@@ -474,82 +639,5 @@ impl Robot for SimRobot {
 
     fn tcp_pose(&mut self) -> Result<Iso3> {
         self.model.tcp_pose(&self.arm_q()?)
-    }
-}
-
-impl SimTruth for SimRobot {
-    fn object_poses(&self) -> Vec<(u32, Iso3)> {
-        self.world
-            .objects
-            .iter()
-            .filter_map(|o| self.world.object_pose(o.id).map(|p| (o.id, p)))
-            .collect()
-    }
-
-    fn objects_touching_robot(&self) -> Vec<u32> {
-        let cols: Vec<_> = self
-            .world
-            .arm
-            .iter()
-            .flat_map(|a| a.link_colliders.iter().skip(1).flatten().copied())
-            .collect();
-        self.world.objects_touching(&cols)
-    }
-
-    fn objects_touching_fingers(&self) -> Vec<u32> {
-        let cols: Vec<_> = self
-            .world
-            .arm
-            .iter()
-            .flat_map(|a| a.link_colliders.iter().rev().take(2).flatten().copied())
-            .collect();
-        self.world.objects_touching(&cols)
-    }
-
-    fn touches_table(&self, id: u32) -> bool {
-        self.world.objects_on_table().contains(&id)
-    }
-
-    fn remove_object(&mut self, id: u32) -> bool {
-        self.world.remove_object(id)
-    }
-
-    fn time(&self) -> f64 {
-        self.world.time
-    }
-
-    fn table_top(&self) -> f32 {
-        self.world.table_top
-    }
-
-    fn object_pose(&self, id: u32) -> Option<Iso3> {
-        self.world.object_pose(id)
-    }
-
-    fn objects_touching_each_finger(&self) -> [Vec<u32>; 2] {
-        let Some(arm) = &self.world.arm else {
-            return [vec![], vec![]];
-        };
-        let n = arm.link_colliders.len();
-        [
-            self.world.objects_touching(&arm.link_colliders[n - 2]),
-            self.world.objects_touching(&arm.link_colliders[n - 1]),
-        ]
-    }
-
-    fn finger_forces(&self, id: u32) -> [f32; 2] {
-        let (Some(arm), Some(obj)) = (
-            &self.world.arm,
-            self.world.objects.iter().find(|o| o.id == id),
-        ) else {
-            return [0.0; 2];
-        };
-        let n = arm.link_colliders.len();
-        [n - 2, n - 1].map(|i| {
-            arm.link_colliders[i]
-                .iter()
-                .map(|c| self.world.contact_force(*c, obj.collider))
-                .sum()
-        })
     }
 }

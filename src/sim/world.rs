@@ -27,6 +27,9 @@ pub struct PhysicsParams {
     pub finger_stiffness: f32,
     /// Finger motor damping (force-based, N·s/m).
     pub finger_damping: f32,
+    /// Gain of the fingers' velocity drive (force-based, N·s/m): force per unit of speed
+    /// error, large enough that a blocked finger reaches its force cap.
+    pub finger_velocity_gain: f32,
     /// Rolling resistance of objects in contact (1/s): their spin decays at this rate, since
     /// rapier has no rolling friction and round fruit would otherwise roll off the table.
     pub rolling_damping: f32,
@@ -46,6 +49,7 @@ impl Default for PhysicsParams {
             joint_damping: 130.0,
             finger_stiffness: 20000.0,
             finger_damping: 200.0,
+            finger_velocity_gain: 2000.0,
             rolling_damping: 20.0,
             length_unit: 0.1,
         }
@@ -466,6 +470,33 @@ impl World {
         Ok(())
     }
 
+    /// Drives prismatic joint `i` at velocity `vel` (m/s) with its motor force capped at
+    /// `max_force`: a velocity-controlled, force-limited gripper finger.
+    pub fn drive_joint_velocity(&mut self, i: usize, vel: f32, max_force: f32) -> Result<()> {
+        let h = {
+            let arm = self.arm()?;
+            if arm.kinds.get(i) != Some(&JointKind::Prismatic) {
+                return Err(Error::invalid(
+                    "joint index",
+                    format!("{i} is not a prismatic joint"),
+                ));
+            }
+            arm.joints[i]
+        };
+        let gain = self.params.finger_velocity_gain;
+        let (mb, link_id) = self
+            .phys
+            .multibody_joints
+            .get_mut(h)
+            .ok_or_else(|| Error::Hardware("multibody joint vanished".into()))?;
+        let link = mb.link_mut(link_id).expect("link of a joint");
+        link.joint
+            .data
+            .set_motor_velocity(JointAxis::LinX, vel, gain)
+            .set_motor_max_force(JointAxis::LinX, max_force);
+        Ok(())
+    }
+
     /// Teleports the articulation to joint positions (for resets; no dynamics in between).
     pub fn set_joint_positions(&mut self, q: &[f32]) -> Result<()> {
         let arm = self.arm()?.clone();
@@ -576,43 +607,6 @@ impl World {
             }
         }
         self.time - start
-    }
-
-    /// Whether two colliders are in contact now (an active contact point in the narrow phase).
-    pub fn touching(&self, a: ColliderHandle, b: ColliderHandle) -> bool {
-        self.phys
-            .narrow_phase
-            .contact_pair(a, b)
-            .is_some_and(|p| p.has_any_active_contact())
-    }
-
-    /// Magnitude of the contact force between two colliders over the last step (N).
-    pub fn contact_force(&self, a: ColliderHandle, b: ColliderHandle) -> f32 {
-        self.phys
-            .narrow_phase
-            .contact_pair(a, b)
-            .map(|p| p.total_impulse_magnitude() / self.params.dt)
-            .unwrap_or(0.0)
-    }
-
-    /// Ids of objects touching any of the given colliders.
-    pub fn objects_touching(&self, colliders: &[ColliderHandle]) -> Vec<u32> {
-        let mut out: Vec<u32> = self
-            .objects
-            .iter()
-            .filter(|o| colliders.iter().any(|c| self.touching(*c, o.collider)))
-            .map(|o| o.id)
-            .collect();
-        out.dedup();
-        out
-    }
-
-    /// Ids of objects touching the table.
-    pub fn objects_on_table(&self) -> Vec<u32> {
-        match self.table {
-            Some(t) => self.objects_touching(&[t]),
-            None => vec![],
-        }
     }
 
     /// World-posed shapes of the table, objects and (optionally) the given robot links, with

@@ -2,9 +2,10 @@
 //! approach, close with the grip force, lift, hold. Knows nothing about simulation.
 
 use crate::error::{Error, Result};
+use crate::hardware::moves::{linear_in_steps, move_in_steps};
 use crate::hardware::Robot;
 use crate::math::Iso3;
-use crate::robot::{Approach, GripperGeometry};
+use crate::robot::{Approach, GripperGeometry, RobotModel};
 use serde::{Deserialize, Serialize};
 
 /// A grasp to execute: the grasp frame in the world (x approach, y closing) and its opening.
@@ -30,6 +31,9 @@ pub struct ExecConfig {
     pub lift_speed: f32,
     /// Timeout of each motion (s).
     pub timeout: f64,
+    /// Largest distance (m) between the measured tcp and the grasp pose after the approach;
+    /// farther, the attempt stops before closing.
+    pub reach_tolerance: f32,
 }
 
 impl Default for ExecConfig {
@@ -40,6 +44,7 @@ impl Default for ExecConfig {
             speed: 0.15,
             lift_speed: 0.05,
             timeout: 15.0,
+            reach_tolerance: 0.002,
         }
     }
 }
@@ -62,10 +67,11 @@ pub enum Phase {
     Held,
 }
 
-/// Runs the attempt; `observe` is called at the end of each phase (and through the hold), so a
+/// Runs the attempt (`model`: the arm's, for splitting long moves); `observe` is called at the end of each phase (and through the hold), so a
 /// judge can watch without the executor knowing about it. Returns the closed width.
 pub fn execute<R: Robot + ?Sized>(
     robot: &mut R,
+    model: &RobotModel,
     grasp: &Grasp,
     gripper: &GripperGeometry,
     cfg: &ExecConfig,
@@ -78,20 +84,30 @@ pub fn execute<R: Robot + ?Sized>(
     let open = approach.opening(grasp.width, gripper);
     robot.open_gripper(open)?;
     let pre = approach.pre_grasp(&grasp.pose, gripper);
+    // Long moves go as pieces the safety layer accepts one by one (no joint more than
+    // `WAYPOINT_STEP` each).
     match approach.waypoint(&grasp.pose, &pre) {
         Some(wp) => {
             // A straight line from where the hand is keeps the arm's configuration (and the
             // hand high); where that line has no IK solution, a joint-space move.
-            match robot.move_linear(&wp, cfg.speed, cfg.timeout) {
-                Err(Error::Unreachable(_)) => robot.move_pose(&wp, cfg.timeout)?,
+            match linear_in_steps(robot, model, &wp, cfg.speed, cfg.timeout) {
+                Err(Error::Unreachable(_)) => move_in_steps(robot, model, &wp, cfg.timeout)?,
                 r => r?,
             }
-            robot.move_linear(&pre, cfg.speed, cfg.timeout)?;
+            linear_in_steps(robot, model, &pre, cfg.speed, cfg.timeout)?;
         }
-        None => robot.move_pose(&pre, cfg.timeout)?,
+        None => move_in_steps(robot, model, &pre, cfg.timeout)?,
     }
     observe(Phase::PreGrasp, robot)?;
     robot.move_linear(&grasp.pose, cfg.speed, cfg.timeout)?;
+    let off = (robot.tcp_pose()?.translation.vector - grasp.pose.translation.vector).norm();
+    if off.is_nan() || off > cfg.reach_tolerance {
+        return Err(Error::Hardware(format!(
+            "the tcp stopped {:.1} mm from the grasp pose (tolerance {:.1} mm)",
+            off * 1e3,
+            cfg.reach_tolerance * 1e3
+        )));
+    }
     observe(Phase::Approached, robot)?;
     let width = robot.close_gripper(cfg.grip_force)?;
     observe(Phase::Closed, robot)?;

@@ -1,7 +1,10 @@
-//! The sim-only judge of the paper's criterion: the target is lifted clear of the table and
-//! stays between the fingers for the whole hold, and the robot touched no other object.
+//! The sim-only judge of the paper's criterion, strictly: the target rose with the hand by at
+//! least [`LIFT_FRACTION`] of the lift, clear of the table, and stayed so, held by real contact
+//! of both fingers (no speculative contacts), for the whole hold; and the robot touched no
+//! other object. The attempt runs through the safety layer like any other motion.
 
 use crate::error::Error;
+use crate::hardware::safety::Safe;
 use crate::hardware::Robot;
 use crate::robot::{Approach, GripperGeometry};
 use crate::sim::sim_robot::{SimRobot, SimTruth};
@@ -48,11 +51,24 @@ pub struct Verdict {
     pub detail: String,
 }
 
-/// Executes `grasp` on the simulated robot and judges it, logging the arm's and objects' poses
+/// Fraction of the commanded lift the target must rise by (from where it was when the fingers
+/// closed) after the lift and at every slice of the hold.
+pub const LIFT_FRACTION: f32 = 0.8;
+
+/// The failure an executor error stands for when no phase check named one.
+pub fn failure_of(e: &Error) -> Failure {
+    match e {
+        Error::Unreachable(_) => Failure::Unreachable,
+        Error::Limit { .. } => Failure::Refused,
+        _ => Failure::MotionError,
+    }
+}
+
+/// Executes `grasp` on the simulated robot (behind its safety layer) and judges it, logging the arm's and objects' poses
 /// to `rec` at the end of each phase. `intended` is the object the planner aimed at, when known
 /// (contacts with it on approach are then not "other objects").
 pub fn judge_attempt(
-    robot: &mut SimRobot,
+    robot: &mut Safe<SimRobot>,
     grasp: &Grasp,
     gripper: &GripperGeometry,
     cfg: &ExecConfig,
@@ -60,15 +76,16 @@ pub fn judge_attempt(
     intended: Option<u32>,
     rec: &Recorder,
 ) -> Verdict {
-    robot.reset_touches();
+    robot.inner_mut().reset_touches();
     let mut target: Option<u32> = None;
-    let mut lifted = false;
     let mut failure: Option<Failure> = None;
     let mut approach_touch: Vec<u32> = vec![];
-    let top_z = robot.table_top();
     let mut reached: Option<Phase> = None;
     let mut notes: Vec<String> = vec![];
-    let start_poses = robot.object_poses();
+    let start_poses = robot.inner().object_poses();
+    // The target's height and the tcp's when the fingers closed.
+    let mut z_closed: Option<(f32, f32)> = None;
+    let need_rise = LIFT_FRACTION * approach.lift;
     let moved = |r: &SimRobot, since: &[(u32, crate::math::Iso3)]| -> Vec<(u32, f32)> {
         r.object_poses()
             .into_iter()
@@ -80,8 +97,10 @@ pub fn judge_attempt(
             .collect()
     };
     let mut pre_poses = start_poses.clone();
-    let mut observe = |phase: Phase, r: &mut SimRobot| -> crate::Result<()> {
+    let mut observe = |phase: Phase, safe: &mut Safe<SimRobot>| -> crate::Result<()> {
         reached = Some(phase);
+        let tcp = safe.tcp_pose();
+        let r: &SimRobot = safe.inner();
         if rec.is_enabled() {
             rec.set_time(r.time());
             crate::sim::record::log_poses(rec, r)?;
@@ -104,7 +123,7 @@ pub fn judge_attempt(
                 pre_poses = r.object_poses();
             }
             Phase::Approached => {
-                if let Ok(tcp) = r.tcp_pose() {
+                if let Ok(tcp) = &tcp {
                     let d = tcp.translation.vector - grasp.pose.translation.vector;
                     notes.push(format!("tcp error at grasp {:.1} mm", d.norm() * 1e3));
                 }
@@ -141,12 +160,16 @@ pub fn judge_attempt(
                 let between = both_fingers(r);
                 let [f0, f1] = per_finger(r);
                 notes.push(format!(
-                    "closed to {:.1} mm; finger 0 touches {f0:?}, finger 1 touches {f1:?}",
-                    r.gripper_width().unwrap_or(f32::NAN) * 1e3
+                    "closed; finger 0 touches {f0:?}, finger 1 touches {f1:?}"
                 ));
                 target = intended
                     .filter(|t| between.contains(t))
                     .or(between.first().copied());
+                if let (Some(t), Ok(tcp)) = (target, &tcp) {
+                    z_closed = r
+                        .object_pose(t)
+                        .map(|p| (p.translation.vector.z, tcp.translation.vector.z));
+                }
                 let Some(t) = target else {
                     // Closing on nothing after knocking objects on the way in is the
                     // collision's fault, not a slip.
@@ -166,50 +189,61 @@ pub fn judge_attempt(
                     return Err(Error::Hardware("collision on approach".into()));
                 }
             }
-            Phase::Lifted => {
+            Phase::Lifted | Phase::Holding | Phase::Held => {
                 let t = target.expect("set at close");
-                let pose = r.object_pose(t);
-                let clear = !r.touches_table(t) && both_fingers(r).contains(&t);
-                lifted = clear && pose.is_some_and(|p| p.translation.vector.z > top_z);
-                let z0 = pre_poses
-                    .iter()
-                    .find(|(i, _)| *i == t)
-                    .map(|(_, p)| p.translation.vector.z);
-                notes.push(format!(
-                    "after lift: target rose {:.0} mm, on table {}, between fingers {}",
-                    pose.zip(z0)
-                        .map_or(f32::NAN, |(p, z0)| (p.translation.vector.z - z0) * 1e3),
-                    r.touches_table(t),
-                    both_fingers(r).contains(&t)
-                ));
-                if !lifted {
-                    failure.get_or_insert(Failure::Slipped);
-                    return Err(Error::Hardware(
-                        "object not lifted clear of the table".into(),
+                let (z0, tcp0) = z_closed.unwrap_or((f32::NAN, f32::NAN));
+                let rise = r
+                    .object_pose(t)
+                    .map_or(f32::NAN, |p| p.translation.vector.z - z0);
+                let on_table = r.rests_on_table(t);
+                let held = both_fingers(r).contains(&t);
+                if phase == Phase::Lifted {
+                    let hand = tcp
+                        .as_ref()
+                        .map_or(f32::NAN, |p| p.translation.vector.z - tcp0);
+                    notes.push(format!(
+                        "after lift: target rose {:.0} mm (hand {:.0} mm, needed {:.0} mm), on \
+                         table {on_table}, held by both fingers {held}",
+                        rise * 1e3,
+                        hand * 1e3,
+                        need_rise * 1e3
                     ));
                 }
-            }
-            Phase::Holding | Phase::Held => {
-                let t = target.expect("set at close");
-                if r.touches_table(t) || !both_fingers(r).contains(&t) {
+                // NaN (a vanished target) fails too.
+                let lifted = rise >= need_rise && !on_table && held;
+                if !lifted {
+                    if phase == Phase::Lifted {
+                        failure.get_or_insert(Failure::Slipped);
+                        return Err(Error::Hardware(
+                            "object not lifted with the hand, held by both fingers".into(),
+                        ));
+                    }
                     failure.get_or_insert(Failure::DroppedInHold);
+                    notes.push(format!(
+                        "lost during the hold: rose {:.0} mm, on table {on_table}, held {held}",
+                        rise * 1e3
+                    ));
                     return Err(Error::Hardware("object lost during the hold".into()));
                 }
             }
         }
         Ok(())
     };
-    let result = execute(robot, grasp, gripper, cfg, approach, &mut observe);
+    let model = robot.model().clone();
+    let result = execute(robot, &model, grasp, gripper, cfg, approach, &mut observe);
     let (closed_width, detail) = match result {
         Ok(w) => (Some(w), notes.join("; ")),
         Err(e) => {
             if failure.is_none() {
                 let before_close = matches!(reached, None | Some(Phase::PreGrasp));
-                let hit = robot.touched().into_iter().any(|id| Some(id) != intended);
-                failure = Some(match e {
-                    Error::Unreachable(_) => Failure::Unreachable,
-                    _ if before_close && hit => Failure::CollisionOnApproach,
-                    _ => Failure::MotionError,
+                let hit = robot
+                    .inner()
+                    .touched()
+                    .into_iter()
+                    .any(|id| Some(id) != intended);
+                failure = Some(match failure_of(&e) {
+                    Failure::MotionError if before_close && hit => Failure::CollisionOnApproach,
+                    f => f,
                 });
             }
             notes.insert(0, e.to_string());
@@ -218,6 +252,7 @@ pub fn judge_attempt(
     };
     let keep = target.or(intended);
     let touched_others: Vec<u32> = robot
+        .inner()
         .touched()
         .into_iter()
         .filter(|id| Some(*id) != keep)
@@ -242,13 +277,13 @@ fn fmt_moved(m: &[(u32, f32)]) -> String {
         .join(", ")
 }
 
-/// Objects touching each finger now (−y finger first).
+/// Objects each finger really touches now (−y finger first).
 fn per_finger(r: &SimRobot) -> [Vec<u32>; 2] {
-    r.objects_touching_each_finger()
+    r.objects_held_by_each_finger()
 }
 
-/// Objects touching both fingers now.
+/// Objects both fingers really touch now.
 fn both_fingers(r: &SimRobot) -> Vec<u32> {
-    let [a, b] = r.objects_touching_each_finger();
+    let [a, b] = r.objects_held_by_each_finger();
     a.into_iter().filter(|id| b.contains(id)).collect()
 }

@@ -392,26 +392,20 @@ impl<'a, R: Robot> OperatorCell<'a, R> {
         pt
     ))?;
         let mut closed: Option<f32> = None;
-        // The executor's first move is a straight line from where the hand is to the waypoint above
-        // the pre-grasp pose; from the home pose that line can turn the wrist by more than a safety
-        // layer's largest joint step, so the arm first goes there in checked joint waypoints.
-        let pre = cfg.approach.pre_grasp(&g.pose, gripper);
-        let start = cfg.approach.waypoint(&g.pose, &pre).unwrap_or(pre);
-        let result = move_in_steps(robot, &model, &start, cfg.exec.timeout).and_then(|()| {
-            execute(
-                robot,
-                &g,
-                gripper,
-                &cfg.exec,
-                &cfg.approach,
-                &mut |phase, r| {
-                    if phase == Phase::Closed {
-                        closed = Some(r.gripper_width()?);
-                    }
-                    Ok(())
-                },
-            )
-        });
+        let result = execute(
+            robot,
+            &model,
+            &g,
+            gripper,
+            &cfg.exec,
+            &cfg.approach,
+            &mut |phase, r| {
+                if phase == Phase::Closed {
+                    closed = Some(r.gripper_width()?);
+                }
+                Ok(())
+            },
+        );
         let verdict = match result {
             Ok(width) => {
                 let mut hints = vec![];

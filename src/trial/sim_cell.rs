@@ -2,6 +2,8 @@
 //! simulator's truth, every attempt logged to a rerun recording.
 
 use crate::error::{Error, Result};
+use crate::hardware::moves::go_home;
+use crate::hardware::safety::SafetyConfig;
 use crate::hardware::Robot;
 use crate::math::iso_to_rows;
 use crate::object::{Category, LibraryObject, ObjectLibrary, ObjectSelection, SceneSpec};
@@ -11,11 +13,14 @@ use crate::sim::cell::Cell;
 use crate::sim::record::{log_cell, log_frame, log_poses};
 use crate::sim::sim_robot::{SimRobotConfig, SimTruth};
 use crate::trial::executor::{ExecConfig, Grasp};
-use crate::trial::judge::{judge_attempt, Failure, Verdict};
+use crate::trial::judge::{failure_of, judge_attempt, Failure, Verdict};
 use crate::trial::protocol::{Judged, Mode, NamedObject, Protocol, Reply, TrialCell};
 use crate::trial::results::ChosenGrasp;
 use crate::viz::{paths, pts, score_colour, Recorder};
 use std::sync::Arc;
+
+/// Timeout of each joint step of going home (simulated seconds).
+const HOME_TIMEOUT_S: f64 = 15.0;
 
 /// How the simulated cell runs attempts: the executor, the approach, the simulated robot.
 #[derive(Clone, Debug, Default)]
@@ -26,6 +31,8 @@ pub struct SimCellConfig {
     pub approach: Approach,
     /// Simulated robot settings (camera noise etc.); its seed is each scene's.
     pub robot: SimRobotConfig,
+    /// The safety layer's limits over the simulated robot (a robot file's `[safety]`).
+    pub safety: SafetyConfig,
 }
 
 /// The simulated cell of a trial: the base scene (table, arrangement), the library, and the
@@ -91,13 +98,14 @@ impl<'a> SimTrialCell<'a> {
     }
 
     fn build(&mut self, spec: SceneSpec, seed: u64, step: usize) -> Result<&mut Cell> {
-        let cell = Cell::seeded(spec, self.lib, seed, &self.cfg.robot)?;
+        let cell =
+            Cell::seeded(spec, self.lib, seed, &self.cfg.robot)?.with_safety(&self.cfg.safety)?;
         self.scene_seed = seed;
         self.rec.set_step("attempt", step as i64);
         if self.rec.is_enabled() {
             self.rec.clear(paths::OBJECTS)?;
-            self.rec.set_time(cell.robot.time());
-            log_cell(self.rec, &cell.robot, &cell.placed)?;
+            self.rec.set_time(cell.sim().time());
+            log_cell(self.rec, cell.sim(), &cell.placed)?;
         }
         Ok(self.cell.insert(cell))
     }
@@ -116,20 +124,21 @@ impl<'a> SimTrialCell<'a> {
         let mut removed = 0;
         if verdict.success {
             if let Some(t) = verdict.target {
-                cell.robot.remove_object(t);
+                cell.sim_mut().remove_object(t);
                 rec.clear(&paths::object(t as usize))?;
                 removed += 1;
             }
         }
-        // A failed attempt may still hold its object (lifted, but touching another one).
+        // A failed attempt may still hold its object (lifted, but touching another one). A
+        // refusal here (the layer stopped) is the next attempt's to report.
         if !verdict.success {
-            let open = cell.robot.gripper.max_opening;
-            cell.robot.open_gripper(open)?;
+            let open = cell.sim().gripper.max_opening;
+            let _ = cell.robot.open_gripper(open);
         }
-        cell.robot.settle_objects();
-        for (id, pose) in cell.robot.object_poses() {
+        cell.sim_mut().settle_objects();
+        for (id, pose) in cell.sim().object_poses() {
             if !cell.spec.table.on_table(&pose) {
-                cell.robot.remove_object(id);
+                cell.sim_mut().remove_object(id);
                 rec.clear(&paths::object(id as usize))?;
             }
         }
@@ -167,7 +176,7 @@ impl TrialCell for SimTrialCell<'_> {
             ..self.base.clone()
         };
         let cell = self.build(spec, seed, step)?;
-        let id = cell.robot.object_poses().first().map(|(id, _)| *id);
+        let id = cell.sim().object_poses().first().map(|(id, _)| *id);
         self.intended = id;
         Ok(Reply::Answer(id.is_some()))
     }
@@ -193,7 +202,7 @@ impl TrialCell for SimTrialCell<'_> {
     fn cleared(&mut self, _successes: usize) -> bool {
         self.cell
             .as_ref()
-            .is_none_or(|c| c.robot.object_poses().is_empty())
+            .is_none_or(|c| c.sim().object_poses().is_empty())
     }
 
     fn attempt(
@@ -205,20 +214,43 @@ impl TrialCell for SimTrialCell<'_> {
         let (rec, cfg, intended, scene_seed) = (self.rec, self.cfg, self.intended, self.scene_seed);
         rec.set_step("attempt", step as i64);
         let cell = self.cell()?;
+        // Home with the gripper open, through the safety layer like every other move.
+        let gripper = cell.sim().gripper;
+        let ready = cell
+            .robot
+            .open_gripper(gripper.max_opening)
+            .and_then(|()| go_home(&mut cell.robot, HOME_TIMEOUT_S))
+            .and_then(|()| cell.robot.wait(0.1));
+        if let Err(e) = ready {
+            let v = Verdict {
+                success: false,
+                failure: Some(failure_of(&e)),
+                target: None,
+                touched_others: vec![],
+                closed_width: None,
+                detail: format!("before the attempt: {e}"),
+            };
+            return Ok(Some(Judged {
+                verdict: v,
+                pt_s: 0.0,
+                view_clear: false,
+                object: None,
+                grasp: None,
+                scene_seed: Some(scene_seed),
+                target_pose: None,
+                quit: false,
+            }));
+        }
         let robot = &mut cell.robot;
-        let home = robot.model.home();
-        robot.teleport(&home, robot.gripper.max_opening)?;
-        robot.wait(0.1)?;
         let frame = robot.capture()?;
         let q = robot.joint_state()?.positions;
-        let poses_at_plan = robot.object_poses();
-        let plan = planner.plan(&frame, &robot.model, &q)?;
+        let poses_at_plan = robot.inner().object_poses();
+        let plan = planner.plan(&frame, robot.model(), &q)?;
         let pt = plan.pt_s;
         let view_clear = plan.points.is_empty();
-        let gripper = robot.gripper;
         if rec.is_enabled() {
-            rec.set_time(robot.time());
-            log_poses(rec, robot)?;
+            rec.set_time(robot.inner().time());
+            log_poses(rec, robot.inner())?;
             log_frame(rec, &frame)?;
             rec.points(
                 &format!("{}/above_table", paths::GRASPS),
@@ -306,7 +338,7 @@ impl TrialCell for SimTrialCell<'_> {
             planner.grasp_failed(&g.pose);
         }
         if rec.is_enabled() {
-            rec.set_time(robot.time());
+            rec.set_time(robot.inner().time());
             rec.text(
                 paths::LOG,
                 &format!(

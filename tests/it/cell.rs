@@ -112,8 +112,8 @@ fn settled_pile_is_at_rest() {
         SimRobotConfig::default(),
     )
     .unwrap();
-    assert!(cell.robot.object_ids().len() + cell.report.fell_off.len() == cell.placed.len());
-    assert!(!cell.robot.object_ids().is_empty());
+    assert!(cell.sim().object_ids().len() + cell.report.fell_off.len() == cell.placed.len());
+    assert!(!cell.sim().object_ids().is_empty());
     let before = cell.object_poses();
     cell.robot.wait(1.0).unwrap();
     let after = cell.object_poses();

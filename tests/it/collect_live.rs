@@ -26,14 +26,14 @@ fn open_cell() -> (SafeRobot, [f32; 2]) {
         SimRobotConfig {
             seed: 1,
             // See tests/operator_trial.rs: the simulated wrist stays a little off after contact.
-            joint_tolerance: 0.05,
+            joint_tolerance: 0.01,
             ..Default::default()
         },
     )
     .unwrap();
     let ik = cell.robot.ik.clone();
     let config = RobotConfig::from_toml_str("", Path::new("cell.toml")).unwrap();
-    let mut robot = config.open(Some(cell.robot)).unwrap();
+    let mut robot = config.open(Some(cell.robot.into_inner())).unwrap();
     robot.ik = ik;
     (robot, centre)
 }

@@ -39,14 +39,14 @@ fn open_cell(scene: &str, seed: u64, toml: &str) -> SafeRobot {
             seed,
             // After a grasp the simulated wrist (joint7) stays 0.02–0.04 rad off its target
             // (the sim experiments teleport home and never meet this); a real arm has its own.
-            joint_tolerance: 0.05,
+            joint_tolerance: 0.01,
             ..Default::default()
         },
     )
     .unwrap();
     let ik = cell.robot.ik.clone();
     let config = RobotConfig::from_toml_str(toml, Path::new("cell.toml")).unwrap();
-    let mut robot = config.open(Some(cell.robot)).unwrap();
+    let mut robot = config.open(Some(cell.robot.into_inner())).unwrap();
     robot.ik = ik;
     robot
 }

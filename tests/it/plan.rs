@@ -276,7 +276,7 @@ fn a_stored_frame_gives_the_same_crops_to_the_labeller_and_the_planner() {
             poses: vec![],
         },
     );
-    let model = cell.robot.model.clone();
+    let model = cell.robot.model().clone();
     planner.plan(&frame, &model, &frame.joints).unwrap();
     let kept = &planner.scorer;
     assert!(!kept.poses.is_empty(), "no candidates on the pile");

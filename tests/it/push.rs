@@ -20,7 +20,7 @@ fn push_changes_the_pile() {
     )
     .unwrap();
     let objects: Vec<Vec<Pt3>> = cell
-        .robot
+        .sim()
         .object_poses()
         .iter()
         .map(|(id, pose)| {
@@ -37,15 +37,15 @@ fn push_changes_the_pile() {
     let cfg = PushConfig::default();
     let push = plan_push(&objects, 0.0, [0.5, 0.0], &cfg, &mut Rng::new(1)).unwrap();
     let before = cell.robot.capture().unwrap();
-    let poses0 = cell.robot.object_poses();
-    let fl = cell.robot.gripper.finger_length;
-    execute_push(&mut cell.robot, &push, fl, &cfg).unwrap();
-    let home = cell.robot.model.home();
-    cell.robot.move_joints(&home, 10.0).unwrap();
+    let poses0 = cell.sim().object_poses();
+    let fl = cell.sim().gripper.finger_length;
+    let model = cell.robot.model().clone();
+    execute_push(&mut cell.robot, &model, &push, fl, &cfg).unwrap();
+    ssgrasp::hardware::moves::go_home(&mut cell.robot, 10.0).unwrap();
     cell.robot.wait(0.5).unwrap();
     let after = cell.robot.capture().unwrap();
     let moved = cell
-        .robot
+        .sim()
         .object_poses()
         .iter()
         .zip(&poses0)

@@ -10,6 +10,7 @@ use ssgrasp::hardware::{JointState, Robot};
 use ssgrasp::math::{frame_from_xy, Iso3, Vec3};
 use ssgrasp::rng::Rng;
 use ssgrasp::robot::{ArmQ, IkOptions, RobotModel, DOF};
+use ssgrasp::sim::cell::behind_safety;
 use ssgrasp::sim::sim_robot::{SimRobot, SimRobotConfig, SimTruth};
 use ssgrasp::sim::world::{PhysicsParams, World};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -781,4 +782,217 @@ fn views_refused_as_one_move_are_reached_through_checked_waypoints() {
         views.len()
     );
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Robot files that try to loosen a limit the layer enforces, each with the key its error must
+/// name; every one must be refused.
+const LOOSENING: [(&str, &str); 27] = [
+    (
+        "[safety]\nworkspace_min = [-0.5, -0.5, -0.3]\n",
+        "safety.workspace_min[2]",
+    ),
+    (
+        "[safety]\nworkspace_min = [-10.0, -0.5, 0.0]\n",
+        "safety.workspace_min[0]",
+    ),
+    (
+        "[safety]\nworkspace_max = [10.0, 10.0, 10.0]\n",
+        "safety.workspace_max[0]",
+    ),
+    (
+        "[safety]\nmax_joint_step = 100.0\n",
+        "safety.max_joint_step",
+    ),
+    ("[safety]\nmax_tcp_speed = 100.0\n", "safety.max_tcp_speed"),
+    (
+        "[safety]\nmax_tcp_angular_speed = 50.0\n",
+        "safety.max_tcp_angular_speed",
+    ),
+    (
+        "[safety]\nacceleration_time = 0.001\n",
+        "safety.acceleration_time",
+    ),
+    (
+        "[safety]\nmax_acceleration = [1e6, 1, 1, 1, 1, 1, 1]\n",
+        "safety.max_acceleration[0]",
+    ),
+    ("[safety]\nmax_timeout_s = 1e9\n", "safety.max_timeout_s"),
+    (
+        "[safety]\nwatchdog_margin_s = 1e9\n",
+        "safety.watchdog_margin_s",
+    ),
+    (
+        "[safety]\ngripper_watchdog_s = 1e9\n",
+        "safety.gripper_watchdog_s",
+    ),
+    ("[safety]\nwatchdog_s = 1e9\n", "safety.watchdog_s"),
+    ("[safety]\nmin_grip_force = 0.0\n", "safety.min_grip_force"),
+    ("[safety]\nvelocity_scale = 1.5\n", "safety.velocity_scale"),
+    (
+        "[safety]\nmax_velocity = [9, 9, 9, 9, 9, 9, 9]\n",
+        "safety.max_velocity[0]",
+    ),
+    (
+        "[safety]\nmax_grip_force = 400.0\n",
+        "safety.max_grip_force",
+    ),
+    ("[safety]\nmax_opening = 1.0\n", "safety.max_opening"),
+    (
+        "[safety]\nposition_margin = -0.5\n",
+        "safety.position_margin",
+    ),
+    ("[sim]\njoint_speed = 50.0\n", "sim.joint_speed"),
+    ("[sim]\njoint_speed = 0.0\n", "sim.joint_speed"),
+    ("[sim]\njoint_speed = -1.5\n", "sim.joint_speed"),
+    ("[sim]\njoint_speed = nan\n", "sim.joint_speed"),
+    ("[sim]\nopen_force = 400.0\n", "sim.open_force"),
+    ("[sim]\njoint_tolerance = 1.0\n", "sim.joint_tolerance"),
+    ("[sim]\ntcp_tolerance = 10.0\n", "sim.tcp_tolerance"),
+    (
+        "[topics]\njoint_tolerance = 10.0\n",
+        "topics.joint_tolerance",
+    ),
+    (
+        "[topics]\njoint_tolerance = 0.0\n",
+        "topics.joint_tolerance",
+    ),
+];
+
+#[test]
+fn a_robot_file_can_only_tighten_limits() {
+    use ssgrasp::robot_file::RobotConfig;
+    let file = std::path::Path::new("cell/loose.toml");
+    let mut loosened = vec![];
+    for (body, key) in LOOSENING {
+        let text = format!("adapter = \"sim\"\n{body}");
+        match RobotConfig::from_toml_str(&text, file) {
+            Ok(_) => loosened.push(body),
+            Err(e) => {
+                let e = e.to_string();
+                assert!(e.contains("loose.toml") && e.contains(key), "{body}: {e}");
+            }
+        }
+    }
+    assert!(
+        loosened.is_empty(),
+        "accepted loosening files: {loosened:#?}"
+    );
+    // Every limit can be tightened, and the tightened values are what the layer enforces.
+    let tight = "adapter = \"sim\"\n[safety]\nworkspace_min = [0.1, -0.4, 0.01]\n\
+                 workspace_max = [0.8, 0.4, 0.9]\nmax_joint_step = 1.0\nmax_tcp_speed = 0.1\n\
+                 max_tcp_angular_speed = 0.5\nacceleration_time = 1.0\nmax_timeout_s = 20.0\n\
+                 watchdog_margin_s = 1.0\ngripper_watchdog_s = 3.0\nwatchdog_s = 1.0\n\
+                 min_grip_force = 5.0\nmax_grip_force = 30.0\nmax_opening = 0.06\n\
+                 [sim]\njoint_speed = 1.0\nopen_force = 20.0\njoint_tolerance = 0.005\n\
+                 [topics]\njoint_tolerance = 0.005\n";
+    let c = RobotConfig::from_toml_str(tight, file).unwrap();
+    let l = c.safety_limits(&c.model().unwrap()).unwrap();
+    assert_eq!(
+        (l.max_joint_step, l.max_tcp_speed, l.min_grip_force),
+        (1.0, 0.1, 5.0)
+    );
+    assert_eq!(l.workspace.min, [0.1, -0.4, 0.01]);
+    assert!(
+        (l.acceleration[0] - 1.48353).abs() < 1e-4,
+        "{:?}",
+        l.acceleration
+    );
+}
+
+#[test]
+fn the_simulator_moves_no_joint_faster_than_its_urdf() {
+    // Straight on the simulated robot (no layer in between), with a joint speed above joint4's
+    // URDF limit (1.31 rad/s) and large moves: the simulator itself keeps every joint within
+    // its URDF velocity, and the fingers within theirs (0.1 m/s), closing on nothing.
+    let mut sim = box_robot();
+    let model = sim.model.clone();
+    let limits: Vec<f32> = model
+        .arm_joints()
+        .chain(model.finger_joints())
+        .map(|j| j.limits.velocity)
+        .collect();
+    let q0 = sim.joint_state().unwrap().positions;
+    // joint4 alone over 1.8 rad (it sets the pace), then joint1 and joint7 together.
+    let mut bend = q0.clone();
+    bend[3] += if q0[3] < 0.0 { 1.8 } else { -1.8 };
+    let mut turn = q0.clone();
+    turn[0] += 1.2;
+    turn[6] += 2.0;
+    sim.reset_peak_speeds();
+    for q in [&bend, &q0, &turn, &q0] {
+        sim.move_joints(q, 30.0).unwrap();
+    }
+    sim.open_gripper(0.07).unwrap();
+    sim.close_gripper(40.0).unwrap();
+    sim.open_gripper(0.07).unwrap();
+    let peaks = sim.peak_speeds().to_vec();
+    assert_eq!(peaks.len(), limits.len());
+    for (i, (p, v)) in peaks.iter().zip(&limits).enumerate() {
+        // The motors track a profile whose peak is the limit; 5 % covers their lag.
+        assert!(*p <= v * 1.05, "joint {i}: peak {p} above the URDF's {v}");
+    }
+    assert!(peaks[3] > 0.8 * limits[3], "joint4 barely moved: {peaks:?}");
+    assert!(
+        peaks[7] > 0.5 * limits[7],
+        "the fingers barely moved: {peaks:?}"
+    );
+}
+
+#[test]
+fn fuzz_over_the_simulated_cell_keeps_every_joint_inside_its_urdf_envelope() {
+    // Random and hostile commands through the layer to the simulated robot itself: whatever
+    // passes, no joint leaves its URDF position limits or exceeds its URDF velocity.
+    const N: usize = 300;
+    let sim = box_robot();
+    let model = sim.model.clone();
+    let mut safe = behind_safety(sim, &fuzz_config()).unwrap();
+    let (lo, hi) = (model.lower(), model.upper());
+    let speed_limits: Vec<f32> = model
+        .arm_joints()
+        .chain(model.finger_joints())
+        .map(|j| j.limits.velocity)
+        .collect();
+    let mut rng = Rng::new(21);
+    let mut outside = vec![];
+    safe.inner_mut().reset_peak_speeds();
+    for n in 0..N {
+        let q = safe.joint_state().unwrap().positions;
+        let _ = match rng.below(10) {
+            0..=4 => {
+                let t: Vec<f32> = match rng.below(4) {
+                    0..=2 => (0..DOF).map(|i| q[i] + rng.range(-0.3, 0.3)).collect(),
+                    _ => (0..DOF).map(|_| wild(&mut rng, -3.0, 3.0)).collect(),
+                };
+                safe.move_joints(&t, timeout(&mut rng))
+            }
+            5..=6 => {
+                let mut pose = model.tcp_pose(&q).unwrap();
+                pose.translation.vector += Vec3::new(
+                    rng.range(-0.05, 0.05),
+                    rng.range(-0.05, 0.05),
+                    rng.range(-0.05, 0.05),
+                );
+                safe.move_linear(&pose, wild(&mut rng, 0.01, 0.3), timeout(&mut rng))
+            }
+            7 => safe.open_gripper(wild(&mut rng, -0.02, 0.12)),
+            8 => safe.close_gripper(wild(&mut rng, -10.0, 80.0)).map(|_| ()),
+            _ => safe.wait(rng.range(0.0, 0.5) as f64),
+        };
+        let now = safe.inner_mut().joint_state().unwrap().positions;
+        for i in 0..DOF {
+            if now[i] < lo[i] - 1e-3 || now[i] > hi[i] + 1e-3 {
+                outside.push((n, i, now[i]));
+            }
+        }
+    }
+    assert!(
+        outside.is_empty(),
+        "joints outside their limits: {outside:?}"
+    );
+    let peaks = safe.inner().peak_speeds().to_vec();
+    for (i, (p, v)) in peaks.iter().zip(&speed_limits).enumerate() {
+        assert!(*p <= v * 1.05, "joint {i}: peak {p} above the URDF's {v}");
+    }
+    let s = safe.stats();
+    assert!(s.passed > N / 4 && s.refused > N / 10, "{s:?}");
 }

@@ -1,9 +1,11 @@
 //! The grasp executor and the sim-only judge, through full simulated attempts.
 
 use rapier3d::parry::shape::SharedShape;
+use ssgrasp::hardware::safety::{Safe, SafetyConfig};
 use ssgrasp::math::{frame_from_xy, Iso3, Vec3};
 use ssgrasp::plan::{GeometricScorer, PlannerConfig, SingleViewPlanner};
 use ssgrasp::robot::{Approach, RobotModel};
+use ssgrasp::sim::cell::behind_safety;
 use ssgrasp::sim::sim_robot::{SimRobot, SimRobotConfig};
 use ssgrasp::sim::world::{PhysicsParams, World};
 use ssgrasp::trial::protocol::{Mode, Protocol, TrialRun};
@@ -23,7 +25,7 @@ fn top_down(p: Vec3, width: f32) -> Grasp {
     }
 }
 
-fn robot_with(objects: &[(SharedShape, Iso3)], mu: f32) -> SimRobot {
+fn robot_with(objects: &[(SharedShape, Iso3)], mu: f32) -> Safe<SimRobot> {
     let mut w = World::new(PhysicsParams::default());
     w.add_table(0.0, [0.5, 0.0], [0.6, 0.8], 0.05, 0.5);
     for (i, (s, p)) in objects.iter().enumerate() {
@@ -31,7 +33,8 @@ fn robot_with(objects: &[(SharedShape, Iso3)], mu: f32) -> SimRobot {
             .unwrap();
     }
     w.settle(1.0);
-    SimRobot::new(w, RobotModel::default_arm(), SimRobotConfig::default()).unwrap()
+    let sim = SimRobot::new(w, RobotModel::default_arm(), SimRobotConfig::default()).unwrap();
+    behind_safety(sim, &SafetyConfig::default()).unwrap()
 }
 
 /// A prism whose cross-section (in the y-z plane) is a trapezoid 5 cm wide at the bottom and
@@ -61,7 +64,7 @@ fn known_good_box_grasp_succeeds() {
         )],
         0.5,
     );
-    let g = r.gripper;
+    let g = r.inner().gripper;
     let v = judge_attempt(
         &mut r,
         &top_down(Vec3::new(0.5, 0.0, 0.03), 0.04),
@@ -80,7 +83,7 @@ fn grasp_needing_more_friction_than_the_sim_has_fails() {
     let grasp = top_down(Vec3::new(0.5, 0.0, 0.025), 0.05);
     // μ = 0.1 < tan 14° = 0.25: the wedge is squeezed out of the fingers.
     let mut low = robot_with(&[(wedge(), Iso3::translation(0.5, 0.0, 0.0))], 0.1);
-    let g = low.gripper;
+    let g = low.inner().gripper;
     let v = judge_attempt(
         &mut low,
         &grasp,
@@ -126,7 +129,7 @@ fn judge_flags_contact_with_a_neighbour() {
         ),
     ];
     let mut r = robot_with(&objects, 0.5);
-    let g = r.gripper;
+    let g = r.inner().gripper;
     let v = judge_attempt(
         &mut r,
         &top_down(Vec3::new(0.5, 0.0, 0.03), 0.04),
@@ -282,4 +285,81 @@ fn a_clutter_round_ends_at_a_no_grasp_and_at_a_clear_view() {
     assert_eq!(r.cr, Some(0.0));
     let md = results_markdown(&r);
     assert!(md.contains("Rounds ended: view_clear 2."), "{md}");
+}
+
+#[test]
+fn the_simulated_trial_runs_behind_the_robot_files_safety_layer() {
+    // A layer whose largest joint step (0.05 rad) no attempt can keep to: every attempt that
+    // moves is refused by the layer, and the results say so.
+    let (base, lib) = ssgrasp::sim::cell::load_scene("pile").unwrap();
+    let mut planner = SingleViewPlanner::new(
+        PlannerConfig::default(),
+        ssgrasp::robot::Approach::default(),
+        ssgrasp::robot::GripperGeometry::default(),
+        GeometricScorer::default(),
+    );
+    let cfg = SimCellConfig {
+        safety: SafetyConfig {
+            max_joint_step: 0.05,
+            ..SafetyConfig::default()
+        },
+        ..SimCellConfig::default()
+    };
+    let run = clutter_run(1, 3, 2, 4);
+    let r = run_sim_trial(
+        &base,
+        &lib,
+        &mut planner,
+        &run,
+        &cfg,
+        &mut |_| {},
+        &Recorder::disabled(),
+    )
+    .unwrap();
+    let moved: Vec<_> = r
+        .log
+        .iter()
+        .filter(|a| a.verdict.failure != Some(Failure::NoGrasp))
+        .collect();
+    assert!(!moved.is_empty(), "{r:?}");
+    for a in moved {
+        assert_eq!(a.verdict.failure, Some(Failure::Refused), "{:?}", a.verdict);
+        assert!(
+            a.verdict.detail.contains("maximum step"),
+            "{}",
+            a.verdict.detail
+        );
+    }
+}
+
+#[test]
+fn a_trial_whose_settings_break_the_robot_files_limits_is_refused_at_start() {
+    use ssgrasp::jobs::TrialJob;
+    use ssgrasp::settings::Settings;
+    let dir = std::env::temp_dir().join(format!("ssgrasp-tight-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("tight.toml");
+    for (safety, key) in [
+        ("max_grip_force = 5.0", "exec.grip_force"),
+        ("max_tcp_speed = 0.01", "exec.speed"),
+    ] {
+        std::fs::write(&file, format!("adapter = \"sim\"\n[safety]\n{safety}\n")).unwrap();
+        let job = TrialJob {
+            mode: Mode::Single,
+            rounds: 1,
+            seed: 1,
+            scene: None,
+            model: None,
+            robot: file.display().to_string(),
+            settings: Settings::default(),
+        };
+        let out = dir.join("out");
+        let e = job
+            .run(&out, &Recorder::disabled(), &mut |_| {})
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(key) && e.contains("refuse every attempt"), "{e}");
+        assert!(!out.join("results.json").exists());
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
 }
