@@ -219,7 +219,6 @@ pub fn train(
     };
 
     let dev = super::cpu().autodiff();
-    dev.seed(opts.seed);
     let adam = AdamConfig::new().with_weight_decay(
         (opts.weight_decay > 0.0).then(|| WeightDecayConfig::new(opts.weight_decay)),
     );
@@ -252,6 +251,9 @@ pub fn train(
     for epoch in state.history.len() + 1..=opts.epochs {
         let t0 = Instant::now();
         let mut rng = root.fork(epoch as u64);
+        // The backend's random stream (dropout) is seeded per epoch, not once per run: a run
+        // resumed after epoch k then draws the same masks in epoch k + 1 as an uninterrupted one.
+        dev.seed(rng.fork(0xd20b_0u64).next_u64());
         let mut order: Vec<usize> = (0..train_n).collect();
         rng.shuffle(&mut order);
         let (mut loss_sum, mut weight_sum, mut correct, mut seen) = (0.0f64, 0.0f64, 0usize, 0);
