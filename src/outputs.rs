@@ -137,10 +137,12 @@ pub fn check_out(out: &Path, owned: &Owned, overwrite: bool, inputs: &[&Path]) -
     Ok(())
 }
 
-/// A fresh partial folder beside `out` (`.NAME.partial-PID`) holding the subfolder `sub`.
+/// A fresh partial folder beside `out` (`.NAME.partial-PID`) holding the subfolder `sub`;
+/// partial folders of `out` left by processes that are gone (killed mid-write) are removed.
 pub fn partial_dir(out: &Path, sub: &str) -> Result<PathBuf> {
     let parent = parent_of(out);
     std::fs::create_dir_all(parent).map_err(|e| Error::io(parent, e))?;
+    remove_stale_partials(parent, &name_of(out));
     let tmp = parent.join(format!(".{}.partial-{}", name_of(out), std::process::id()));
     if tmp.exists() {
         std::fs::remove_dir_all(&tmp).map_err(|e| Error::io(&tmp, e))?;
@@ -148,6 +150,28 @@ pub fn partial_dir(out: &Path, sub: &str) -> Result<PathBuf> {
     let dir = tmp.join(sub);
     std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
     Ok(tmp)
+}
+
+/// Removes `.NAME.partial-PID` folders in `parent` whose process no longer runs (only where
+/// `/proc` tells; a live process's folder, or one of a reused pid, stays).
+fn remove_stale_partials(parent: &Path, name: &str) {
+    if !Path::new("/proc/self").exists() {
+        return;
+    }
+    let prefix = format!(".{name}.partial-");
+    let Ok(entries) = std::fs::read_dir(parent) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let file = e.file_name();
+        let pid = file
+            .to_string_lossy()
+            .strip_prefix(&prefix)
+            .and_then(|p| p.parse::<u32>().ok());
+        if pid.is_some_and(|p| p != std::process::id() && start_time(p).is_none()) {
+            let _ = std::fs::remove_dir_all(e.path());
+        }
+    }
 }
 
 /// Moves the finished partial folder `tmp` to `out`: renamed whole when `out` does not exist,

@@ -42,7 +42,8 @@ pub struct TrainArgs {
     /// Peak learning rate (Adam; warm-up then cosine decay to 1e-5).
     #[arg(long, default_value_t = 1e-3)]
     pub lr: f64,
-    /// Continue from FILE.ckpt (same network and data).
+    /// Continue from FILE.ckpt (same network and data): the same weights and metrics as an
+    /// uninterrupted run; without a checkpoint yet, training starts at epoch 1.
     #[arg(long)]
     pub resume: bool,
     /// Validate on this fraction of the training scenes instead of the test split.
@@ -182,6 +183,9 @@ impl Bar {
                     e.seconds,
                     " ".repeat(20)
                 );
+            }
+            Progress::Resumed(0) => {
+                let _ = writeln!(err, "no checkpoint yet: starting at epoch 1");
             }
             Progress::Resumed(n) => {
                 let _ = writeln!(err, "resuming after epoch {n}");

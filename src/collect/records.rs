@@ -88,7 +88,18 @@ pub struct ArrangementRecord {
     /// Label of each written sample, in writing order.
     pub labels: Vec<u8>,
     /// Library name of each object id on the table.
+    #[serde(deserialize_with = "names_by_id")]
     pub names: BTreeMap<u32, String>,
+}
+
+/// Reads [`ArrangementRecord::names`] through string keys: inside the internally tagged
+/// [`LogLine`] serde buffers the line, and a buffered JSON key is a string, which a `u32` key
+/// refuses — every arrangement line of a resumed log was dropped as torn.
+fn names_by_id<'de, D: serde::Deserializer<'de>>(d: D) -> Result<BTreeMap<u32, String>, D::Error> {
+    BTreeMap::<String, String>::deserialize(d)?
+        .into_iter()
+        .map(|(k, v)| Ok((k.parse().map_err(serde::de::Error::custom)?, v)))
+        .collect()
 }
 
 /// One push as logged in `collect_log.jsonl`.
@@ -220,4 +231,21 @@ pub struct Progress {
     pub pushes_changed: u64,
     /// Samples added by this process.
     pub samples_this_run: u64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_arrangement_log_line_reads_back() {
+        let line = r#"{"kind":"arrangement","scene":0,"k":0,"episode":0,"step":0,"frames":3,"unreachable":1,"objects_on_table":6,"clusters":5,"samples":{"good":1,"bad":1},"agreement":0.94,"kept_agreement":0.93,"acc_match_2mm":0.998,"seconds":{"scene":0.0,"capture":0.1,"reconstruct":0.1,"acc_match":0.1,"label":0.2,"truth":0.07,"push":0.0,"rerun":1e-6},"targets":[3,-1],"labels":[0,1],"names":{"1":"lemon","3":"banana"}}"#;
+        let l: LogLine = serde_json::from_str(line).unwrap();
+        let LogLine::Arrangement(a) = &l else {
+            panic!("{l:?}")
+        };
+        assert_eq!(a.names[&3], "banana");
+        let again: LogLine = serde_json::from_str(&serde_json::to_string(&l).unwrap()).unwrap();
+        assert!(matches!(again, LogLine::Arrangement(b) if b == *a));
+    }
 }

@@ -13,6 +13,7 @@ use super::manifest::{
 };
 use super::shard::Shard;
 use crate::error::{Error, Result};
+use crate::outputs::{discard_partial, move_into_place, partial_dir, Owned};
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
@@ -355,7 +356,37 @@ pub fn merge(out: &Path, parts: &[PathBuf]) -> Result<MergeSummary> {
         first.shard_size,
         config,
     );
-    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    // Written into a partial folder beside `out` and moved in whole: a killed merge leaves no
+    // shards in `out`, and a rerun removes the partial folder the killed one left.
+    let tmp = partial_dir(out, "")?;
+    let written = write_merged(&tmp, &parts, &order, &mut m)
+        .and_then(|()| move_into_place(&tmp, out, &MERGED));
+    if written.is_err() {
+        discard_partial(&tmp);
+    }
+    written?;
+    Ok(MergeSummary {
+        parts: parts.len(),
+        scenes: m.scenes.len(),
+        shards: m.shards.len(),
+        counts: m.counts,
+    })
+}
+
+/// What a merge writes into its output folder.
+const MERGED: Owned = Owned {
+    marker: MANIFEST,
+    what: "a dataset",
+    entries: &[MANIFEST, "train_*.npz", "test_*.npz"],
+};
+
+/// Writes the merged shards, in `order`, and then the manifest `m` into `out`.
+fn write_merged(
+    out: &Path,
+    parts: &[Part],
+    order: &[(u64, usize, usize)],
+    m: &mut Manifest,
+) -> Result<()> {
     let mut per_split: HashMap<Split, usize> = HashMap::new();
     for (new_id, &(_, pi, si)) in order.iter().enumerate() {
         let p = &parts[pi];
@@ -416,14 +447,7 @@ pub fn merge(out: &Path, parts: &[PathBuf]) -> Result<MergeSummary> {
         entry.id = new_id;
         m.scenes.push(entry);
     }
-    // The manifest last: a killed merge leaves no dataset.
-    m.write(out)?;
-    Ok(MergeSummary {
-        parts: parts.len(),
-        scenes: m.scenes.len(),
-        shards: m.shards.len(),
-        counts: m.counts,
-    })
+    m.write(out)
 }
 
 #[cfg(test)]

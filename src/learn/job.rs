@@ -25,7 +25,8 @@ pub struct TrainJob {
     pub out: PathBuf,
     /// Optimiser, schedule, epochs, seed and augmentation.
     pub options: TrainOptions,
-    /// Continue from the checkpoint (same network and data).
+    /// Continue from the checkpoint (same network and data); without one yet (a run killed in
+    /// its first epoch) training starts at epoch 1.
     pub resume: bool,
     /// Validate on this fraction of the training scenes instead of the test split.
     pub val_fraction: f64,
@@ -144,13 +145,18 @@ impl Prepared<'_> {
         let job = self.job;
         let _lock = OutLock::acquire(&job.out, "train")?;
         let files = TrainFiles::beside(&job.out);
+        // A run killed before its first checkpoint has nothing to continue: it starts over.
+        let resume = job.resume && files.checkpoint.exists();
+        if job.resume && !resume {
+            progress(&Progress::Resumed(0));
+        }
         let report: TrainReport = learn::train(
             &self.spec,
             &self.train,
             &self.val,
             &job.options,
             Some(&files),
-            job.resume,
+            resume,
             progress,
         )?;
         let dir = job

@@ -114,7 +114,8 @@ pub enum Progress {
     },
     /// After each epoch's validation.
     Epoch(EpochStats),
-    /// Training continues from a checkpoint after this many epochs.
+    /// Training continues from a checkpoint after this many epochs (0: `--resume` found no
+    /// checkpoint yet and starts at epoch 1).
     Resumed(usize),
 }
 

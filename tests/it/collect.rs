@@ -1,9 +1,7 @@
-//! The collection loop end to end: counts and files, and `kill -9` + `--resume` giving the same
-//! dataset as an uninterrupted run.
+//! The collection loop end to end: counts and files (`kill -9` + `--resume`: `killed.rs`).
 
 use std::path::Path;
 use std::process::Command;
-use std::time::Duration;
 
 fn ssgrasp() -> Command {
     Command::new(env!("CARGO_BIN_EXE_ssgrasp"))
@@ -38,28 +36,8 @@ fn args(out: &Path) -> Vec<String> {
     .collect()
 }
 
-/// Every shard's bytes, in manifest order.
-fn shards(dir: &Path) -> Vec<(String, Vec<u8>)> {
-    let mut files: Vec<_> = std::fs::read_dir(dir)
-        .unwrap()
-        .filter_map(|e| e.ok())
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|x| x == "npz"))
-        .collect();
-    files.sort();
-    files
-        .into_iter()
-        .map(|p| {
-            (
-                p.file_name().unwrap().to_string_lossy().into_owned(),
-                std::fs::read(&p).unwrap(),
-            )
-        })
-        .collect()
-}
-
 #[test]
-fn collect_runs_and_resumes_after_kill() {
+fn collect_runs_to_exactly_n_and_reports() {
     let a = tmp("a");
     let st = ssgrasp().args(args(&a)).output().unwrap();
     assert!(
@@ -109,50 +87,8 @@ fn collect_runs_and_resumes_after_kill() {
     let n: usize = train.iter().chain(&test).map(|s| s.label.len()).sum();
     assert_eq!(n as u64, samples, "shards hold every sample once");
 
-    // The same run, killed part-way and resumed, gives the same shards.
-    let b = tmp("b");
-    let mut child = ssgrasp().args(args(&b)).spawn().unwrap();
-    std::thread::sleep(Duration::from_millis(2500));
-    let _ = child.kill(); // SIGKILL
-    let _ = child.wait();
-    let mut again = args(&b);
-    again.push("--resume".into());
-    let st = ssgrasp().args(&again).output().unwrap();
-    assert!(
-        st.status.success(),
-        "{}",
-        String::from_utf8_lossy(&st.stderr)
-    );
-    let mb = ssgrasp::dataset::Manifest::load(&b).unwrap();
-    assert_eq!(mb.counts, m.counts);
-    assert_eq!(mb.counts.train.total() + mb.counts.test.total(), 600);
-    // The same manifest, up to serde_json reading a float back one ulp off.
-    let json = |d: &Path| -> serde_json::Value {
-        serde_json::from_str(&std::fs::read_to_string(d.join("manifest.json")).unwrap()).unwrap()
-    };
-    assert!(
-        ssgrasp::dataset::merge::json_close(&json(&a), &json(&b)),
-        "resumed manifest differs from the uninterrupted one"
-    );
-    let rb: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(b.join("collect_report.json")).unwrap())
-            .unwrap();
-    // The log misses an arrangement only if the kill fell between its two writes.
-    if rb["unrecorded_arrangements"] == 0 {
-        assert_eq!(
-            rb["per_object"], report["per_object"],
-            "the report covers the whole dataset"
-        );
-        assert_eq!(rb["pushes_changed"], report["pushes_changed"]);
-        assert_eq!(rb["label_agreement"], report["label_agreement"]);
-    }
-    assert_eq!(
-        shards(&a),
-        shards(&b),
-        "resumed dataset differs from the uninterrupted one"
-    );
+    // kill -9 and --resume: killed.rs.
     std::fs::remove_dir_all(&a).unwrap();
-    std::fs::remove_dir_all(&b).unwrap();
 }
 
 #[test]

@@ -30,7 +30,7 @@ fn tiny_pointnet_overfits_a_small_separable_set() {
 }
 
 /// Writes `s` as a dataset directory: scenes in `test_scenes` go to the test split.
-fn write_dataset(dir: &std::path::Path, s: &learn::Samples, test_scenes: &[u32]) {
+pub(crate) fn write_dataset(dir: &std::path::Path, s: &learn::Samples, test_scenes: &[u32]) {
     use ssgrasp::dataset::{ClassCounts, Manifest, Sample, Shard, ShardEntry, Split};
     let _ = std::fs::remove_dir_all(dir);
     std::fs::create_dir_all(dir).unwrap();

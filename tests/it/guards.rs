@@ -1,0 +1,181 @@
+//! Regression guards at the README's headline figures: reconstruction accuracy and
+//! completeness, label agreement with the true geometry, classifier accuracy on a fixed
+//! (seeded) dataset and a seeded trial's success count. Every run here is seeded, so each
+//! guard sees the same figure on every run; a threshold is that measured figure minus a stated
+//! margin (room for a deliberate small change, not for noise), next to the README's figure.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("ssgrasp-guard-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// Runs `ssgrasp args` to success; returns stdout + stderr.
+fn run(args: &[&str], paths: &[&Path]) -> String {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_ssgrasp"));
+    c.args(args).args(paths);
+    let o = c.output().unwrap();
+    let text =
+        String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "ssgrasp {args:?} {paths:?}: {text}");
+    text
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
+}
+
+fn f(v: &serde_json::Value) -> f64 {
+    v.as_f64().unwrap()
+}
+
+/// The README's reconstruction and labelling rows, by their own commands: `scene --views 30
+/// --seed 1` (pile, noise off), `reconstruct --voxel 0.002`, `label --seed 1`.
+#[test]
+fn reconstruction_and_label_agreement_stay_at_the_readme_figures() {
+    let (c, r, d) = (tmp("caps"), tmp("recon"), tmp("labels"));
+    run(&["scene", "--views", "30", "--seed", "1", "--out"], &[&c]);
+    run(
+        &["reconstruct", "--voxel", "0.002", "--captures"],
+        &[&c, Path::new("--out"), &r],
+    );
+    run(
+        &["label", "--seed", "1", "--recon"],
+        &[&r, Path::new("--captures"), &c, Path::new("--out"), &d],
+    );
+    let report = json(&r.join("report.json"));
+    let acc = &report["accuracy_m"];
+    eprintln!(
+        "guard: accuracy median {:.4} mm p95 {:.4} mm, objects p95 {:.4} mm, completeness {:.5}, acc_Match(2 mm) {:.5}",
+        f(&acc["median"]) * 1e3,
+        f(&acc["p95"]) * 1e3,
+        f(&report["accuracy_objects_m"]["p95"]) * 1e3,
+        f(&report["completeness"]),
+        f(&report["acc_match"]["0.002"])
+    );
+    // README: median 0.05 mm, p95 0.41 mm; measured here 0.045 / 0.404 mm; margin 0.02 / 0.05 mm.
+    assert!(f(&acc["median"]) <= 0.000_07, "accuracy median {acc}");
+    assert!(f(&acc["p95"]) <= 0.000_45, "accuracy p95 {acc}");
+    // README: objects p95 0.60 mm; measured 0.599 mm; margin 0.06 mm.
+    let objects = &report["accuracy_objects_m"];
+    assert!(
+        f(&objects["p95"]) <= 0.000_66,
+        "object accuracy p95 {objects}"
+    );
+    // README: completeness (3 mm) 100.0 %; measured 99.985 %; margin 0.2 points.
+    let completeness = f(&report["completeness"]);
+    assert!(completeness >= 0.998, "completeness {completeness}");
+    // README: acc_Match(2 mm) 0.999; measured 0.99925; margin 0.001.
+    let acc_match = f(&report["acc_match"]["0.002"]);
+    assert!(acc_match >= 0.998, "acc_Match(2 mm) {acc_match}");
+    // README: agreement with labels from the true geometry 97.8 % of the candidates, 90.5 % of
+    // the 200 kept grasps; measured 99.2 % of 363 (360) and 91.0 % (182 of 200); margins
+    // 1.7 points (6 candidates) and 3 points (6 kept grasps).
+    let m = ssgrasp::dataset::Manifest::load(&d).unwrap();
+    let a = m.scenes[0].agreement.as_ref().unwrap();
+    eprintln!(
+        "guard: label agreement {} kept {}",
+        a["rate"], a["kept_rate"]
+    );
+    assert!(f(&a["rate"]) >= 0.975, "label agreement {a}");
+    assert!(
+        f(&a["kept_rate"]) >= 0.88,
+        "label agreement of the kept grasps {a}"
+    );
+    assert!(
+        f(&a["both_labelled"]) >= 300.0,
+        "candidates labelled by both {a}"
+    );
+    for dir in [c, r, d] {
+        let _ = std::fs::remove_dir_all(dir);
+    }
+}
+
+/// A fixed dataset (`collect --samples 1200 --seed 1`, 6 views: 16 arrangements, 3 of them
+/// held out) and the tiny PointNet trained on it for 8 epochs from seed 0, scored by `eval`
+/// on the held-out scenes. The README's 93.3 % needs 20,000 samples and 30 min of training,
+/// beyond CI; this guards the same pipeline (collection, labels, crops, training) at CI size.
+#[test]
+fn classifier_accuracy_on_a_fixed_dataset_stays_at_its_figure() {
+    let (d, m) = (tmp("data"), tmp("model"));
+    run(
+        &[
+            "collect",
+            "--samples",
+            "1200",
+            "--views",
+            "6",
+            "--set",
+            "label.grasps=20",
+            "--set",
+            "label.max_views=4",
+            "--pushes",
+            "2",
+            "--seed",
+            "1",
+            "--out",
+        ],
+        &[&d],
+    );
+    let model = m.join("model.bpk");
+    run(
+        &[
+            "train", "--model", "pointnet", "--preset", "tiny", "--epochs", "8", "--seed", "0",
+            "--quiet", "--data",
+        ],
+        &[&d, Path::new("--out"), &model],
+    );
+    run(&["eval", "--data"], &[&d, Path::new("--model"), &model]);
+    let e = json(&m.join("eval_test.json"));
+    let accuracy = f(&e["metrics"]["accuracy"]);
+    let auc = f(&e["metrics"]["roc_auc"]);
+    let n = e["metrics"]["n"].as_u64().unwrap();
+    eprintln!("guard: classifier accuracy {accuracy:.4} ROC-AUC {auc:.4} on {n} crops");
+    assert_eq!(n, 226, "the fixed dataset's held-out crops");
+    // README: 93.3 % (CPU preset, 20,110 samples); measured here 77.4 % (175 of 226), ROC-AUC
+    // 0.820; margins 3 points (7 crops) and 0.03.
+    assert!(accuracy >= 0.744, "classifier accuracy {accuracy}");
+    assert!(auc >= 0.79, "classifier ROC-AUC {auc}");
+    let _ = std::fs::remove_dir_all(&d);
+    let _ = std::fs::remove_dir_all(&m);
+}
+
+/// The no-learning baseline in the single-target protocol, seed 1: one set, 9 unknown objects ×
+/// 2 attempts.
+#[test]
+fn seeded_single_target_trial_keeps_its_success_count() {
+    let out = tmp("trial");
+    run(
+        &[
+            "trial",
+            "--mode",
+            "single",
+            "--rounds",
+            "1",
+            "--attempts",
+            "2",
+            "--seed",
+            "1",
+            "--out",
+        ],
+        &[&out],
+    );
+    let r = json(&out.join("results.json"));
+    let (n, k) = (
+        r["attempts"].as_u64().unwrap(),
+        r["successes"].as_u64().unwrap(),
+    );
+    eprintln!("guard: single-target baseline {k} / {n}");
+    assert_eq!(n, 18);
+    // README: the baseline's single-target SR 88.9 % (32 / 36, `table`); measured here 16 / 18
+    // (88.9 %; both failures slipped); margin 1 attempt.
+    assert!(
+        k >= 15,
+        "single-target successes {k} / {n}: {}",
+        r["failures"]
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
