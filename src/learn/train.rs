@@ -254,7 +254,7 @@ pub fn train(
         let mut rng = root.fork(epoch as u64);
         // The backend's random stream (dropout) is seeded per epoch, not once per run: a run
         // resumed after epoch k then draws the same masks in epoch k + 1 as an uninterrupted one.
-        dev.seed(rng.fork(0xd20b_0u64).next_u64());
+        dev.seed(rng.fork(0x000d_20b0).next_u64());
         let mut order: Vec<usize> = (0..train_n).collect();
         rng.shuffle(&mut order);
         let (mut loss_sum, mut weight_sum, mut correct, mut seen) = (0.0f64, 0.0f64, 0usize, 0);
