@@ -253,8 +253,8 @@ pub(crate) fn log_lines(dir: &Path) -> Vec<String> {
     v
 }
 
-/// Two dataset parts of 24 scenes each (one shard of 16 crops per scene), written through the
-/// library: the merge then writes 48 shards, enough to be killed between any two.
+/// Two dataset parts of 32 scenes each (one shard of 16 crops per scene), written through the
+/// library: the merge then writes 64 shards, enough to be killed between any two.
 fn merge_parts(root: &Path) -> Vec<PathBuf> {
     use ssgrasp::dataset::{DatasetWriter, Manifest, Sample, SceneEntry};
     let mut rng = ssgrasp::rng::Rng::new(19);
@@ -270,7 +270,7 @@ fn merge_parts(root: &Path) -> Vec<PathBuf> {
                 serde_json::json!({"fixture": 1}),
             );
             let mut w = DatasetWriter::create(&dir, m).unwrap();
-            for s in 0..24 {
+            for s in 0..32 {
                 let (id, _) = w.begin_scene(None).unwrap();
                 for v in 0..16u32 {
                     let points = (0..1024)
@@ -301,7 +301,7 @@ fn merge_parts(root: &Path) -> Vec<PathBuf> {
         .collect()
 }
 
-/// `merge`: killed once the run has written 1, 10, 20, 30 and 40 of its 48 shards (counted in
+/// `merge`: killed once the run has written 1, 12, 24, 36 and 48 of its 64 shards (counted in
 /// its partial folder); each rerun starts over and the last one ends with the uninterrupted
 /// merge's files byte for byte, and nothing of the killed runs left in or beside the output.
 #[test]
@@ -322,9 +322,9 @@ fn merge_killed_at_five_points_reruns_to_the_same_dataset() {
             .iter()
             .filter(|p| p.extension().is_some_and(|x| x == "npz"))
             .count(),
-        48
+        64
     );
-    for point in [1, 10, 20, 30, 40] {
+    for point in [1, 12, 24, 36, 48] {
         let written = |pid: u32| {
             let partial = root.join(format!(".b.partial-{pid}"));
             std::fs::read_dir(partial).map_or(0, |d| {
