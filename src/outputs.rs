@@ -410,6 +410,32 @@ mod tests {
     }
 
     #[test]
+    fn partial_folders_of_dead_runs_are_removed_and_live_ones_kept() {
+        let d = tmp("stale");
+        let out = d.join("data");
+        // pid 4294967 runs nowhere; pid 1 always runs.
+        for pid in [4_294_967u32, 1] {
+            std::fs::create_dir_all(d.join(format!(".data.partial-{pid}/sub"))).unwrap();
+        }
+        std::fs::create_dir_all(d.join(".other.partial-4294967")).unwrap();
+        let t = partial_dir(&out, "").unwrap();
+        assert!(t.is_dir());
+        assert!(
+            !d.join(".data.partial-4294967").exists(),
+            "a dead run's partial folder stays"
+        );
+        assert!(
+            d.join(".data.partial-1").exists(),
+            "a live run's partial folder is removed"
+        );
+        assert!(
+            d.join(".other.partial-4294967").exists(),
+            "another output's is touched"
+        );
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
     fn an_input_is_never_the_output() {
         let d = tmp("input");
         std::fs::create_dir_all(d.join("caps")).unwrap();
