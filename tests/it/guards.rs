@@ -32,12 +32,33 @@ fn f(v: &serde_json::Value) -> f64 {
     v.as_f64().unwrap()
 }
 
+/// Thresholds of one reconstruction + labelling guard (metres and shares).
+struct Bounds {
+    median: f64,
+    p95: f64,
+    objects_p95: f64,
+    completeness: f64,
+    acc_match: f64,
+    agreement: f64,
+    kept_agreement: f64,
+}
+
 /// The README's reconstruction and labelling rows, by their own commands: `scene --views 30
-/// --seed 1` (pile, noise off), `reconstruct --voxel 0.002`, `label --seed 1`.
-#[test]
-fn reconstruction_and_label_agreement_stay_at_the_readme_figures() {
-    let (c, r, d) = (tmp("caps"), tmp("recon"), tmp("labels"));
-    run(&["scene", "--views", "30", "--seed", "1", "--out"], &[&c]);
+/// --seed 1` (pile; `--noise` for the D435-like noise row), `reconstruct --voxel 0.002`,
+/// `label --seed 1`; checked against `b`.
+fn recon_and_labels(noise: bool, b: &Bounds) {
+    let name = if noise { "noisy" } else { "clean" };
+    let (c, r, d) = (
+        tmp(&format!("caps-{name}")),
+        tmp(&format!("recon-{name}")),
+        tmp(&format!("labels-{name}")),
+    );
+    let scene = ["scene", "--views", "30", "--seed", "1", "--noise", "--out"];
+    let scene: Vec<&str> = scene
+        .into_iter()
+        .filter(|a| noise || *a != "--noise")
+        .collect();
+    run(&scene, &[&c]);
     run(
         &["reconstruct", "--voxel", "0.002", "--captures"],
         &[&c, Path::new("--out"), &r],
@@ -47,43 +68,34 @@ fn reconstruction_and_label_agreement_stay_at_the_readme_figures() {
         &[&r, Path::new("--captures"), &c, Path::new("--out"), &d],
     );
     let report = json(&r.join("report.json"));
-    let acc = &report["accuracy_m"];
-    eprintln!(
-        "guard: accuracy median {:.4} mm p95 {:.4} mm, objects p95 {:.4} mm, completeness {:.5}, acc_Match(2 mm) {:.5}",
-        f(&acc["median"]) * 1e3,
-        f(&acc["p95"]) * 1e3,
-        f(&report["accuracy_objects_m"]["p95"]) * 1e3,
-        f(&report["completeness"]),
-        f(&report["acc_match"]["0.002"])
-    );
-    // README: median 0.05 mm, p95 0.41 mm; measured here 0.045 / 0.404 mm; margin 0.02 / 0.05 mm.
-    assert!(f(&acc["median"]) <= 0.000_07, "accuracy median {acc}");
-    assert!(f(&acc["p95"]) <= 0.000_45, "accuracy p95 {acc}");
-    // README: objects p95 0.60 mm; measured 0.599 mm; margin 0.06 mm.
-    let objects = &report["accuracy_objects_m"];
-    assert!(
-        f(&objects["p95"]) <= 0.000_66,
-        "object accuracy p95 {objects}"
-    );
-    // README: completeness (3 mm) 100.0 %; measured 99.985 %; margin 0.2 points.
+    let (acc, objects) = (&report["accuracy_m"], &report["accuracy_objects_m"]);
     let completeness = f(&report["completeness"]);
-    assert!(completeness >= 0.998, "completeness {completeness}");
-    // README: acc_Match(2 mm) 0.999; measured 0.99925; margin 0.001.
     let acc_match = f(&report["acc_match"]["0.002"]);
-    assert!(acc_match >= 0.998, "acc_Match(2 mm) {acc_match}");
-    // README: agreement with labels from the true geometry 97.8 % of the candidates, 90.5 % of
-    // the 200 kept grasps; measured 99.2 % of 363 (360) and 91.0 % (182 of 200); margins
-    // 1.7 points (6 candidates) and 3 points (6 kept grasps).
     let m = ssgrasp::dataset::Manifest::load(&d).unwrap();
     let a = m.scenes[0].agreement.as_ref().unwrap();
     eprintln!(
-        "guard: label agreement {} kept {}",
-        a["rate"], a["kept_rate"]
+        "guard ({name}): accuracy median {:.4} mm p95 {:.4} mm, objects p95 {:.4} mm, completeness {completeness:.5}, acc_Match(2 mm) {acc_match:.5}, label agreement {} kept {}",
+        f(&acc["median"]) * 1e3,
+        f(&acc["p95"]) * 1e3,
+        f(&objects["p95"]) * 1e3,
+        a["rate"],
+        a["kept_rate"]
     );
-    assert!(f(&a["rate"]) >= 0.975, "label agreement {a}");
+    assert!(f(&acc["median"]) <= b.median, "accuracy median {acc}");
+    assert!(f(&acc["p95"]) <= b.p95, "accuracy p95 {acc}");
     assert!(
-        f(&a["kept_rate"]) >= 0.88,
-        "label agreement of the kept grasps {a}"
+        f(&objects["p95"]) <= b.objects_p95,
+        "object accuracy p95 {objects}"
+    );
+    assert!(
+        completeness >= b.completeness,
+        "completeness {completeness}"
+    );
+    assert!(acc_match >= b.acc_match, "acc_Match(2 mm) {acc_match}");
+    assert!(f(&a["rate"]) >= b.agreement, "label agreement {a}");
+    assert!(
+        f(&a["kept_rate"]) >= b.kept_agreement,
+        "agreement of the kept grasps {a}"
     );
     assert!(
         f(&a["both_labelled"]) >= 300.0,
@@ -92,6 +104,54 @@ fn reconstruction_and_label_agreement_stay_at_the_readme_figures() {
     for dir in [c, r, d] {
         let _ = std::fs::remove_dir_all(dir);
     }
+}
+
+#[test]
+fn reconstruction_and_label_agreement_stay_at_the_readme_figures() {
+    recon_and_labels(
+        false,
+        &Bounds {
+            // README: median 0.05 mm, p95 0.41 mm; measured here 0.045 / 0.404 mm; margins
+            // 0.025 / 0.046 mm.
+            median: 0.000_07,
+            p95: 0.000_45,
+            // README: objects p95 0.60 mm; measured 0.599 mm; margin 0.06 mm.
+            objects_p95: 0.000_66,
+            // README: completeness (3 mm) 100.0 %; measured 99.985 %; margin 0.18 points.
+            completeness: 0.998,
+            // README: acc_Match(2 mm) 0.999; measured 0.99925; margin 0.0012.
+            acc_match: 0.998,
+            // README: agreement with labels from the true geometry 97.8 % of the candidates,
+            // 90.5 % of the 200 kept grasps; measured 99.2 % (360 of 363) and 91.0 % (182 of
+            // 200); margins 1.7 points (6 candidates) and 3 points (6 kept grasps).
+            agreement: 0.975,
+            kept_agreement: 0.88,
+        },
+    );
+}
+
+#[test]
+fn noisy_reconstruction_and_label_agreement_stay_at_the_readme_figures() {
+    recon_and_labels(
+        true,
+        &Bounds {
+            // README (noise on): median 0.10 mm, p95 0.36 mm; measured 0.099 / 0.359 mm;
+            // margins 0.02 / 0.04 mm.
+            median: 0.000_12,
+            p95: 0.000_40,
+            // README: objects p95 0.42 mm; measured 0.421 mm; margin 0.05 mm.
+            objects_p95: 0.000_47,
+            // README: completeness 100.0 %; measured 99.967 %; margin 0.17 points.
+            completeness: 0.998,
+            // README: acc_Match(2 mm) 0.988; measured 0.98869; margin 0.0037.
+            acc_match: 0.985,
+            // README: 96.6 % of the candidates, 91.0 % of the kept grasps; measured 98.1 %
+            // (367 of 374) and 91.5 % (183 of 200); margins 1.6 points (6 candidates) and 3
+            // points (6 kept grasps).
+            agreement: 0.965,
+            kept_agreement: 0.885,
+        },
+    );
 }
 
 /// A fixed dataset (`collect --samples 1200 --seed 1`, 6 views: 16 arrangements, 3 of them
