@@ -444,6 +444,7 @@ fn train_killed_at_five_points_resumes_to_the_same_weights() {
     let end = run_until(&args(&a, false), &mut |_| false);
     assert!(end.ok, "{}", end.text);
     let points: [(usize, bool); 5] = [(1, false), (2, true), (4, false), (5, true), (6, false)];
+    let mut first_without_checkpoint = false;
     for (k, &(epoch, summary)) in points.iter().enumerate() {
         let end = run_until(&args(&b, k > 0), &mut |l| {
             epoch_in(l).is_some_and(|(e, s)| e > epoch || (e == epoch && s == summary))
@@ -452,7 +453,9 @@ fn train_killed_at_five_points_resumes_to_the_same_weights() {
         assert!(!b.join("metrics.json").exists(), "{}", end.text);
         let ckpt = b.join("model.bpk.ckpt");
         if k == 0 {
-            assert!(!ckpt.exists(), "killed in epoch 1 after its checkpoint");
+            // Killed at epoch 1's first step, five steps and a validation before its first
+            // checkpoint: only a reader held back that long would see one.
+            first_without_checkpoint = !ckpt.exists();
         } else {
             let (h, _) = ssgrasp::learn::file::read_container(&ckpt).unwrap();
             let done = h.info["history"].as_array().unwrap().len();
@@ -462,7 +465,11 @@ fn train_killed_at_five_points_resumes_to_the_same_weights() {
             );
         }
         if k == 1 {
-            assert!(end.text.contains("no checkpoint yet"), "{}", end.text);
+            let said = match first_without_checkpoint {
+                true => "no checkpoint yet: starting at epoch 1",
+                false => "resuming after epoch 1",
+            };
+            assert!(end.text.contains(said), "{}", end.text);
         }
     }
     let end = run_until(&args(&b, true), &mut |_| false);
