@@ -137,10 +137,12 @@ pub fn check_out(out: &Path, owned: &Owned, overwrite: bool, inputs: &[&Path]) -
     Ok(())
 }
 
-/// A fresh partial folder beside `out` (`.NAME.partial-PID`) holding the subfolder `sub`.
+/// A fresh partial folder beside `out` (`.NAME.partial-PID`) holding the subfolder `sub`;
+/// partial folders of `out` left by processes that are gone (killed mid-write) are removed.
 pub fn partial_dir(out: &Path, sub: &str) -> Result<PathBuf> {
     let parent = parent_of(out);
     std::fs::create_dir_all(parent).map_err(|e| Error::io(parent, e))?;
+    remove_stale_partials(parent, &name_of(out));
     let tmp = parent.join(format!(".{}.partial-{}", name_of(out), std::process::id()));
     if tmp.exists() {
         std::fs::remove_dir_all(&tmp).map_err(|e| Error::io(&tmp, e))?;
@@ -148,6 +150,28 @@ pub fn partial_dir(out: &Path, sub: &str) -> Result<PathBuf> {
     let dir = tmp.join(sub);
     std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
     Ok(tmp)
+}
+
+/// Removes `.NAME.partial-PID` folders in `parent` whose process no longer runs (only where
+/// `/proc` tells; a live process's folder, or one of a reused pid, stays).
+fn remove_stale_partials(parent: &Path, name: &str) {
+    if !Path::new("/proc/self").exists() {
+        return;
+    }
+    let prefix = format!(".{name}.partial-");
+    let Ok(entries) = std::fs::read_dir(parent) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let file = e.file_name();
+        let pid = file
+            .to_string_lossy()
+            .strip_prefix(&prefix)
+            .and_then(|p| p.parse::<u32>().ok());
+        if pid.is_some_and(|p| p != std::process::id() && start_time(p).is_none()) {
+            let _ = std::fs::remove_dir_all(e.path());
+        }
+    }
 }
 
 /// Moves the finished partial folder `tmp` to `out`: renamed whole when `out` does not exist,
@@ -382,6 +406,32 @@ mod tests {
         );
         assert_eq!(std::fs::read_to_string(d.join("notes.txt")).unwrap(), "old");
         assert!(d.join("meshes").is_dir() && !t.exists());
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn partial_folders_of_dead_runs_are_removed_and_live_ones_kept() {
+        let d = tmp("stale");
+        let out = d.join("data");
+        // pid 4294967 runs nowhere; pid 1 always runs.
+        for pid in [4_294_967u32, 1] {
+            std::fs::create_dir_all(d.join(format!(".data.partial-{pid}/sub"))).unwrap();
+        }
+        std::fs::create_dir_all(d.join(".other.partial-4294967")).unwrap();
+        let t = partial_dir(&out, "").unwrap();
+        assert!(t.is_dir());
+        assert!(
+            !d.join(".data.partial-4294967").exists(),
+            "a dead run's partial folder stays"
+        );
+        assert!(
+            d.join(".data.partial-1").exists(),
+            "a live run's partial folder is removed"
+        );
+        assert!(
+            d.join(".other.partial-4294967").exists(),
+            "another output's is touched"
+        );
         let _ = std::fs::remove_dir_all(&d);
     }
 
