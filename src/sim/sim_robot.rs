@@ -154,6 +154,9 @@ pub struct SimRobot {
     /// then fingers) since [`SimRobot::reset_peak_speeds`].
     last_q: Vec<f32>,
     peak_speeds: Vec<f32>,
+    /// Objects in real contact with each finger at some step since the last
+    /// [`SimRobot::take_held`].
+    held: [std::collections::BTreeSet<u32>; 2],
 }
 
 impl SimRobot {
@@ -209,6 +212,7 @@ impl SimRobot {
             touches: Default::default(),
             last_q: vec![],
             peak_speeds: vec![],
+            held: Default::default(),
         };
         robot.fingers.force = robot.config.open_force;
         let home = robot.model.home();
@@ -399,6 +403,9 @@ impl SimRobot {
         for id in self.objects_touching_robot() {
             self.touches.insert(id);
         }
+        let [a, b] = self.objects_held_by_each_finger();
+        self.held[0].extend(a);
+        self.held[1].extend(b);
         if let Ok(q) = self.world.joint_positions() {
             let dt = self.world.params.dt;
             if self.last_q.len() == q.len() {
@@ -415,6 +422,12 @@ impl SimRobot {
     /// or m/s) over the steps since the last [`SimRobot::reset_peak_speeds`].
     pub fn peak_speeds(&self) -> &[f32] {
         &self.peak_speeds
+    }
+
+    /// Objects each finger really touched (force-carrying contact) at some step since the last
+    /// call (−y finger first); starts the next period.
+    pub fn take_held(&mut self) -> [Vec<u32>; 2] {
+        std::mem::take(&mut self.held).map(|h| h.into_iter().collect())
     }
 
     /// Starts measuring [`SimRobot::peak_speeds`] afresh.
@@ -590,18 +603,17 @@ impl Robot for SimRobot {
             });
         }
         // Drive toward past closed (the joint limit stops it) at the fingers' speed limit until
-        // blocked; then hold each finger by a stiff position target `force / stiffness` inside
-        // where it stopped, so the squeeze is `force` and the pair stays centred (two
-        // force-capped drives alone leave the object free to drift between them). A finger
+        // blocked; then hold each finger by a position target `HOLD_INSIDE` past where it
+        // stopped, with the force capped: the squeeze is `force` through the hold, and a finger
         // that loses its object moves that far and no farther.
         const PAST_CLOSED: f32 = -0.02;
+        const HOLD_INSIDE: f32 = 0.003;
         let width = self.move_fingers([PAST_CLOSED; 2], force, 1.5, |_| false)?;
         let n = self.arm_dofs;
         let q = self.world.joint_positions()?;
-        let inside = force / self.world.params.finger_stiffness;
         for k in 0..2 {
             self.world
-                .set_joint_target(n + k, q[n + k] - inside, Some(2.0 * force))?;
+                .set_joint_target(n + k, q[n + k] - HOLD_INSIDE, Some(force))?;
         }
         self.fingers.hold = true;
         Ok(width)

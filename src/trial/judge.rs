@@ -1,7 +1,7 @@
 //! The sim-only judge of the paper's criterion, strictly: the target rose with the hand by at
-//! least [`LIFT_FRACTION`] of the lift, clear of the table, and stayed so, held by real contact
-//! of both fingers (no speculative contacts), for the whole hold; and the robot touched no
-//! other object. The attempt runs through the safety layer like any other motion.
+//! least [`LIFT_FRACTION`] of the lift, clear of the table, and stayed so, held by real
+//! (force-carrying, not speculative) contact of both fingers in every 0.1 s of the hold; and the
+//! robot touched no other object. The attempt runs through the safety layer like any other motion.
 
 use crate::error::Error;
 use crate::hardware::safety::Safe;
@@ -100,6 +100,9 @@ pub fn judge_attempt(
     let mut observe = |phase: Phase, safe: &mut Safe<SimRobot>| -> crate::Result<()> {
         reached = Some(phase);
         let tcp = safe.tcp_pose();
+        // Real contact of both fingers at some step of the phase (the hold: of each 0.1 s).
+        let [h0, h1] = safe.inner_mut().take_held();
+        let held_by_both: Vec<u32> = h0.into_iter().filter(|id| h1.contains(id)).collect();
         let r: &SimRobot = safe.inner();
         if rec.is_enabled() {
             rec.set_time(r.time());
@@ -189,14 +192,16 @@ pub fn judge_attempt(
                     return Err(Error::Hardware("collision on approach".into()));
                 }
             }
-            Phase::Lifted | Phase::Holding | Phase::Held => {
+            // The last slice of the hold was checked as it ended.
+            Phase::Held => {}
+            Phase::Lifted | Phase::Holding => {
                 let t = target.expect("set at close");
                 let (z0, tcp0) = z_closed.unwrap_or((f32::NAN, f32::NAN));
                 let rise = r
                     .object_pose(t)
                     .map_or(f32::NAN, |p| p.translation.vector.z - z0);
                 let on_table = r.rests_on_table(t);
-                let held = both_fingers(r).contains(&t);
+                let held = held_by_both.contains(&t);
                 if phase == Phase::Lifted {
                     let hand = tcp
                         .as_ref()
