@@ -120,6 +120,14 @@ pub struct TrialJob {
 }
 
 impl TrialJob {
+    /// The scene this trial runs: `scene`, else the built-in `single` or `pile` by mode.
+    pub fn scene_arg(&self) -> String {
+        self.scene.clone().unwrap_or_else(|| match self.mode {
+            Mode::Single => "single".into(),
+            Mode::Clutter => "pile".into(),
+        })
+    }
+
     /// The planner argument: the model file, or `geometric`.
     pub fn planner_name(&self) -> String {
         self.model
@@ -163,11 +171,7 @@ impl TrialJob {
         progress: &mut dyn FnMut(&Attempt),
     ) -> Result<Results> {
         let _lock = OutLock::acquire(out, "trial")?;
-        let scene = self.scene.clone().unwrap_or_else(|| match self.mode {
-            Mode::Single => "single".into(),
-            Mode::Clutter => "pile".into(),
-        });
-        let (base, lib) = load_scene(&scene)?;
+        let (base, lib) = load_scene(&self.scene_arg())?;
         let s = self.resolved();
         let mut planner = crate::plan::learned::planner_named(
             &self.planner_name(),

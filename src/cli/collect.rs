@@ -86,6 +86,8 @@ pub fn run(a: &CollectArgs) -> anyhow::Result<()> {
         truth_labels: a.truth_labels,
         settings: a.settings.load()?,
     };
+    let (_, lib) = load_scene(&job.scene)?;
+    super::warn_ungraspable(&lib, job.settings.exec.grip_force);
     let rec = match &a.rerun {
         Some(p) => Recorder::to_file(p)?,
         None => Recorder::disabled(),

@@ -17,6 +17,16 @@ pub mod trial;
 
 use clap::{Parser, Subcommand};
 
+/// Prints a warning for each object of the scene `scene`'s library that the gripper cannot
+/// grasp at all (too wide, too heavy for `grip_force`); returns the library's object count.
+pub(crate) fn warn_ungraspable(lib: &crate::object::ObjectLibrary, grip_force: f32) -> usize {
+    let g = crate::robot::GripperGeometry::default();
+    for w in crate::robot::graspable::graspability_warnings(lib, &g, grip_force) {
+        eprintln!("warning: {w}");
+    }
+    lib.len()
+}
+
 /// Self-supervised 6-DOF grasp learning in a simulated cell.
 #[derive(Debug, Parser)]
 #[command(name = "ssgrasp", version, about)]

@@ -71,7 +71,14 @@ pub fn run(a: &SceneArgs) -> anyhow::Result<()> {
     if robot.adapter != AdapterKind::Sim {
         return run_robot(a, &robot, &final_dir);
     }
+    let t_load = std::time::Instant::now();
     let (spec, lib) = load_scene(&a.scene)?;
+    let grip = crate::settings::Settings::default().exec.grip_force;
+    let n = super::warn_ungraspable(&lib, grip);
+    eprintln!(
+        "library: {n} objects loaded in {:.2} s",
+        t_load.elapsed().as_secs_f64()
+    );
     let seed = a.seed.unwrap_or(spec.seed);
     let mut config = robot.sim_config();
     config.seed = seed;

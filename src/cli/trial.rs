@@ -158,6 +158,8 @@ pub fn run(a: &TrialArgs) -> anyhow::Result<()> {
         }
     }
     let job = a.job(&robot)?;
+    let (_, lib) = crate::sim::cell::load_scene(&job.scene_arg())?;
+    super::warn_ungraspable(&lib, job.resolved().exec.grip_force);
     let rec = match &a.rerun {
         Some(p) => Recorder::to_file(p)?,
         None => Recorder::disabled(),

@@ -69,7 +69,18 @@ fn yaw(a: f32) -> UnitQuaternion<f32> {
 
 /// Initial poses for the scene's objects from `seed`: the same seed gives the same poses.
 pub fn arrange(spec: &SceneSpec, lib: &ObjectLibrary, seed: u64) -> Result<Vec<PlacedObject>> {
-    let objects = spec.select(lib, seed)?;
+    let mut objects = spec.select(lib, seed)?;
+    if let Some([lo, hi]) = spec.scale {
+        // Its own stream, so a scene without a scale range arranges as it always did.
+        let mut srng = Rng::new(seed).fork(3);
+        for o in &mut objects {
+            let s = srng.range(lo, hi);
+            let scaled = o
+                .scaled(s)
+                .map_err(|m| Error::parse(&spec.path, format!("object '{}': {m}", o.name())))?;
+            *o = Arc::new(scaled);
+        }
+    }
     let mut rng = Rng::new(seed).fork(2);
     let top = spec.table.top_z;
     let (center, size) = spec.arrangement.region();

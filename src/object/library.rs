@@ -1,8 +1,11 @@
 //! The object library (`scenes/objects.toml`): objects as `[[object]]` tables with their shape,
 //! category, split and physical properties.
 
+use super::folder::FolderSpec;
+use super::mesh_object::{load_mesh_object, resolve, PiecesFrom};
 use super::shape::ObjectShape;
 use super::spec::{rotation_from_rpy_deg, ShapeSpec};
+use super::vhacd::VhacdSettings;
 use crate::error::{Error, Result};
 use nalgebra::UnitQuaternion;
 use serde::{Deserialize, Serialize};
@@ -14,8 +17,10 @@ pub const MIN_CLAMP_WIDTH: f32 = 0.01;
 /// Largest clampable width allowed for a library object (m); the gripper opens 7 cm.
 pub const MAX_CLAMP_WIDTH: f32 = 0.06;
 
-/// Object category of the paper's object set.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+/// Object category of the paper's object set (`other` for objects outside it, e.g. meshes).
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Category {
     /// Fruit (round, irregular).
@@ -24,6 +29,9 @@ pub enum Category {
     Box,
     /// Columns (cylinders and the like).
     Column,
+    /// Anything else (the default of mesh folders).
+    #[default]
+    Other,
 }
 
 /// Which use an object is reserved for.
@@ -42,6 +50,7 @@ impl std::fmt::Display for Category {
             Category::Fruit => "fruit",
             Category::Box => "box",
             Category::Column => "column",
+            Category::Other => "other",
         })
     }
 }
@@ -65,19 +74,21 @@ pub(super) fn default_friction() -> f32 {
 pub struct ObjectSpec {
     /// Unique name (used by scene files).
     pub name: String,
-    /// Category: fruit, box or column.
+    /// Category: fruit, box, column or other (default other).
+    #[serde(default)]
     pub category: Category,
     /// Split: data or test.
     pub split: Split,
-    /// Density in kg/m³ (give this or `mass`).
+    /// Density in kg/m³ (give this or `mass`; for a URDF shape it applies when neither the
+    /// entry nor the URDF gives a mass).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub density: Option<f32>,
     /// Mass in kg (give this or `density`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub mass: Option<f32>,
-    /// Coulomb friction coefficient (default 0.5).
-    #[serde(default = "default_friction")]
-    pub friction: f32,
+    /// Coulomb friction coefficient (default: the URDF's `lateral_friction`, else 0.5).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub friction: Option<f32>,
     /// Orientation of the object frame when the object rests upright on the table: roll, pitch,
     /// yaw in degrees (default 0, i.e. the object frame's z is up).
     #[serde(default)]
@@ -86,11 +97,47 @@ pub struct ObjectSpec {
     pub shape: ShapeSpec,
 }
 
-#[derive(Deserialize)]
+#[derive(Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct LibraryFile {
-    #[serde(rename = "object")]
+    #[serde(rename = "object", default)]
     pub(super) objects: Vec<ObjectSpec>,
+    #[serde(rename = "folder", default)]
+    pub(super) folders: Vec<FolderSpec>,
+    #[serde(default)]
+    pub(super) vhacd: VhacdSettings,
+}
+
+impl LibraryFile {
+    /// Reads a library file, or a folder of URDF objects (all defaults), without building
+    /// geometry; `[[folder]]` tables become their entries. Returns the path objects resolve
+    /// against (for a folder: a file inside it).
+    pub(super) fn read(path: &Path) -> Result<(Self, PathBuf)> {
+        let (mut file, base) = if path.is_dir() {
+            let folder = FolderSpec {
+                path: PathBuf::from("."),
+                scale: 1.0,
+                ..Default::default()
+            };
+            let file = LibraryFile {
+                folders: vec![folder],
+                ..Default::default()
+            };
+            (file, path.join("library"))
+        } else {
+            let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+            let file = toml::from_str(&text).map_err(|e| Error::parse(path, e.to_string()))?;
+            (file, path.to_path_buf())
+        };
+        for f in std::mem::take(&mut file.folders) {
+            file.objects.extend(f.entries(&base)?);
+        }
+        if let Some(d) = &file.vhacd.cache_dir {
+            file.vhacd.cache_dir = Some(resolve(&base, d));
+        }
+        file.vhacd.validate().map_err(|m| Error::parse(path, m))?;
+        Ok((file, base))
+    }
 }
 
 /// A library object with its built geometry.
@@ -104,6 +151,12 @@ pub struct LibraryObject {
     pub rest: UnitQuaternion<f32>,
     /// Mass in kg (given, or density × enclosed volume).
     pub mass: f32,
+    /// Coulomb friction coefficient in force.
+    pub friction: f32,
+    /// Scale applied to the library geometry (1 unless a scene scaled it).
+    pub scale: f32,
+    /// For mesh objects: where the convex collision pieces came from.
+    pub pieces_from: Option<PiecesFrom>,
 }
 
 impl LibraryObject {
@@ -124,7 +177,20 @@ impl LibraryObject {
 
     /// Friction coefficient of the object's collider.
     pub fn friction(&self) -> f32 {
-        self.spec.friction
+        self.friction
+    }
+
+    /// A copy scaled uniformly by `s` (density kept, so the mass scales by s³).
+    pub fn scaled(&self, s: f32) -> std::result::Result<LibraryObject, String> {
+        Ok(LibraryObject {
+            spec: self.spec.clone(),
+            shape: self.shape.scaled(s)?,
+            rest: self.rest,
+            mass: self.mass * s * s * s,
+            friction: self.friction,
+            scale: self.scale * s,
+            pieces_from: self.pieces_from,
+        })
     }
 
     /// Density to give the rapier collider so that the body gets [`LibraryObject::mass`]
@@ -143,17 +209,29 @@ pub struct ObjectLibrary {
 
 impl ObjectLibrary {
     /// Loads and validates a library file; errors name the file and the object or key.
+    /// A folder `path` is a library of its URDF object files (see [`FolderSpec`]).
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        Self::from_toml_str(&text, path)
+        let (file, base) = LibraryFile::read(path)?;
+        Self::build(file, path, &base)
     }
 
     /// Parses and validates library text; `path` is used in error messages and as [`Self::path`].
     pub fn from_toml_str(text: &str, path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
-        let file: LibraryFile =
+        let mut file: LibraryFile =
             toml::from_str(text).map_err(|e| Error::parse(path, e.to_string()))?;
+        for f in std::mem::take(&mut file.folders) {
+            file.objects.extend(f.entries(path)?);
+        }
+        if let Some(d) = &file.vhacd.cache_dir {
+            file.vhacd.cache_dir = Some(resolve(path, d));
+        }
+        file.vhacd.validate().map_err(|m| Error::parse(path, m))?;
+        Self::build(file, path, path)
+    }
+
+    fn build(file: LibraryFile, path: &Path, base: &Path) -> Result<Self> {
         let mut objects: Vec<Arc<LibraryObject>> = Vec::with_capacity(file.objects.len());
         for (i, spec) in file.objects.into_iter().enumerate() {
             let who = if spec.name.is_empty() {
@@ -168,8 +246,8 @@ impl ObjectLibrary {
             if objects.iter().any(|o| o.spec.name == spec.name) {
                 return Err(bad("the name is used twice".into()));
             }
-            if !(spec.friction.is_finite() && spec.friction >= 0.0) {
-                return Err(bad(format!("friction must be ≥ 0, got {}", spec.friction)));
+            if let Some(f) = spec.friction.filter(|f| !(f.is_finite() && *f >= 0.0)) {
+                return Err(bad(format!("friction must be ≥ 0, got {f}")));
             }
             if spec.rest_rpy_deg.iter().any(|v| !v.is_finite()) {
                 return Err(bad(format!(
@@ -177,8 +255,25 @@ impl ObjectLibrary {
                     spec.rest_rpy_deg
                 )));
             }
-            let shape = ObjectShape::new(&spec.shape).map_err(bad)?;
-            let mass = match (spec.density, spec.mass) {
+            let (shape, file_mass, file_friction, pieces_from) = match &spec.shape {
+                ShapeSpec::Mesh { .. } | ShapeSpec::Urdf { .. } => {
+                    let m = load_mesh_object(&spec.shape, base, &file.vhacd)
+                        .map_err(|e| Error::parse(path, format!("{who}: {e}")))?;
+                    (m.shape, m.mass, m.friction, Some(m.pieces_from))
+                }
+                _ => (
+                    ObjectShape::new(&spec.shape).map_err(bad)?,
+                    None,
+                    None,
+                    None,
+                ),
+            };
+            let friction = spec
+                .friction
+                .or(file_friction)
+                .unwrap_or(default_friction());
+            let mass = match (spec.density, spec.mass.or(file_mass)) {
+                (Some(_), Some(m)) if spec.mass.is_none() && m.is_finite() && m > 0.0 => m,
                 (Some(d), None) if d.is_finite() && d > 0.0 => d * shape.volume(),
                 (None, Some(m)) if m.is_finite() && m > 0.0 => m,
                 (Some(_), Some(_)) => {
@@ -194,6 +289,9 @@ impl ObjectLibrary {
                 shape,
                 rest,
                 mass,
+                friction,
+                scale: 1.0,
+                pieces_from,
             }));
         }
         if objects.is_empty() {

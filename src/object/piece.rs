@@ -573,6 +573,9 @@ impl ShapeSpec {
                 }
                 torus_pieces(*major_radius, *minor_radius, 24, 16)?
             }
+            ShapeSpec::Mesh { .. } | ShapeSpec::Urdf { .. } => {
+                return Err("shape.type: a mesh or URDF object cannot be a compound part".into())
+            }
             ShapeSpec::Compound { parts } => {
                 if parts.is_empty() {
                     return Err("shape.parts must list at least one part".into());

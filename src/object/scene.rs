@@ -278,6 +278,10 @@ pub struct SceneSpec {
     /// Object library; a relative path is relative to the scene file (default `objects.toml`).
     #[serde(default = "default_library")]
     pub library: PathBuf,
+    /// Range `[lo, hi]` each object's scale is drawn from (uniform, seeded; default none:
+    /// objects keep their library size). Density is kept, so mass scales by s³.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scale: Option<[f32; 2]>,
     /// The table.
     pub table: TableSpec,
     /// Which objects.
@@ -298,10 +302,7 @@ impl SceneSpec {
         let path = path.as_ref();
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         let spec = Self::from_toml_str(&text, path)?;
-        let lib_text =
-            std::fs::read_to_string(&spec.library).map_err(|e| Error::io(&spec.library, e))?;
-        let file: LibraryFile =
-            toml::from_str(&lib_text).map_err(|e| Error::parse(&spec.library, e.to_string()))?;
+        let (file, _) = LibraryFile::read(&spec.library)?;
         let entries: Vec<(&str, Split, Category)> = file
             .objects
             .iter()
@@ -339,6 +340,14 @@ impl SceneSpec {
             spec.library = dir.join(&spec.library);
         }
         spec.table.validate().map_err(|m| Error::parse(path, m))?;
+        if let Some([lo, hi]) = spec.scale {
+            if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo <= hi && hi <= 100.0) {
+                return Err(Error::parse(
+                    path,
+                    format!("scale = [{lo}, {hi}]: give 0 < lo ≤ hi ≤ 100"),
+                ));
+            }
+        }
         spec.arrangement
             .validate(&spec.table)
             .map_err(|m| Error::parse(path, m))?;

@@ -42,16 +42,19 @@ pub struct SurfacePoint {
 /// An object's built geometry: collision shape, surface mesh and derived measures.
 #[derive(Clone)]
 pub struct ObjectShape {
-    spec: ShapeSpec,
-    pieces: Vec<Piece>,
-    shape: SharedShape,
-    mesh: TriMeshData,
+    pub(super) spec: ShapeSpec,
+    pub(super) pieces: Vec<Piece>,
+    pub(super) shape: SharedShape,
+    pub(super) mesh: TriMeshData,
     pub(super) surface: Option<TriMesh>,
-    tess_tol: f32,
-    clampable_width: f32,
-    bounding_radius: f32,
-    volume: f32,
-    collider_volume: f32,
+    /// Mesh objects: the surface mesh (a parry `TriMesh` with its BVH) is the true surface.
+    pub(super) mesh_surface: Option<SharedShape>,
+    pub(super) tess_tol: f32,
+    pub(super) clampable_width: f32,
+    pub(super) narrowest_part: f32,
+    pub(super) bounding_radius: f32,
+    pub(super) volume: f32,
+    pub(super) collider_volume: f32,
 }
 
 impl std::fmt::Debug for ObjectShape {
@@ -131,8 +134,10 @@ impl ObjectShape {
             shape,
             mesh,
             surface,
+            mesh_surface: None,
             tess_tol,
             clampable_width,
+            narrowest_part: clampable_width,
             bounding_radius,
             volume,
             collider_volume,
@@ -144,9 +149,22 @@ impl ObjectShape {
         &self.spec
     }
 
-    /// The collision and ray-cast shape in the object frame (a compound for several pieces).
+    /// The collision shape in the object frame (a compound for several pieces).
     pub fn shared_shape(&self) -> SharedShape {
         self.shape.clone()
+    }
+
+    /// The shape the depth camera sees: the surface mesh of a mesh object (a `TriMesh`, ray
+    /// cast through its BVH), else the collision shape.
+    pub fn render_shape(&self) -> SharedShape {
+        self.mesh_surface
+            .clone()
+            .unwrap_or_else(|| self.shape.clone())
+    }
+
+    /// Whether the true surface is a triangle mesh read from a file.
+    pub fn is_mesh(&self) -> bool {
+        self.mesh_surface.is_some()
     }
 
     /// Whether the collision shape is a compound of several convex pieces.
@@ -172,6 +190,12 @@ impl ObjectShape {
     /// The smallest width across the object (m): what the gripper must span to clamp it.
     pub fn clampable_width(&self) -> f32 {
         self.clampable_width
+    }
+
+    /// The smallest width across any one convex piece (m): the narrowest part a gripper may
+    /// clamp (for primitive shapes the same as [`Self::clampable_width`]).
+    pub fn narrowest_part_width(&self) -> f32 {
+        self.narrowest_part
     }
 
     /// Radius of a sphere about the object-frame origin that encloses the shape (m).
@@ -202,6 +226,9 @@ impl ObjectShape {
     /// Signed distance, outward normal and closest point of the true surface for a point in
     /// the object frame.
     pub fn local_surface_query(&self, p: &Pt3) -> SurfacePoint {
+        if let Some(m) = &self.mesh_surface {
+            return super::mesh_shape::mesh_query(m, &self.pieces, p);
+        }
         let p = p.coords;
         let done = |d: f32, n: Vec3| SurfacePoint {
             distance: d,
@@ -257,6 +284,9 @@ impl ObjectShape {
 
     /// Whether a world-frame point lies inside the object at `pose`.
     pub fn contains(&self, pose: &Iso3, p: &Pt3) -> bool {
+        if self.mesh_surface.is_some() {
+            return self.surface_query(pose, p).distance < 0.0;
+        }
         let l = pose.inverse_transform_point(p).coords;
         self.pieces.iter().any(|pc| pc.sdf(&l).0 < 0.0)
     }
@@ -331,7 +361,7 @@ fn keep_uncovered(
 }
 
 /// Merges vertices closer than about a micrometre and drops degenerate triangles.
-fn weld(verts: &[Vec3], tris: &[[u32; 3]]) -> TriMeshData {
+pub(super) fn weld(verts: &[Vec3], tris: &[[u32; 3]]) -> TriMeshData {
     let mut map = std::collections::HashMap::new();
     let mut out = TriMeshData::default();
     let mut index = |v: &Vec3| -> u32 {
@@ -366,7 +396,7 @@ fn fibonacci_directions(n: usize) -> Vec<Vec3> {
 }
 
 /// The smallest width of a point set's convex hull over hull face normals and spread directions.
-fn min_width(points: &[Vec3]) -> f32 {
+pub(super) fn min_width(points: &[Vec3]) -> f32 {
     let mut dirs = fibonacci_directions(1500);
     dirs.extend([Vec3::x(), Vec3::y(), Vec3::z()]);
     if let Ok(piece) = Piece::convex(Iso3::identity(), points) {

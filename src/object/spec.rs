@@ -2,6 +2,7 @@
 
 use nalgebra::UnitQuaternion;
 use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
 
 /// A shape as written in the object library: a table tagged by `type`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -66,6 +67,28 @@ pub enum ShapeSpec {
         major_radius: f32,
         /// Radius of the tube.
         minor_radius: f32,
+    },
+    /// A mesh file (OBJ or STL): the true surface and what the camera sees. Collision: the
+    /// convex groups of `collision` (or of `file`) when it has several `o` / `g` groups, its
+    /// hull when it is convex, else a V-HACD decomposition (`[vhacd]`, cached).
+    Mesh {
+        /// The mesh file; a relative path is relative to the library file.
+        file: PathBuf,
+        /// A separate collision mesh (e.g. V-HACD output with one group per convex piece).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        collision: Option<PathBuf>,
+        /// Uniform scale applied to the file's coordinates (default 1).
+        #[serde(default = "one")]
+        scale: f32,
+    },
+    /// A URDF object file (VGN style): its visual and collision meshes with their `scale`,
+    /// its mass and `lateral_friction` (the library entry's own values take precedence).
+    Urdf {
+        /// The URDF file; a relative path is relative to the library file.
+        file: PathBuf,
+        /// Uniform scale on top of the URDF's own mesh scale (default 1).
+        #[serde(default = "one")]
+        scale: f32,
     },
     /// A union of other shapes, each placed in the object frame.
     Compound {

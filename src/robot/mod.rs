@@ -9,12 +9,14 @@
 //! - [`approach`]: the approach geometry planner and executor share.
 //! - [`gripper`]: the one gripper geometry (grasp frame: x approach, y closing);
 //!   [`gripper_check`]: the URDF's gripper against it.
+//! - [`graspable`]: whether a library object can be grasped at all (width, weight).
 
 #![warn(missing_docs)]
 
 pub mod approach;
 mod chain;
 mod convert;
+pub mod graspable;
 pub mod gripper;
 pub mod gripper_check;
 pub mod home;

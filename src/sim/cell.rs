@@ -95,6 +95,9 @@ impl Cell {
                 p.object.mass,
                 p.object.friction(),
             )?;
+            if p.object.shape.is_mesh() {
+                world.set_render_shape(p.id, p.object.shape.render_shape());
+            }
         }
         // Still enough that nothing drifts by a voxel (2 mm) while the views are taken.
         let settle_seconds = world.settle_below(5.0, 0.001, 0.02, 0.25);

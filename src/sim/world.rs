@@ -113,6 +113,8 @@ pub struct WorldObject {
     pub body: RigidBodyHandle,
     /// Its collider.
     pub collider: ColliderHandle,
+    /// What the camera sees in its place (a mesh object's surface mesh); `None`: the collider.
+    pub render: Option<SharedShape>,
 }
 
 /// The physical cell: rapier's world plus the handles we need.
@@ -236,8 +238,18 @@ impl World {
             name: name.to_string(),
             body,
             collider,
+            render: None,
         });
         Ok(body)
+    }
+
+    /// Has the camera see `shape` (object frame) instead of object `id`'s collider.
+    pub fn set_render_shape(&mut self, id: u32, shape: SharedShape) -> bool {
+        let Some(o) = self.objects.iter_mut().find(|o| o.id == id) else {
+            return false;
+        };
+        o.render = Some(shape);
+        true
     }
 
     /// Removes an object (e.g. after a successful grasp); false if the id is unknown.
@@ -626,7 +638,8 @@ impl World {
         }
         for o in &self.objects {
             let c = &self.phys.colliders[o.collider];
-            out.push((from_pose(c.position()), c.shared_shape().clone(), o.id + 1));
+            let shape = o.render.as_ref().unwrap_or(c.shared_shape()).clone();
+            out.push((from_pose(c.position()), shape, o.id + 1));
         }
         if let Some(arm) = &self.arm {
             for &i in robot_links {

@@ -11,6 +11,7 @@ mod dataset;
 mod grasp;
 mod learn;
 mod merge;
+mod mesh;
 mod operator_trial;
 mod outputs;
 mod plan;
