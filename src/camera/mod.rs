@@ -3,6 +3,7 @@
 pub mod capture_io;
 pub mod deproject;
 pub mod noise;
+mod ray_mesh;
 mod ray_shapes;
 pub mod raycast;
 

@@ -3,8 +3,10 @@
 //! Each shape is projected into the image (the 8 corners of its local AABB) to get a pixel
 //! rectangle, and only those pixels are cast against it, nearest shapes first, keeping the
 //! closest hit per pixel (a z-buffer). Compounds are flattened into their parts; cuboids,
-//! balls and cylinders have analytic kernels, other shapes use parry's ray cast.
+//! balls and cylinders have analytic kernels, triangle meshes in front of the camera are cast
+//! triangle by triangle (ray_mesh.rs), other shapes use parry's ray cast (a mesh's BVH).
 
+use super::ray_mesh::MeshRaster;
 use super::ray_shapes::Kernel;
 use super::{DepthFrame, Intrinsics};
 use crate::error::{Error, Result};
@@ -244,7 +246,14 @@ impl RenderScene {
             let origin = t_cam_shape
                 .inverse_transform_point(&crate::math::Pt3::origin())
                 .coords;
+            let raster = match e.shape.as_trimesh() {
+                Some(m) if self.fast_paths => {
+                    MeshRaster::prepare(m, &t_cam_shape, k, max_range, BAND_ROWS)
+                }
+                _ => None,
+            };
             out.push(Prepared {
+                raster,
                 kernel: Kernel::for_shape(&*e.shape, &origin, self.fast_paths),
                 cols: [
                     r_local_cam.column(0).clone_owned(),
@@ -333,6 +342,8 @@ fn flatten(t_world_shape: Iso3, shape: SharedShape, id: u32, out: &mut Vec<Entry
 
 /// One shape prepared for a frame.
 struct Prepared<'a> {
+    /// A triangle mesh wholly in front of the camera, cast triangle by triangle.
+    raster: Option<MeshRaster>,
     kernel: Kernel<'a>,
     /// Columns of R_local_cam: a camera ray (x, y, 1) is `cols[0] x + cols[1] y + cols[2]`.
     cols: [Vec3; 3],
@@ -367,6 +378,10 @@ fn render_rows(
     let v1 = v0 + depth.len() / w;
     let (ifx, ify) = (1.0 / k.fx, 1.0 / k.fy);
     for p in prepared {
+        if let Some(r) = &p.raster {
+            r.render(k, v0, v1, p.id, depth, id, cos);
+            continue;
+        }
         let [u_lo, u_hi, r_lo, r_hi] = p.rect;
         let (lo, hi) = ((r_lo as usize).max(v0), (r_hi as usize).min(v1));
         for v in lo..hi {

@@ -103,7 +103,11 @@ fn a_mesh_cube_renders_at_its_analytic_depth() {
             );
             let want = 1.0 / (1.0 + (x * x + y * y) / 0.2304).sqrt();
             // (On the rim a ray grazes an edge, whose normal is either face's.)
-            assert!(!inside ||(img.cos[i] - want).abs() < 1e-4, "({u}, {v}): cos {} want {want}", img.cos[i]);
+            assert!(
+                !inside || (img.cos[i] - want).abs() < 1e-4,
+                "({u}, {v}): cos {} want {want}",
+                img.cos[i]
+            );
             assert!(!outside, "pixel ({u}, {v}) hit outside the front face");
         } else {
             assert_eq!(id, NO_HIT);
