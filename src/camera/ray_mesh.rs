@@ -7,6 +7,9 @@
 //! d·(b×c), d·(c×a) share a sign (edges included, so no ray slips between neighbours); its
 //! depth along the optical axis is t = n·a / n·d with n = (b − a) × (c − a). That is the
 //! same intersection a ray cast computes, so depths agree with parry's to rounding.
+//!
+//! A closed mesh (parry's half-edge topology present, every edge with a twin) seen from outside
+//! its bounding box is first hit on a face turned towards the camera, so the others are skipped.
 
 use super::Intrinsics;
 use crate::math::{Iso3, Pt3, Vec3};
@@ -24,6 +27,25 @@ struct Tri {
     na: f32,
     /// Pixel rectangle [u0, u1] × [v0, v1], inclusive.
     rect: [u32; 4],
+}
+
+/// +1 for a closed outward mesh, −1 for a closed inward one, `None` when it is not closed (or
+/// has no half-edge topology).
+fn closed_orientation(mesh: &TriMesh) -> Option<f32> {
+    let topo = mesh.topology()?;
+    if topo.half_edges.iter().any(|e| e.twin == u32::MAX) {
+        return None;
+    }
+    let v = mesh.vertices();
+    let vol: f32 = mesh
+        .indices()
+        .iter()
+        .map(|t| {
+            let [a, b, c] = t.map(|i| v[i as usize]);
+            a.dot(b.cross(c))
+        })
+        .sum();
+    (vol != 0.0).then_some(vol.signum())
 }
 
 /// A mesh prepared for one frame: its visible triangles, bucketed by bands of rows.
@@ -57,6 +79,14 @@ impl MeshRaster {
             .map(|p| (k.fx * p.x / p.z + k.cx, k.fy * p.y / p.z + k.cy))
             .collect();
         let (w, h) = (k.width as f32, k.height as f32);
+        let eye = t_cam_shape.inverse_transform_point(&Pt3::origin());
+        let aabb = mesh.local_aabb();
+        let outside = (0..3).any(|i| eye[i] < aabb.mins[i] || eye[i] > aabb.maxs[i]);
+        let facing = if outside {
+            closed_orientation(mesh)
+        } else {
+            None
+        };
         let n_bands = (k.height as usize).div_ceil(band_rows);
         let mut out = MeshRaster {
             tris: Vec::new(),
@@ -72,21 +102,29 @@ impl MeshRaster {
             let (pa, pb, pc) = (px[i], px[j], px[l]);
             let (u_lo, u_hi) = (pa.0.min(pb.0).min(pc.0), pa.0.max(pb.0).max(pc.0));
             let (v_lo, v_hi) = (pa.1.min(pb.1).min(pc.1), pa.1.max(pb.1).max(pc.1));
-            // Pixel centres at integer coordinates; one pixel of slack for rounding.
             if u_hi < -1.0 || v_hi < -1.0 || u_lo > w || v_lo > h {
                 continue;
             }
             let n = (b - a).cross(&(c - a));
-            if n.norm_squared() == 0.0 {
-                continue;
+            let na = n.dot(&a);
+            if n.norm_squared() == 0.0 || facing.is_some_and(|s| s * na >= 0.0) {
+                continue; // degenerate, or turned away from the camera on a closed mesh
             }
-            let clamp = |x: f32, m: u32| x.clamp(0.0, (m - 1) as f32) as u32;
-            let rect = [
-                clamp(u_lo.floor() - 1.0, k.width),
-                clamp(u_hi.ceil() + 1.0, k.width),
-                clamp(v_lo.floor() - 1.0, k.height),
-                clamp(v_hi.ceil() + 1.0, k.height),
-            ];
+            // Pixel centres at integer coordinates: those within the projected bounds, with
+            // a margin far above the projection's rounding.
+            const SLACK: f32 = 1e-3;
+            let (u0, u1) = (
+                (u_lo - SLACK).ceil().max(0.0),
+                (u_hi + SLACK).floor().min(w - 1.0),
+            );
+            let (r0, r1) = (
+                (v_lo - SLACK).ceil().max(0.0),
+                (v_hi + SLACK).floor().min(h - 1.0),
+            );
+            if u0 > u1 || r0 > r1 {
+                continue; // covers no pixel centre
+            }
+            let rect = [u0 as u32, u1 as u32, r0 as u32, r1 as u32];
             let idx = out.tris.len() as u32;
             for band in rect[2] as usize / band_rows..=rect[3] as usize / band_rows {
                 out.bands[band].push(idx);
@@ -94,7 +132,7 @@ impl MeshRaster {
             out.tris.push(Tri {
                 c: [a.cross(&b), b.cross(&c), c.cross(&a)],
                 n,
-                na: n.dot(&a),
+                na,
                 rect,
             });
         }
@@ -127,21 +165,27 @@ impl MeshRaster {
             for v in lo..hi {
                 let y = (v as f32 - k.cy) * ify;
                 let row = (v - v0) * w;
+                // Along a row each triple product d·c is linear in x: c.x x + (c.y y + c.z).
+                let base = t.c.map(|c| c.y * y + c.z);
+                let n_base = t.n.y * y + t.n.z;
                 for u in t.rect[0] as usize..=t.rect[1] as usize {
-                    let d = Vec3::new((u as f32 - k.cx) * ifx, y, 1.0);
-                    let (s0, s1, s2) = (d.dot(&t.c[0]), d.dot(&t.c[1]), d.dot(&t.c[2]));
+                    let x = (u as f32 - k.cx) * ifx;
+                    let s0 = t.c[0].x * x + base[0];
+                    let s1 = t.c[1].x * x + base[1];
+                    let s2 = t.c[2].x * x + base[2];
                     let inside = (s0 >= 0.0 && s1 >= 0.0 && s2 >= 0.0)
                         || (s0 <= 0.0 && s1 <= 0.0 && s2 <= 0.0);
                     if !inside {
                         continue;
                     }
-                    let nd = t.n.dot(&d);
+                    let nd = t.n.x * x + n_base;
                     if nd == 0.0 {
                         continue;
                     }
                     let z = t.na / nd;
                     let i = row + u;
                     if z > 0.0 && z < depth[i] {
+                        let d = Vec3::new(x, y, 1.0);
                         depth[i] = z;
                         id[i] = shape_id;
                         cos[i] = (nd.abs() / (t.n.norm() * d.norm())).min(1.0);
@@ -199,6 +243,10 @@ mod tests {
         SharedShape::trimesh(v, t).unwrap()
     }
 
+    pub(super) fn bumpy_pub(n: usize) -> SharedShape {
+        bumpy(n, &mut Rng::new(2))
+    }
+
     #[test]
     fn triangle_casting_matches_the_bvh_ray_cast() {
         let mut rng = Rng::new(5);
@@ -247,7 +295,10 @@ mod tests {
                 }
             }
             assert!(differ * 1000 < hits, "{differ} of {hits} pixels differ");
-            assert!(edges * 1000 < hits, "{edges} of {hits} pixels with another normal");
+            assert!(
+                edges * 1000 < hits,
+                "{edges} of {hits} pixels with another normal"
+            );
         }
     }
 
@@ -264,6 +315,58 @@ mod tests {
         assert!(
             img.id.iter().all(|&i| i == 1),
             "the camera sits inside: every ray leaves the mesh"
+        );
+    }
+}
+
+#[cfg(test)]
+mod timing {
+    #[test]
+    #[ignore]
+    fn prepare_and_render_times() {
+        use super::MeshRaster;
+        use crate::camera::Intrinsics;
+        use crate::math::Iso3;
+        let mesh = super::tests::bumpy_pub(50);
+        let m0 = mesh.as_trimesh().unwrap();
+        let flags = rapier3d::parry::shape::TriMeshFlags::HALF_EDGE_TOPOLOGY;
+        let m = &rapier3d::parry::shape::TriMesh::with_flags(
+            m0.vertices().to_vec(),
+            m0.indices().to_vec(),
+            flags,
+        )
+        .unwrap();
+        eprintln!("closed: {:?}", super::closed_orientation(m));
+        let k = Intrinsics::default();
+        let pose = Iso3::translation(0.0, 0.0, 0.5);
+        let t0 = std::time::Instant::now();
+        let mut r = None;
+        for _ in 0..100 {
+            r = MeshRaster::prepare(m, &pose, &k, 2.0, 8);
+        }
+        let t1 = t0.elapsed().as_secs_f64() / 100.0;
+        let r = r.unwrap();
+        let (mut d, mut id, mut c) = (
+            vec![2.0f32; k.pixels()],
+            vec![0u32; k.pixels()],
+            vec![0f32; k.pixels()],
+        );
+        let t0 = std::time::Instant::now();
+        for _ in 0..100 {
+            d.fill(2.0);
+            r.render(&k, 0, 480, 1, &mut d, &mut id, &mut c);
+        }
+        let t2 = t0.elapsed().as_secs_f64() / 100.0;
+        let tests: usize = r
+            .tris
+            .iter()
+            .map(|t| ((t.rect[1] - t.rect[0] + 1) * (t.rect[3] - t.rect[2] + 1)) as usize)
+            .sum();
+        eprintln!(
+            "prepare {:.3} ms, render {:.3} ms, {} tris, {tests} pixel tests",
+            t1 * 1e3,
+            t2 * 1e3,
+            r.tris.len()
         );
     }
 }

@@ -252,10 +252,29 @@ fn welded(raw: &[[f32; 3]]) -> MeshFile {
     }
 }
 
-/// Drops degenerate triangles, checks the mesh has volume and turns an inside-out one outward.
+/// Merges bit-identical vertices (OBJ files repeat them at texture seams), drops degenerate
+/// triangles, checks the mesh has volume and turns an inside-out one outward.
 fn finish(mut f: MeshFile) -> std::result::Result<MeshFile, String> {
     if f.mesh.triangles.is_empty() {
         return Err("the mesh has no triangles".into());
+    }
+    let mut map: HashMap<[u32; 3], u32> = HashMap::new();
+    let mut vertices = Vec::new();
+    let remap: Vec<u32> = f
+        .mesh
+        .vertices
+        .iter()
+        .map(|p| {
+            *map.entry(p.map(|c| (c + 0.0).to_bits()))
+                .or_insert_with(|| {
+                    vertices.push(*p);
+                    (vertices.len() - 1) as u32
+                })
+        })
+        .collect();
+    f.mesh.vertices = vertices;
+    for t in &mut f.mesh.triangles {
+        *t = t.map(|k| remap[k as usize]);
     }
     let mut kept = Vec::with_capacity(f.mesh.triangles.len());
     for g in &mut f.groups {

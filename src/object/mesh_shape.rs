@@ -177,9 +177,14 @@ fn plain_trimesh(mesh: &TriMeshData) -> std::result::Result<TriMesh, String> {
     TriMesh::new(points(mesh), mesh.triangles.clone()).map_err(|e| format!("surface mesh: {e:?}"))
 }
 
-/// The surface as a parry `TriMesh` with pseudo-normals (inside / outside tests).
+/// The surface as a parry `TriMesh` with pseudo-normals (inside / outside tests) and, where
+/// the mesh is manifold, its half-edge topology (the camera skips back faces of closed meshes).
 fn trimesh(mesh: &TriMeshData) -> std::result::Result<TriMesh, String> {
-    TriMesh::with_flags(points(mesh), mesh.triangles.clone(), TriMeshFlags::ORIENTED)
+    let flags = TriMeshFlags::ORIENTED | TriMeshFlags::HALF_EDGE_TOPOLOGY;
+    TriMesh::with_flags(points(mesh), mesh.triangles.clone(), flags)
+        .or_else(|_| {
+            TriMesh::with_flags(points(mesh), mesh.triangles.clone(), TriMeshFlags::ORIENTED)
+        })
         .map_err(|e| format!("surface mesh: {e:?}"))
 }
 
