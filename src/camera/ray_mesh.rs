@@ -71,7 +71,7 @@ impl MeshRaster {
             .iter()
             .map(|p| (t_cam_shape * Pt3::new(p.x, p.y, p.z)).coords)
             .collect();
-        if cam.iter().any(|p| !(p.z > NEAR)) {
+        if cam.iter().any(|p| p.z.is_nan() || p.z <= NEAR) {
             return None;
         }
         let px: Vec<(f32, f32)> = cam

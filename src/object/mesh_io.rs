@@ -196,7 +196,7 @@ pub fn parse_stl(bytes: &[u8]) -> std::result::Result<MeshFile, String> {
         }
         raw.push(p);
     }
-    if raw.len() % 3 != 0 {
+    if !raw.len().is_multiple_of(3) {
         return Err(format!(
             "{} vertices: not a whole number of triangles",
             raw.len()
@@ -299,7 +299,11 @@ fn finish(mut f: MeshFile) -> std::result::Result<MeshFile, String> {
         },
     );
     let extent = (0..3).map(|k| hi[k] - lo[k]).fold(0.0f32, f32::max);
-    if f.groups.is_empty() || !(volume.abs() > 1e-6 * extent.powi(3)) || extent <= 0.0 {
+    if f.groups.is_empty()
+        || !volume.is_finite()
+        || volume.abs() <= 1e-6 * extent.powi(3)
+        || extent <= 0.0
+    {
         return Err(format!(
             "the mesh encloses no volume ({volume:.3e} m³ over a {extent:.3e} m extent)"
         ));

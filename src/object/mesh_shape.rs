@@ -52,10 +52,7 @@ impl ObjectShape {
                 _ => None,
             })
             .fold(clampable_width, f32::min);
-        let piece_r = pieces
-            .iter()
-            .map(|p| piece_radius(p))
-            .fold(0.0f32, f32::max);
+        let piece_r = pieces.iter().map(piece_radius).fold(0.0f32, f32::max);
         let bounding_radius = all.iter().map(|v| v.norm()).fold(piece_r, f32::max);
         let collider_volume = pieces.iter().map(Piece::volume).sum();
         Ok(ObjectShape {

@@ -115,7 +115,7 @@ fn a_mesh_cube_renders_at_its_analytic_depth() {
         }
     }
     // The front face spans 0.04 / 0.48 · 540 = 45 pixels each way.
-    assert!((hits as i32 - 45 * 45).abs() < 2 * 46, "{hits} pixels");
+    assert!((hits - 45 * 45i32).abs() < 2 * 46, "{hits} pixels");
 }
 
 #[test]
