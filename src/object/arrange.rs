@@ -81,6 +81,21 @@ pub fn arrange(spec: &SceneSpec, lib: &ObjectLibrary, seed: u64) -> Result<Vec<P
             *o = Arc::new(scaled);
         }
     }
+    let table = spec.table.size[0].min(spec.table.size[1]);
+    for o in &objects {
+        let (lo, hi) = o.shape.aabb(&Iso3::identity());
+        let across = (hi - lo).max();
+        if across > table {
+            return Err(Error::parse(
+                &spec.path,
+                format!(
+                    "object '{}' (scale {}) is {across:.3} m across, larger than the {table:.3} m table",
+                    o.name(),
+                    o.scale
+                ),
+            ));
+        }
+    }
     let mut rng = Rng::new(seed).fork(2);
     let top = spec.table.top_z;
     let (center, size) = spec.arrangement.region();

@@ -489,6 +489,16 @@ fn a_folder_library_holds_names_out_and_scenes_name_it() {
     std::fs::create_dir_all(d.join("none")).unwrap();
     let e = ObjectLibrary::load(d.join("none")).unwrap_err().to_string();
     assert!(e.contains("no .urdf files"), "{e}");
+    // A scale that makes an object larger than the table.
+    std::fs::write(d.join("s3.toml"), scene("objs", "scale = [30.0, 40.0]")).unwrap();
+    let (spec, lib) = SceneSpec::load_with_library(d.join("s3.toml")).unwrap();
+    let e = crate::object::arrange(&spec, &lib, 1)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("s3.toml") && e.contains("larger than the 0.800 m table"),
+        "{e}"
+    );
     // A bad scale range.
     std::fs::write(d.join("s2.toml"), scene("objs", "scale = [1.0, 0.5]")).unwrap();
     let e = SceneSpec::load(d.join("s2.toml")).unwrap_err().to_string();
