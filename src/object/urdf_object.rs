@@ -50,7 +50,7 @@ pub fn read_urdf_object(path: &Path) -> Result<UrdfObject> {
 /// Parses object URDF text; `path` names the file in errors and anchors mesh file names.
 pub fn parse_urdf_object(text: &str, path: &Path) -> Result<UrdfObject> {
     let bad = |m: String| Error::parse(path, m);
-    let robot = rapier3d_free_urdf(text).map_err(|e| bad(format!("not a valid URDF: {e}")))?;
+    let robot = urdf_robot(text).map_err(|e| bad(format!("not a valid URDF: {e}")))?;
     let link = match robot.links.as_slice() {
         [l] => l,
         [] => return Err(bad("the URDF has no <link>".into())),
@@ -129,7 +129,7 @@ pub fn parse_urdf_object(text: &str, path: &Path) -> Result<UrdfObject> {
     })
 }
 
-fn rapier3d_free_urdf(text: &str) -> std::result::Result<urdf_rs::Robot, String> {
+fn urdf_robot(text: &str) -> std::result::Result<urdf_rs::Robot, String> {
     urdf_rs::read_from_string(text).map_err(|e| e.to_string())
 }
 
