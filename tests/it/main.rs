@@ -14,6 +14,7 @@ mod killed;
 mod killed_table;
 mod learn;
 mod merge;
+mod mesh;
 mod operator_trial;
 mod outputs;
 mod plan;
