@@ -223,10 +223,10 @@ fn a_mesh_object_falls_and_rests_on_the_table() {
     )
     .unwrap();
     assert!(cell.report.fell_off.is_empty());
-    let poses = cell.robot.object_poses();
+    let poses = cell.sim().object_poses();
     assert_eq!(poses.len(), 1);
     let (id, pose) = poses[0];
-    assert!(cell.robot.touches_table(id));
+    assert!(cell.sim().touches_table(id));
     // Dropped from 4 cm, it lies flat: centre 1.5 cm above the top, z still up.
     let z = pose.translation.vector.z;
     assert!((z - 0.015).abs() < 0.002, "rests at z = {z}");
