@@ -9,6 +9,7 @@ pub mod error;
 pub mod grasp;
 pub mod hardware;
 pub mod jobs;
+pub mod json;
 pub mod learn;
 pub mod math;
 pub mod object;

@@ -165,6 +165,25 @@ pub fn move_into_place(tmp: &Path, out: &Path, owned: &Owned) -> Result<()> {
     std::fs::remove_dir(tmp).map_err(|e| Error::io(tmp, e))
 }
 
+/// Moves the finished partial folder `tmp` into `out` without removing anything there: renamed
+/// whole when `out` does not exist, else each entry renamed in (replacing one of the same name)
+/// and the entry `last` (e.g. an index listing the others) renamed last.
+pub fn add_into_place(tmp: &Path, out: &Path, last: &str) -> Result<()> {
+    if !out.exists() {
+        return std::fs::rename(tmp, out).map_err(|e| Error::io(out, e));
+    }
+    let mut names: Vec<_> = std::fs::read_dir(tmp)
+        .map_err(|e| Error::io(tmp, e))?
+        .map(|e| e.map(|e| e.file_name()).map_err(|e| Error::io(tmp, e)))
+        .collect::<Result<_>>()?;
+    names.sort_by_key(|n| n == last);
+    for name in names {
+        let to = out.join(&name);
+        std::fs::rename(tmp.join(&name), &to).map_err(|e| Error::io(&to, e))?;
+    }
+    std::fs::remove_dir(tmp).map_err(|e| Error::io(tmp, e))
+}
+
 /// Removes the command's own entries from `out` (an earlier output it replaces), nothing else.
 pub fn remove_own(out: &Path, owned: &Owned) -> Result<()> {
     if !out.exists() {

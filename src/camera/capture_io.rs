@@ -339,7 +339,7 @@ fn parse_camera_json(path: &Path, text: &str) -> Result<CameraFile> {
         } else {
             ""
         };
-        Error::parse(path, format!("{e}{hint}"))
+        Error::parse(path, format!("{}{hint}", crate::json::message(text.as_bytes(), &e)))
     })?;
     let k = index.intrinsics();
     k.validate()

@@ -4,13 +4,14 @@
 
 use crate::camera::Captures;
 use crate::dataset::build::{add_scene, SceneOutcome, SceneSource};
-use crate::dataset::{DatasetWriter, Manifest, Split};
+use crate::dataset::{DatasetWriter, Manifest, Split, MANIFEST};
 use crate::grasp::cloud::{estimate_table_z, Cloud};
 use crate::grasp::pipeline::LabelConfig;
 use crate::grasp::quality::{truth_cloud, PlacedTruth};
 use crate::grasp::views::{merge_views, view_cloud};
 use crate::math::{Pt3, Vec3};
 use crate::object::ObjectLibrary;
+use crate::outputs::{add_into_place, discard_partial, partial_dir, OutLock};
 use crate::recon::TruthFile;
 use crate::sim::cell::BUILTIN_LIBRARY;
 use crate::viz::{paths, score_colour, Recorder};
@@ -109,8 +110,7 @@ pub fn run(a: &LabelArgs) -> anyhow::Result<()> {
         Some(p) => {
             let text =
                 std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            serde_json::from_str::<LabelConfig>(&text)
-                .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
+            crate::json::from_str::<LabelConfig>(&text, p)?
         }
         None => LabelConfig::default(),
     };
@@ -143,27 +143,42 @@ pub fn run(a: &LabelArgs) -> anyhow::Result<()> {
             );
         }
     }
-    let mut writer = if a.append {
-        let w = DatasetWriter::append(&a.out)?;
-        if w.manifest().points_per_sample != cfg.crop.points {
+    crate::outputs::check_not_input(
+        &a.out,
+        &a.recon
+            .iter()
+            .chain(&a.captures)
+            .map(PathBuf::as_path)
+            .collect::<Vec<_>>(),
+    )?;
+    let _lock = OutLock::acquire(&a.out, "label")?;
+    let manifest = if a.append {
+        let m = Manifest::load(&a.out)?;
+        if m.points_per_sample != cfg.crop.points {
             bail!(
                 "{}: the dataset holds {}-point crops, the settings make {}",
                 a.out.display(),
-                w.manifest().points_per_sample,
+                m.points_per_sample,
                 cfg.crop.points
             );
         }
-        w
+        None
     } else {
-        let m = Manifest::new(
+        if a.out.join(MANIFEST).exists() {
+            bail!(
+                "{} already holds a dataset ({MANIFEST}); pass --append to add to it or choose \
+                 another directory",
+                a.out.display()
+            );
+        }
+        Some(Manifest::new(
             a.seed,
             a.test_fraction,
             cfg.crop.points,
             a.normals,
             a.shard_size,
             serde_json::to_value(&cfg)?,
-        );
-        DatasetWriter::create(&a.out, m)?
+        ))
     };
     let library = match &a.library {
         Some(p) => ObjectLibrary::load(p)?,
@@ -178,10 +193,27 @@ pub fn run(a: &LabelArgs) -> anyhow::Result<()> {
         SplitArg::Train => Some(Split::Train),
         SplitArg::Test => Some(Split::Test),
     };
-    for (recon, captures) in a.recon.iter().zip(&a.captures) {
-        label_one(a, &cfg, &mut writer, &library, &rec, recon, captures, force)?;
-    }
-    let m = writer.finish()?;
+    // Everything is written into a partial folder beside --out and moved in (the manifest
+    // last) only when every scene is labelled: a failing run leaves --out as it was.
+    let tmp = partial_dir(&a.out, "")?;
+    let labelled = (|| -> anyhow::Result<Manifest> {
+        let mut writer = match manifest {
+            Some(m) => DatasetWriter::create(&tmp, m)?,
+            None => DatasetWriter::continue_in(&a.out, &tmp)?,
+        };
+        for (recon, captures) in a.recon.iter().zip(&a.captures) {
+            label_one(a, &cfg, &mut writer, &library, &rec, recon, captures, force)?;
+        }
+        Ok(writer.finish()?)
+    })();
+    let m = match labelled {
+        Ok(m) => m,
+        Err(e) => {
+            discard_partial(&tmp);
+            return Err(e);
+        }
+    };
+    add_into_place(&tmp, &a.out, MANIFEST)?;
     rec.finish()?;
     let test_scenes = m
         .scenes

@@ -15,7 +15,7 @@ use super::cell::{CellTruth, CollectCell, LoopState, PushFrame};
 use super::log::Log;
 use super::push::PushConfig;
 use super::records::{Progress, PushRecord, StageTimes};
-use super::resume::{open_dataset, total};
+use super::resume::{open_dataset, total, Before};
 use super::run::{run_loop, LoopJob};
 use crate::dataset::{Manifest, MANIFEST};
 use crate::error::{Error, Result};
@@ -247,7 +247,6 @@ pub fn collect_live<R: Robot>(
     operator: &mut dyn Operator,
     progress: &mut dyn FnMut(u64, u64),
 ) -> Result<LiveReport> {
-    let wall = Instant::now();
     if cfg.samples == 0 || cfg.views == 0 {
         return Err(Error::invalid(
             "collect",
@@ -258,8 +257,25 @@ pub fn collect_live<R: Robot>(
         .validate()
         .map_err(|m| Error::invalid("collect recon", m))?;
     cfg.label.validate()?;
+    let config = manifest_config(cfg)?;
+    let before = Before::of(out);
+    live_into(robot, out, cfg, config, resume, operator, progress)
+        .map_err(|e| before.failed(out, e))
+}
+
+/// [`collect_live`] once its settings are checked.
+fn live_into<R: Robot>(
+    robot: &mut Safe<R>,
+    out: &Path,
+    cfg: &LiveConfig,
+    config: serde_json::Value,
+    resume: bool,
+    operator: &mut dyn Operator,
+    progress: &mut dyn FnMut(u64, u64),
+) -> Result<LiveReport> {
+    let wall = Instant::now();
     let exists = out.join(MANIFEST).exists();
-    let writer = open_dataset(out, manifest_config(cfg)?, cfg.seed, &cfg.label, resume)?;
+    let writer = open_dataset(out, config, cfg.seed, &cfg.label, resume)?;
     let scenes = writer.manifest().scenes.len() as u64;
     let mut state = LoopState {
         log: Log::open(out, exists, scenes, (0, 1))?,

@@ -44,6 +44,56 @@ pub(crate) fn open_dataset(
     DatasetWriter::append(out)
 }
 
+/// What a collection found in its dataset folder before it started, so that a run failing
+/// before it wrote any sample can leave the folder as it was.
+pub(crate) struct Before {
+    dir: bool,
+    manifest: bool,
+}
+
+impl Before {
+    /// The state of `out` now.
+    pub(crate) fn of(out: &Path) -> Before {
+        Before {
+            dir: out.exists(),
+            manifest: out.join(MANIFEST).exists(),
+        }
+    }
+
+    /// After a failed run: a new dataset that got no shard is removed (its manifest, log and
+    /// temporary files; the folder too when the run made it and nothing else is there) and `e`
+    /// returned as it is; a dataset holding samples stays, resumable, and the error says so.
+    pub(crate) fn failed(&self, out: &Path, e: Error) -> Error {
+        if self.manifest {
+            return e;
+        }
+        let Ok(m) = Manifest::load(out) else {
+            return e;
+        };
+        if !m.shards.is_empty() {
+            return Error::invalid(
+                "collection",
+                format!(
+                    "{e} ({} samples written so far stay in {}; `--resume` continues them)",
+                    total(&m),
+                    out.display()
+                ),
+            );
+        }
+        let cleaned = remove_strays(out).and_then(|()| {
+            for f in [super::run::LOG, MANIFEST] {
+                remove_if_exists(&out.join(f))?;
+            }
+            Ok(())
+        });
+        if cleaned.is_ok() && !self.dir {
+            // Only an empty folder goes: `remove_dir` refuses any other.
+            let _ = std::fs::remove_dir(out);
+        }
+        e
+    }
+}
+
 pub(crate) fn total(m: &Manifest) -> u64 {
     m.counts.train.total() + m.counts.test.total()
 }

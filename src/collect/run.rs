@@ -210,10 +210,27 @@ pub fn collect(
     rec: &Recorder,
     progress: &mut dyn FnMut(&Progress),
 ) -> Result<CollectReport> {
-    let wall = Instant::now();
     cfg.validate()?;
-    let job = LoopJob::of(cfg);
     let config = manifest_config(base, cfg)?;
+    let before = Before::of(out);
+    collect_into(base, lib, out, cfg, config, resume, rec, progress)
+        .map_err(|e| before.failed(out, e))
+}
+
+/// [`collect`] once its settings are checked.
+#[allow(clippy::too_many_arguments)]
+fn collect_into(
+    base: &SceneSpec,
+    lib: &ObjectLibrary,
+    out: &Path,
+    cfg: &CollectConfig,
+    config: serde_json::Value,
+    resume: bool,
+    rec: &Recorder,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<CollectReport> {
+    let wall = Instant::now();
+    let job = LoopJob::of(cfg);
     let exists = out.join(MANIFEST).exists();
     let writer = open_dataset(out, config, cfg.seed, &cfg.label, resume)?;
     let scenes = writer.manifest().scenes.len() as u64;

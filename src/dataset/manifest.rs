@@ -180,8 +180,7 @@ impl Manifest {
     pub fn load(dir: &Path) -> Result<Manifest> {
         let path = dir.join(MANIFEST);
         let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
-        let m: Manifest =
-            serde_json::from_str(&text).map_err(|e| Error::parse(&path, e.to_string()))?;
+        let m: Manifest = crate::json::from_str(&text, &path)?;
         if m.format != FORMAT || m.format_version != FORMAT_VERSION {
             return Err(Error::parse(
                 &path,
@@ -266,6 +265,14 @@ impl DatasetWriter {
             manifest,
             scene: None,
         })
+    }
+
+    /// Continues the dataset in `from`, writing its new shards and manifest into `dir` instead
+    /// (a partial folder the caller moves into place once the run succeeds).
+    pub fn continue_in(from: &Path, dir: &Path) -> Result<DatasetWriter> {
+        let mut w = Self::append(from)?;
+        w.dir = dir.to_path_buf();
+        Ok(w)
     }
 
     /// The manifest as written so far.

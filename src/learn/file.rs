@@ -88,8 +88,9 @@ pub(crate) fn parse_container(bytes: &[u8], path: &Path) -> Result<(Header, Vec<
     }
     let mut r = Fields { b: bytes, at: 12 };
     let hlen = r.u64("header length").map_err(bad)?;
-    let header: Header = serde_json::from_slice(r.take(hlen, "header").map_err(bad)?)
-        .map_err(|e| bad(format!("header: {e}")))?;
+    let text = r.take(hlen, "header").map_err(bad)?;
+    let header: Header = serde_json::from_slice(text)
+        .map_err(|e| bad(format!("header: {}", crate::json::message(text, &e))))?;
     let count = r.u32("blob count").map_err(bad)?;
     // Each blob needs at least its 8-byte length, so the count is bounded by the bytes left.
     if u64::from(count) > r.left() / 8 {
@@ -201,10 +202,17 @@ pub fn save_model(path: &Path, spec: &ModelSpec, net: &Net, info: serde_json::Va
     write_container(path, &header, &[&w])
 }
 
-/// Reads a model (or the network of a checkpoint): its spec, the network on `device` (in
+/// Reads a model (a checkpoint is refused): its spec, the network on `device` (in
 /// validation mode) and the header's info.
 pub fn load_model(path: &Path, device: &Device) -> Result<(ModelSpec, Net, serde_json::Value)> {
     let (header, mut blobs) = read_container(path)?;
+    if header.kind != FileKind::Model {
+        return Err(Error::parse(
+            path,
+            "is a training checkpoint (for `train --resume`), not a model; pass the model file \
+             that training writes beside it",
+        ));
+    }
     if blobs.is_empty() {
         return Err(Error::parse(path, "holds no weights"));
     }

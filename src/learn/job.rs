@@ -65,7 +65,7 @@ pub fn final_metrics(model: &Path) -> Result<Metrics> {
     }
     let path = model.with_file_name("metrics.json");
     let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
-    let f: File = serde_json::from_str(&text).map_err(|e| Error::parse(&path, e.to_string()))?;
+    let f: File = crate::json::from_str(&text, &path)?;
     Ok(f.final_metrics)
 }
 

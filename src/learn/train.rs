@@ -420,10 +420,19 @@ fn read_checkpoint(
     dev: &Device,
 ) -> Result<(Net, Vec<u8>, CheckpointState)> {
     let (header, mut blobs) = file::read_container(path)?;
-    if header.kind != FileKind::Checkpoint || blobs.len() != 2 {
+    if header.kind != FileKind::Checkpoint {
         return Err(Error::parse(
             path,
-            "not a training checkpoint (a model file cannot be resumed)",
+            "is a model file, not a training checkpoint (a model cannot be resumed)",
+        ));
+    }
+    if blobs.len() != 2 {
+        return Err(Error::parse(
+            path,
+            format!(
+                "a training checkpoint holds 2 blobs (weights, optimizer), this one {}",
+                blobs.len()
+            ),
         ));
     }
     if header.spec != *spec {

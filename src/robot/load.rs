@@ -16,11 +16,14 @@ pub const DEFAULT_URDF: &str = include_str!("../../robots/ssgrasp_arm.urdf");
 pub const DEFAULT_URDF_SOURCE: &str = "robots/ssgrasp_arm.urdf (embedded)";
 
 impl RobotModel {
-    /// Loads and validates a URDF file.
+    /// Loads and validates a URDF file, whose gripper must match `GripperGeometry::default()`.
     pub fn load(path: impl AsRef<Path>) -> Result<RobotModel> {
         let path = path.as_ref();
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        Self::from_urdf_str(&text, &path.display().to_string())
+        let model = Self::from_urdf_str(&text, &path.display().to_string())?;
+        // The planner, labeller and simulator use the one geometry: a file's gripper must be it.
+        model.check_gripper(&crate::robot::GripperGeometry::default())?;
+        Ok(model)
     }
 
     /// The default arm (`robots/ssgrasp_arm.urdf`, embedded in the binary); parsed once per
@@ -38,10 +41,42 @@ impl RobotModel {
     /// Parses and validates URDF text; `source` names it in error messages.
     pub fn from_urdf_str(text: &str, source: &str) -> Result<RobotModel> {
         let err = |msg: String| Error::parse(source, msg);
+        match root_element(text) {
+            Some("robot") => {}
+            Some(other) => {
+                return Err(err(format!(
+                    "the root element is <{other}>, not <robot>: not a URDF"
+                )))
+            }
+            None => return Err(err("no XML element: not a URDF".into())),
+        }
         let urdf =
             urdf_rs::read_from_string(text).map_err(|e| err(format!("URDF parse error: {e}")))?;
         build(urdf, source).map_err(err)
     }
+}
+
+/// The name of the first element of XML `text` (after the declaration, comments, doctype).
+fn root_element(text: &str) -> Option<&str> {
+    let mut t = text.trim_start_matches('\u{feff}');
+    loop {
+        t = t.trim_start();
+        let end = if t.starts_with("<?") {
+            t.find("?>")? + 2
+        } else if t.starts_with("<!--") {
+            t.find("-->")? + 3
+        } else if t.starts_with("<!") {
+            t.find('>')? + 1
+        } else {
+            break;
+        };
+        t = &t[end..];
+    }
+    let name = t.strip_prefix('<')?;
+    let len = name
+        .find(|c: char| c.is_whitespace() || c == '>' || c == '/')
+        .unwrap_or(name.len());
+    (len > 0).then(|| &name[..len])
 }
 
 /// Builds and validates the model from parsed URDF.

@@ -142,23 +142,48 @@ pub fn read_session(path: &Path, model: &RobotModel, opts: &ImportOptions) -> Re
     }
     let paths = bag_files(path)?;
     let files: Vec<McapFile> = paths.iter().map(read_mcap).collect::<Result<_>>()?;
-    let mut report = files_report(&paths, &files, opts);
-    let topics = pick_topics(path, &files, opts)?;
+    session_of(path, &paths, &files, model, opts)
+}
+
+/// [`read_session`] over the bag's files `files` (read from `paths`).
+fn session_of(
+    path: &Path,
+    paths: &[PathBuf],
+    files: &[McapFile],
+    model: &RobotModel,
+    opts: &ImportOptions,
+) -> Result<Session> {
+    let mut report = files_report(paths, files, opts);
+    let topics = pick_topics(path, files, opts)?;
     report.depth_topic = topics.depth.clone();
     report.info_topic = topics.info.clone();
     report.joints_topic = topics.joints.clone();
     report.tf_topics = topics.tf.clone();
 
-    let intrinsics = read_intrinsics(path, &files, &topics.info, &mut report)?;
-    let states = read_joint_states(&files, topics.joints.as_deref(), model, &mut report);
-    let tf = read_tf(path, &files, &topics.tf, &mut report)?;
-    let images = read_images(&files, &topics.depth, &mut report);
+    let intrinsics = read_intrinsics(path, files, &topics.info, &mut report)?;
+    let (states, unusable) = read_joint_states(files, topics.joints.as_deref(), model, &mut report);
+    let tf = read_tf(path, files, &topics.tf, &mut report)?;
+    let images = read_images(files, &topics.depth, &mut report);
     let have_states = !states.is_empty();
-    let source = choose_pose_source(path, opts, have_states, &topics.joints, &mut report)?;
+    let source = choose_pose_source(path, opts, have_states, unusable.as_deref(), &mut report)?;
 
     let matcher = Matcher::new(model, opts, intrinsics, &states, &tf, source);
     let frames = matcher.match_images(&images, &mut report)?;
     report.frames = frames.len();
+    if frames.is_empty() && report.joint_states_skipped > 0 && unusable.is_some() {
+        // The joint states were there but unusable: say so, not only what the TF fallback lacked.
+        return Err(bag_err(
+            path,
+            format!(
+                "{}; the camera poses fell back to TF, which posed no image either (first: {})",
+                unusable.as_deref().unwrap_or_default(),
+                report
+                    .unmatched
+                    .first()
+                    .map_or("no image", |d| d.reason.as_str())
+            ),
+        ));
+    }
     Ok(Session {
         intrinsics,
         frames,
@@ -323,61 +348,71 @@ fn read_intrinsics(
     Ok(intrinsics)
 }
 
-/// The arm's joint positions in a joint state, in the model's order; `None` unless it names
-/// every arm joint with a finite position.
-fn arm_positions(js: &JointStateMsg, names: &[String]) -> Option<[f32; DOF]> {
-    let idx: Option<Vec<usize>> = names
-        .iter()
-        .map(|n| js.name.iter().position(|m| m == n))
-        .collect();
-    idx.and_then(|idx| {
-        let q: Option<Vec<f32>> = idx
+/// The arm's joint positions in a joint state, in the model's order, or why it has none (an
+/// arm joint it does not name, or one without a finite position).
+fn arm_positions(js: &JointStateMsg, names: &[String]) -> std::result::Result<[f32; DOF], String> {
+    let mut q = [0.0; DOF];
+    for (k, n) in names.iter().enumerate().take(DOF) {
+        let i = js
+            .name
             .iter()
-            .map(|&i| {
-                js.position
-                    .get(i)
-                    .map(|&p| p as f32)
-                    .filter(|p| p.is_finite())
-            })
-            .collect();
-        q.map(|q| std::array::from_fn(|i| q[i]))
-    })
+            .position(|m| m == n)
+            .ok_or_else(|| format!("it names {:?}, not the arm joint `{n}`", js.name))?;
+        let p = *js.position.get(i).ok_or_else(|| {
+            format!(
+                "{} positions for {} names: none for `{n}`",
+                js.position.len(),
+                js.name.len()
+            )
+        })?;
+        if !p.is_finite() {
+            return Err(format!("the position of `{n}` is {p}"));
+        }
+        q[k] = p as f32;
+    }
+    Ok(q)
 }
 
 /// The joint states on `topic` (none without a topic), sorted by stamp, with the arm's joints in
-/// the model's order.
+/// the model's order; with none, what was wrong with them.
 fn read_joint_states(
     files: &[McapFile],
     topic: Option<&str>,
     model: &RobotModel,
     report: &mut ImportReport,
-) -> Vec<Stamped<[f32; DOF]>> {
+) -> (Vec<Stamped<[f32; DOF]>>, Option<String>) {
     let Some(topic) = topic else {
-        return vec![];
+        return (vec![], None);
     };
     let names = model.arm_joint_names();
     let mut states: Vec<Stamped<[f32; DOF]>> = vec![];
+    let mut first_skip = None;
     for (log, data) in messages(files, topic) {
-        let Ok(js) = JointStateMsg::decode(data) else {
-            report.joint_states_skipped += 1;
-            continue;
-        };
-        match arm_positions(&js, &names) {
-            Some(q) => states.push(Stamped {
-                t_ns: stamp(js.header.stamp_ns(), log),
+        let q = JointStateMsg::decode(data)
+            .map_err(|e| format!("undecodable: {e}"))
+            .and_then(|js| Ok((arm_positions(&js, &names)?, js.header.stamp_ns())));
+        match q {
+            Ok((q, t)) => states.push(Stamped {
+                t_ns: stamp(t, log),
                 msg: q,
             }),
-            None => report.joint_states_skipped += 1,
+            Err(why) => {
+                report.joint_states_skipped += 1;
+                first_skip.get_or_insert(why);
+            }
         }
     }
     sort_by_stamp(&mut states, topic, report);
     report.joint_states = states.len();
-    if states.is_empty() {
-        report.warnings.push(format!(
-            "{topic}: no message names every arm joint {names:?}"
-        ));
-    }
-    states
+    let unusable = states.is_empty().then(|| match first_skip {
+        Some(why) => format!(
+            "{topic}: none of its {} joint states is usable (first: {why})",
+            report.joint_states_skipped
+        ),
+        None => format!("{topic}: no message names every arm joint {names:?}"),
+    });
+    report.warnings.extend(unusable.clone());
+    (states, unusable)
 }
 
 /// The TF buffer of the transforms on `tf_topics`.
@@ -435,7 +470,7 @@ fn choose_pose_source(
     path: &Path,
     opts: &ImportOptions,
     have_states: bool,
-    joints_topic: &Option<String>,
+    unusable: Option<&str>,
     report: &mut ImportReport,
 ) -> Result<PoseSource> {
     let source = match opts.pose_source {
@@ -458,8 +493,8 @@ fn choose_pose_source(
         return Err(bag_err(
             path,
             format!(
-                "no usable joint states (topic {:?}) to compute camera poses from",
-                joints_topic
+                "no usable joint states to compute camera poses from ({})",
+                unusable.unwrap_or("no joint state topic")
             ),
         ));
     }
@@ -644,3 +679,7 @@ impl<'a> Matcher<'a> {
             }))
     }
 }
+
+#[cfg(test)]
+#[path = "session_tests.rs"]
+mod tests;

@@ -108,7 +108,7 @@ impl Results {
     pub fn load(dir: &Path) -> Result<Results> {
         let path = dir.join(RESULTS_JSON);
         let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
-        serde_json::from_str(&text).map_err(|e| Error::parse(&path, e.to_string()))
+        crate::json::from_str(&text, &path)
     }
 }
 
