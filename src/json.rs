@@ -155,8 +155,8 @@ mod tests {
         .to_string();
         assert!(e.contains("field `b,c[1]`"), "{e}");
         // Syntax errors at the top level still name the file.
-        let e = err("not json");
-        assert!(e.starts_with("dir/x.json: expected value"), "{e}");
+        let e = err("[1, 2");
+        assert!(e.starts_with("dir/x.json: ") && !e.contains("field"), "{e}");
         let e = from_slice::<Outer>(b"{\"name\": \"\xff\"", Path::new("b.json"))
             .unwrap_err()
             .to_string();

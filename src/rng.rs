@@ -90,9 +90,10 @@ impl Rng {
     }
 }
 
-/// Seeded corruptions of a valid input, for the robustness tests of the file parsers.
-#[cfg(test)]
-pub(crate) mod mutate {
+/// Seeded corruptions of a valid input, for the robustness tests of the file parsers (the
+/// crate's and `tests/it`'s; not used by the product).
+#[doc(hidden)]
+pub mod mutate {
     use super::Rng;
 
     /// Values a corrupted length or count field is overwritten with.
@@ -157,6 +158,145 @@ pub(crate) mod mutate {
                 }
             }
             b
+        })
+    }
+}
+
+/// Seeded corruptions of valid text files (JSON, TOML, XML, PLY headers), whose sizes and
+/// counts are decimal numbers rather than binary fields.
+#[doc(hidden)]
+pub mod mutate_text {
+    use super::Rng;
+
+    /// What a number in a text file is replaced with: the sizes of [`super::mutate::SIZES`] in
+    /// decimal, a negative, an overflowing, a fractional and a non-number.
+    pub const NUMBERS: [&str; 9] = [
+        "0",
+        "2147483648",
+        "4294967295",
+        "18446744073709551615",
+        "-1",
+        "1e400",
+        "0.5",
+        "\"x\"",
+        "nan",
+    ];
+
+    /// Feeds every input of `inputs` to `parse` (which returns its error message, if any),
+    /// asserting that none panics and that every error names `file`; prints and returns
+    /// (inputs tried, errors) for the test's report line about `what`.
+    pub fn exercise(
+        what: &str,
+        file: &str,
+        inputs: impl Iterator<Item = Vec<u8>>,
+        mut parse: impl FnMut(&[u8]) -> Option<String>,
+    ) -> (usize, usize) {
+        let (mut tried, mut errors, mut panics) = (0, 0, 0);
+        for b in inputs {
+            tried += 1;
+            match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| parse(&b))) {
+                Ok(Some(e)) => {
+                    errors += 1;
+                    assert!(e.contains(file), "{what}: an error not naming {file}: {e}");
+                }
+                Ok(None) => {}
+                Err(_) => {
+                    panics += 1;
+                    eprintln!("{what}: panic on {:?}", String::from_utf8_lossy(&b));
+                }
+            }
+        }
+        eprintln!(
+            "{what}: {tried} malformed inputs, {errors} errors naming {file}, {panics} panics"
+        );
+        assert_eq!(panics, 0, "{what}: {panics} of {tried} inputs panicked");
+        (tried, errors)
+    }
+
+    /// A parser for [`exercise`] that writes each input to `path` and reads it with `read`.
+    pub fn through_file<'a, T, E: ToString>(
+        path: &'a std::path::Path,
+        read: impl Fn(&std::path::Path) -> Result<T, E> + 'a,
+    ) -> impl FnMut(&[u8]) -> Option<String> + 'a {
+        move |b| {
+            std::fs::write(path, b).expect("writing a fuzz input");
+            read(path).err().map(|e| e.to_string())
+        }
+    }
+
+    /// Byte spans of the numbers in `text` outside double-quoted strings.
+    pub fn numbers(text: &[u8]) -> Vec<(usize, usize)> {
+        let (mut out, mut i, mut quoted) = (vec![], 0, false);
+        while i < text.len() {
+            let c = text[i];
+            if quoted {
+                if c == b'\\' {
+                    i += 1;
+                } else if c == b'"' {
+                    quoted = false;
+                }
+            } else if c == b'"' {
+                quoted = true;
+            } else if c.is_ascii_digit()
+                || (c == b'-' && text.get(i + 1).is_some_and(u8::is_ascii_digit))
+            {
+                let start = i;
+                while i < text.len()
+                    && matches!(text[i], b'0'..=b'9' | b'.' | b'e' | b'E' | b'+' | b'-')
+                {
+                    i += 1;
+                }
+                out.push((start, i));
+                continue;
+            }
+            i += 1;
+        }
+        out
+    }
+
+    /// `count` corrupted copies of `valid`: first each number replaced by each of [`NUMBERS`]
+    /// (as far as `count` reaches, spread over the numbers), then mixes of one to three number
+    /// replacements, and byte-level mutants ([`super::mutate::mutants`]: truncations, bit
+    /// flips, words set to the sizes).
+    pub fn mutants<'a>(
+        valid: &'a [u8],
+        seed: u64,
+        count: usize,
+    ) -> impl Iterator<Item = Vec<u8>> + 'a {
+        let spans = numbers(valid);
+        let fixed = (spans.len() * NUMBERS.len()).min(count / 3);
+        let mut rng = Rng::new(seed);
+        let mut bytes = super::mutate::mutants(valid, &[], seed ^ 0x7e47, count);
+        (0..count).map(move |i| {
+            let replace = |b: &[u8], picks: &[(usize, &str)]| {
+                let mut picks = picks.to_vec();
+                picks.sort_by_key(|p| std::cmp::Reverse(spans[p.0].0));
+                picks.dedup_by_key(|p| p.0);
+                let mut out = b.to_vec();
+                for (k, v) in picks {
+                    let (s, e) = spans[k];
+                    out.splice(s..e, v.bytes());
+                }
+                out
+            };
+            let m = bytes.next().unwrap_or_default();
+            if spans.is_empty() {
+                return m;
+            }
+            if i < fixed {
+                // Spread over the numbers: number i mod n, replacement i / n.
+                let (k, v) = (i % spans.len(), (i / spans.len()) % NUMBERS.len());
+                return replace(valid, &[(k, NUMBERS[v])]);
+            }
+            match rng.below(2) {
+                0 => {
+                    let picks: Vec<(usize, &str)> = (0..1 + rng.below(3))
+                        .map(|_| (rng.below(spans.len()), NUMBERS[rng.below(NUMBERS.len())]))
+                        .collect();
+                    replace(valid, &picks)
+                }
+                _ => m,
+            }
         })
     }
 }

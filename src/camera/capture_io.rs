@@ -167,6 +167,14 @@ pub fn read_depth_png(path: &Path, depth_scale: f32) -> Result<(u32, u32, Vec<f3
     let size = reader
         .output_buffer_size()
         .ok_or_else(|| bad("image too large".into()))?;
+    // Deflate packs at most 1032 bytes into one: a header asking for more is not this file's.
+    let have = std::fs::metadata(path).map_or(0, |m| m.len()) as usize;
+    if size > have.saturating_mul(1032).max(1 << 16) {
+        let (w, h) = (reader.info().width, reader.info().height);
+        return Err(bad(format!(
+            "the header's {w}×{h} image needs {size} bytes, more than the file's {have} bytes can hold"
+        )));
+    }
     let mut buf = vec![0u8; size];
     let info = reader
         .next_frame(&mut buf)

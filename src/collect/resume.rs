@@ -259,3 +259,83 @@ pub(crate) fn remove_strays(dir: &Path) -> Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::{Sample, SceneEntry};
+    use crate::math::Iso3;
+
+    fn tmp(name: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!("ssgrasp-before-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    /// A new dataset in `out` (as a run opens it) with `samples` samples in one scene.
+    fn started(out: &Path, samples: u32) {
+        let label = LabelConfig::default();
+        let mut w = open_dataset(out, serde_json::json!({}), 1, &label, false).unwrap();
+        std::fs::write(out.join(super::super::run::LOG), "").unwrap();
+        if samples > 0 {
+            let (id, _) = w.begin_scene(None).unwrap();
+            for i in 0..samples {
+                w.push(&Sample {
+                    points: vec![[0.0; 3]; label.crop.points],
+                    normals: None,
+                    label: (i % 2) as u8,
+                    mu: 0.5,
+                    pose: Iso3::identity(),
+                    width: 0.03,
+                    scene: id,
+                    view: 0,
+                })
+                .unwrap();
+            }
+            w.end_scene(SceneEntry::default()).unwrap();
+        }
+        w.finish().unwrap();
+    }
+
+    #[test]
+    fn a_run_failing_before_any_sample_leaves_nothing_and_one_after_stays_resumable() {
+        let e = || Error::invalid("collection", "the cell failed");
+        // A new folder with no sample: gone.
+        let out = tmp("new");
+        let before = Before::of(&out);
+        started(&out, 0);
+        assert_eq!(before.failed(&out, e()).to_string(), e().to_string());
+        assert!(!out.exists());
+        // An existing folder with a file of someone else's: only the run's files go.
+        let out = tmp("other");
+        std::fs::create_dir_all(&out).unwrap();
+        let before = Before::of(&out);
+        started(&out, 0);
+        std::fs::write(out.join("notes.txt"), "mine").unwrap();
+        before.failed(&out, e());
+        let left: Vec<_> = std::fs::read_dir(&out)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(left, vec![std::ffi::OsString::from("notes.txt")]);
+        // Samples written: the dataset stays, and the error says how to go on.
+        let out2 = tmp("samples");
+        let before = Before::of(&out2);
+        started(&out2, 4);
+        let msg = before.failed(&out2, e()).to_string();
+        assert!(
+            msg.contains("the cell failed")
+                && msg.contains("4 samples")
+                && msg.contains("--resume"),
+            "{msg}"
+        );
+        assert_eq!(total(&Manifest::load(&out2).unwrap()), 4);
+        // A resumed dataset is never removed.
+        let before = Before::of(&out2);
+        assert_eq!(before.failed(&out2, e()).to_string(), e().to_string());
+        assert!(out2.join(MANIFEST).exists());
+        for d in [out, out2] {
+            std::fs::remove_dir_all(d).unwrap();
+        }
+    }
+}

@@ -63,7 +63,7 @@ pub struct ClassCounts {
 impl ClassCounts {
     /// good + bad.
     pub fn total(&self) -> u64 {
-        self.good + self.bad
+        self.good.saturating_add(self.bad)
     }
 }
 

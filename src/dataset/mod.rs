@@ -46,8 +46,8 @@ pub fn read_split(dir: &Path, split: Split) -> Result<(Manifest, Vec<Shard>)> {
                 ),
             ));
         }
-        listed.good += held.good;
-        listed.bad += held.bad;
+        listed.good = listed.good.saturating_add(held.good);
+        listed.bad = listed.bad.saturating_add(held.bad);
         shards.push(shard);
     }
     let stated = match split {

@@ -267,3 +267,36 @@ fn mutated_models_are_errors_naming_the_file() {
     eprintln!("model file: {tried} malformed inputs, {errors} errors, 0 panics");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A checkpoint does not load as a model, nor a model as a checkpoint: each error names the
+/// file and what it is.
+#[test]
+fn a_checkpoint_is_not_a_model_nor_a_model_a_checkpoint() {
+    let dev = cpu();
+    let dir = std::env::temp_dir().join(format!("ssgrasp-kinds-{}", std::process::id()));
+    let spec = ModelSpec {
+        num_points: 32,
+        ..ModelSpec::pointnet(PointNetConfig::tiny())
+    };
+    let net = Net::new(&spec, 1, &dev);
+    let model = dir.join("m.ssg");
+    file::save_model(&model, &spec, &net, serde_json::json!({})).unwrap();
+    let e = super::train::read_checkpoint(&model, &spec, &dev)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("m.ssg") && e.contains("is a model file"), "{e}");
+    let ckpt = dir.join("m.ssg.ckpt");
+    let header = file::Header {
+        kind: file::FileKind::Checkpoint,
+        spec: spec.clone(),
+        info: serde_json::json!({}),
+    };
+    let w = file::net_bytes(&net).unwrap();
+    file::write_container(&ckpt, &header, &[&w, b"opt"]).unwrap();
+    let e = file::load_model(&ckpt, &dev).unwrap_err().to_string();
+    assert!(
+        e.contains("m.ssg.ckpt") && e.contains("is a training checkpoint"),
+        "{e}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

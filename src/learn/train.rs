@@ -156,7 +156,7 @@ pub struct TrainReport {
 
 /// Checkpoint state kept in the header's info.
 #[derive(Clone, Debug, Serialize, Deserialize)]
-struct CheckpointState {
+pub(super) struct CheckpointState {
     options: TrainOptions,
     history: Vec<EpochStats>,
     best_epoch: usize,
@@ -414,7 +414,7 @@ fn write_checkpoint(
     file::write_container(path, &header, &[&w, &o])
 }
 
-fn read_checkpoint(
+pub(super) fn read_checkpoint(
     path: &Path,
     spec: &ModelSpec,
     dev: &Device,

@@ -298,8 +298,8 @@ impl SceneSpec {
         let path = path.as_ref();
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         let spec = Self::from_toml_str(&text, path)?;
-        let lib_text =
-            std::fs::read_to_string(&spec.library).map_err(|e| Error::io(&spec.library, e))?;
+        let lib_text = std::fs::read_to_string(&spec.library)
+            .map_err(|e| Error::parse(path, format!("library: {}: {e}", spec.library.display())))?;
         let file: LibraryFile =
             toml::from_str(&lib_text).map_err(|e| Error::parse(&spec.library, e.to_string()))?;
         let entries: Vec<(&str, Split, Category)> = file

@@ -17,3 +17,6 @@ pub use pipeline::{reconstruct, ReconstructConfig, Reconstruction};
 pub use segment::{segment, Plane, SegmentConfig, Segmentation};
 pub use truth_file::{TruthFile, TRUTH_JSON};
 pub use tsdf::{TsdfConfig, TsdfVolume};
+
+#[cfg(test)]
+mod fuzz_tests;

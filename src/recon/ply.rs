@@ -246,7 +246,11 @@ pub fn parse_cloud(bytes: &[u8]) -> std::result::Result<PointCloud, String> {
     let count = elements[vi].count;
     let mut values = vec![0f64; elements[vi].props.len()];
     let mut cloud = PointCloud::default();
-    cloud.points.reserve(count.min(1 << 26));
+    // Each vertex takes at least a byte per property: reserve no more than the body can hold.
+    let props = elements[vi].props.len().max(1);
+    cloud
+        .points
+        .reserve(count.min((bytes.len() - body.min(bytes.len())) / props));
     let mut push = |values: &[f64]| {
         cloud.points.push(Pt3::new(
             values[x] as f32,
@@ -273,7 +277,8 @@ pub fn parse_cloud(bytes: &[u8]) -> std::result::Result<PointCloud, String> {
                     .parse::<f64>()
                     .map_err(|_| format!("a value in {what} is not a number"))
             };
-            for e in &elements[..=vi] {
+            // An element without properties has nothing to read, whatever its count says.
+            for e in elements[..=vi].iter().filter(|e| !e.props.is_empty()) {
                 let is_vertex = e.name == "vertex";
                 for r in 0..e.count {
                     let what = format!("{} {r}", e.name);
@@ -318,10 +323,11 @@ pub fn parse_cloud(bytes: &[u8]) -> std::result::Result<PointCloud, String> {
                     })
                     .sum();
                 if let (Some(stride), false) = (fixed, is_vertex) {
-                    pos += stride * e.count;
-                    if pos > bytes.len() {
-                        return Err(short(e, e.count));
-                    }
+                    pos = stride
+                        .checked_mul(e.count)
+                        .and_then(|n| n.checked_add(pos))
+                        .filter(|&p| p <= bytes.len())
+                        .ok_or_else(|| short(e, e.count))?;
                     continue;
                 }
                 for r in 0..e.count {
@@ -336,11 +342,11 @@ pub fn parse_cloud(bytes: &[u8]) -> std::result::Result<PointCloud, String> {
                             Property::List(c, i) => {
                                 let b =
                                     bytes.get(pos..pos + c.size()).ok_or_else(|| short(e, r))?;
-                                let n = c.read(b, format) as usize;
-                                pos += c.size() + n * i.size();
-                                if pos > bytes.len() {
-                                    return Err(short(e, r));
-                                }
+                                let n = c.read(b, format);
+                                pos = (n >= 0.0 && n < bytes.len() as f64)
+                                    .then(|| pos + c.size() + n as usize * i.size())
+                                    .filter(|&p| p <= bytes.len())
+                                    .ok_or_else(|| short(e, r))?;
                             }
                         }
                     }
