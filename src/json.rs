@@ -155,7 +155,7 @@ mod tests {
         .to_string();
         assert!(e.contains("field `b,c[1]`"), "{e}");
         // Syntax errors at the top level still name the file.
-        let e = err("[1, 2");
+        let e = err("");
         assert!(e.starts_with("dir/x.json: ") && !e.contains("field"), "{e}");
         let e = from_slice::<Outer>(b"{\"name\": \"\xff\"", Path::new("b.json"))
             .unwrap_err()

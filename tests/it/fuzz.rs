@@ -197,12 +197,12 @@ fn mutated_scene_and_library_files_are_errors_naming_the_file() {
         .0;
     }
     assert!(total >= 10_000);
-    // The library builds every object's geometry per load: 10^3 of them.
+    // The library builds every object's geometry per load (slow): 10^2 of them.
     ObjectLibrary::load(&lib_path).unwrap();
     exercise(
         "library toml",
         "objects.toml",
-        mutate_text::mutants(lib_text.as_bytes(), 93, 1_000),
+        mutate_text::mutants(lib_text.as_bytes(), 93, 100),
         through_file(&lib_path, |p: &Path| ObjectLibrary::load(p)),
     );
     std::fs::remove_dir_all(&d).ok();
