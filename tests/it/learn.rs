@@ -60,6 +60,11 @@ fn write_dataset(dir: &std::path::Path, s: &learn::Samples, test_scenes: &[u32])
         let file = format!("{}_00000.npz", split.name());
         shard.write(&dir.join(&file)).unwrap();
         let (good, bad) = shard.class_counts();
+        let counts = match split {
+            Split::Train => &mut m.counts.train,
+            Split::Test => &mut m.counts.test,
+        };
+        (counts.good, counts.bad) = (good as u64, bad as u64);
         m.shards.push(ShardEntry {
             file,
             split,
