@@ -31,7 +31,7 @@ fn edited(mut f: McapFile, edit: impl Fn(&mut Vec<u8>), tf: bool) -> McapFile {
 }
 
 /// Renames the arm joints (`joint1` → `jXint1`, same length, so the CDR stays valid).
-fn rename(d: &mut Vec<u8>) {
+fn rename(d: &mut [u8]) {
     for i in 0..d.len().saturating_sub(5) {
         if &d[i..i + 5] == b"joint" {
             d[i + 1] = b'X';
@@ -39,35 +39,36 @@ fn rename(d: &mut Vec<u8>) {
     }
 }
 
+/// The session of the one-file bag `f` read from `path`.
+fn session(path: &Path, f: McapFile, model: &RobotModel, opts: &ImportOptions) -> Result<Session> {
+    session_of(path, &[path.to_path_buf()], &[f], model, opts)
+}
+
 #[test]
 fn unusable_joint_states_are_named_in_the_error() {
     let (path, f) = fixture();
     let model = RobotModel::default_arm();
     let opts = ImportOptions::default();
-    let ok = session_of(&path, &[path.clone()], &[f.clone()], &model, &opts).unwrap();
+    let ok = session(&path, f.clone(), &model, &opts).unwrap();
     assert!(!ok.frames.is_empty());
     // Renamed joints, no TF: the error says the joint states name other joints.
-    let bad = edited(f.clone(), rename, false);
-    let e = session_of(&path, &[path.clone()], &[bad], &model, &opts)
-        .unwrap_err()
-        .to_string();
+    let bad = edited(f.clone(), |d| rename(d), false);
+    let e = session(&path, bad, &model, &opts).unwrap_err().to_string();
     assert!(
         e.contains("session.mcap") && e.contains("joint states is usable") && e.contains("jXint1"),
         "{e}"
     );
     // Undecodable joint states (cut short), no TF.
     let cut = edited(f.clone(), |d| d.truncate(10), false);
-    let e = session_of(&path, &[path.clone()], &[cut], &model, &opts)
-        .unwrap_err()
-        .to_string();
+    let e = session(&path, cut, &model, &opts).unwrap_err().to_string();
     assert!(e.contains("undecodable"), "{e}");
     // Asked for joint poses explicitly: the same reason.
-    let bad = edited(f.clone(), rename, true);
+    let bad = edited(f.clone(), |d| rename(d), true);
     let joints = ImportOptions {
         pose_source: PoseSource::Joints,
         ..ImportOptions::default()
     };
-    let e = session_of(&path, &[path.clone()], &[bad.clone()], &model, &joints)
+    let e = session(&path, bad.clone(), &model, &joints)
         .unwrap_err()
         .to_string();
     assert!(
@@ -75,7 +76,7 @@ fn unusable_joint_states_are_named_in_the_error() {
         "{e}"
     );
     // With TF the fallback poses the images, and the report warns why.
-    let s = session_of(&path, &[path.clone()], &[bad], &model, &opts).unwrap();
+    let s = session(&path, bad, &model, &opts).unwrap();
     assert!(!s.frames.is_empty());
     assert!(
         s.report.warnings.iter().any(|w| w.contains("jXint1")),
