@@ -188,13 +188,25 @@ fn mutated_scene_and_library_files_are_errors_naming_the_file() {
         std::fs::write(&path, text).unwrap();
         SceneSpec::load_with_library(&path).unwrap();
         let file = format!("{name}.toml");
+        // The scene parser and checks (what `load` does before it reads the library)…
+        let parse = |p: &Path| {
+            let text = std::fs::read_to_string(p).map_err(|e| ssgrasp::Error::io(p, e))?;
+            SceneSpec::from_toml_str(&text, p)
+        };
         total += exercise(
             "scene toml",
             &file,
             mutate_text::mutants(text.as_bytes(), 91, 3_400),
-            through_file(&path, |p: &Path| SceneSpec::load(p)),
+            through_file(&path, parse),
         )
         .0;
+        // …and whole loads, which read the library the file names and check its names.
+        exercise(
+            "scene toml + library",
+            &file,
+            mutate_text::mutants(text.as_bytes(), 92, 300),
+            through_file(&path, |p: &Path| SceneSpec::load(p)),
+        );
     }
     assert!(total >= 10_000);
     // The library builds every object's geometry per load (slow): 10^2 of them.
