@@ -157,7 +157,7 @@ pub struct TrainReport {
 
 /// Checkpoint state kept in the header's info.
 #[derive(Clone, Debug, Serialize, Deserialize)]
-struct CheckpointState {
+pub(super) struct CheckpointState {
     options: TrainOptions,
     history: Vec<EpochStats>,
     best_epoch: usize,
@@ -417,16 +417,25 @@ fn write_checkpoint(
     file::write_container(path, &header, &[&w, &o])
 }
 
-fn read_checkpoint(
+pub(super) fn read_checkpoint(
     path: &Path,
     spec: &ModelSpec,
     dev: &Device,
 ) -> Result<(Net, Vec<u8>, CheckpointState)> {
     let (header, mut blobs) = file::read_container(path)?;
-    if header.kind != FileKind::Checkpoint || blobs.len() != 2 {
+    if header.kind != FileKind::Checkpoint {
         return Err(Error::parse(
             path,
-            "not a training checkpoint (a model file cannot be resumed)",
+            "is a model file, not a training checkpoint (a model cannot be resumed)",
+        ));
+    }
+    if blobs.len() != 2 {
+        return Err(Error::parse(
+            path,
+            format!(
+                "a training checkpoint holds 2 blobs (weights, optimizer), this one {}",
+                blobs.len()
+            ),
         ));
     }
     if header.spec != *spec {

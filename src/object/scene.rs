@@ -302,7 +302,8 @@ impl SceneSpec {
         let path = path.as_ref();
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         let spec = Self::from_toml_str(&text, path)?;
-        let (file, _) = LibraryFile::read(&spec.library)?;
+        let (file, _) = LibraryFile::read(&spec.library)
+            .map_err(|e| Error::parse(path, format!("library: {e}")))?;
         let entries: Vec<(&str, Split, Category)> = file
             .objects
             .iter()
