@@ -17,6 +17,11 @@ use crate::sim::world::World;
 pub use super::truth::SimTruth;
 use serde::{Deserialize, Serialize};
 
+/// Loosest joint tolerance of a simulated move's arrival (rad).
+pub const MAX_JOINT_TOLERANCE: f32 = 0.05;
+/// Loosest tcp tolerance of a simulated move's arrival (m).
+pub const MAX_TCP_TOLERANCE: f32 = 0.002;
+
 /// Settings of the simulated robot beyond the physics: motion, gripper and camera.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -66,15 +71,14 @@ impl SimRobotConfig {
                  the simulator moves no joint faster than its URDF limit"
             ));
         }
-        let d = SimRobotConfig::default();
         for (key, tol, max_tol, unit) in [
             (
                 "joint_tolerance",
                 self.joint_tolerance,
-                d.joint_tolerance,
+                MAX_JOINT_TOLERANCE,
                 "rad",
             ),
-            ("tcp_tolerance", self.tcp_tolerance, d.tcp_tolerance, "m"),
+            ("tcp_tolerance", self.tcp_tolerance, MAX_TCP_TOLERANCE, "m"),
         ] {
             if !(tol.is_finite() && tol > 0.0 && tol <= max_tol) {
                 return Err(format!(

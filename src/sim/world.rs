@@ -48,7 +48,9 @@ impl Default for PhysicsParams {
             joint_stiffness: 4000.0,
             joint_damping: 130.0,
             finger_stiffness: 20000.0,
-            finger_damping: 200.0,
+            // The fingers' effort (40 N) over this is their URDF speed (0.1 m/s): a finger that
+            // loses its object while held does not spring faster.
+            finger_damping: 400.0,
             finger_velocity_gain: 2000.0,
             rolling_damping: 20.0,
             length_unit: 0.1,

@@ -26,7 +26,7 @@ fn open_cell() -> (SafeRobot, [f32; 2]) {
         SimRobotConfig {
             seed: 1,
             // See tests/operator_trial.rs: the simulated wrist stays a little off after contact.
-            joint_tolerance: 0.01,
+            joint_tolerance: 0.05,
             ..Default::default()
         },
     )

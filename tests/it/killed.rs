@@ -378,7 +378,16 @@ pub(crate) fn weights(path: &Path) -> Vec<Vec<f32>> {
                 .push(p.val().into_data().try_to_vec::<f32>().unwrap());
         }
     }
-    let (_, net, _) = ssgrasp::learn::file::load_model(path, &ssgrasp::learn::cpu()).unwrap();
+    // A model or a checkpoint: both hold the network's weights as their first blob.
+    use ssgrasp::learn::file::{net_from_bytes, read_container};
+    let (header, mut blobs) = read_container(path).unwrap();
+    let net = net_from_bytes(
+        path,
+        &header.spec,
+        blobs.swap_remove(0),
+        &ssgrasp::learn::cpu(),
+    )
+    .unwrap();
     let mut w = W(vec![]);
     net.visit(&mut w);
     assert!(!w.0.is_empty());

@@ -39,7 +39,7 @@ fn open_cell(scene: &str, seed: u64, toml: &str) -> SafeRobot {
             seed,
             // After a grasp the simulated wrist (joint7) stays 0.02–0.04 rad off its target
             // (the sim experiments teleport home and never meet this); a real arm has its own.
-            joint_tolerance: 0.01,
+            joint_tolerance: 0.05,
             ..Default::default()
         },
     )

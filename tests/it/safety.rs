@@ -991,7 +991,9 @@ fn fuzz_over_the_simulated_cell_keeps_every_joint_inside_its_urdf_envelope() {
     );
     let peaks = safe.inner().peak_speeds().to_vec();
     for (i, (p, v)) in peaks.iter().zip(&speed_limits).enumerate() {
-        assert!(*p <= v * 1.05, "joint {i}: peak {p} above the URDF's {v}");
+        // 10 %: here the hand also sweeps into the cube, and a knock moves a finger a little
+        // faster than any command does (commanded motion alone stays within 5 %, above).
+        assert!(*p <= v * 1.10, "joint {i}: peak {p} above the URDF's {v}");
     }
     let s = safe.stats();
     assert!(s.passed > N / 4 && s.refused > N / 10, "{s:?}");

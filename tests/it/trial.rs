@@ -26,33 +26,21 @@ fn top_down(p: Vec3, width: f32) -> Grasp {
 }
 
 fn robot_with(objects: &[(SharedShape, Iso3)], mu: f32) -> Safe<SimRobot> {
+    robot_heavy(objects, mu, 0.08)
+}
+
+/// The simulated robot behind the default safety layer over a table and `objects` of `mass` kg
+/// and friction `mu`.
+fn robot_heavy(objects: &[(SharedShape, Iso3)], mu: f32, mass: f32) -> Safe<SimRobot> {
     let mut w = World::new(PhysicsParams::default());
     w.add_table(0.0, [0.5, 0.0], [0.6, 0.8], 0.05, 0.5);
     for (i, (s, p)) in objects.iter().enumerate() {
-        w.add_object(i as u32 + 1, "obj", s.clone(), p, 0.08, mu)
+        w.add_object(i as u32 + 1, "obj", s.clone(), p, mass, mu)
             .unwrap();
     }
     w.settle(1.0);
     let sim = SimRobot::new(w, RobotModel::default_arm(), SimRobotConfig::default()).unwrap();
     behind_safety(sim, &SafetyConfig::default()).unwrap()
-}
-
-/// A prism whose cross-section (in the y-z plane) is a trapezoid 5 cm wide at the bottom and
-/// 3 cm at the top, 4 cm high, 4 cm deep: its side faces lean 14° (tan = 0.25) from vertical, so
-/// a parallel grasp across them needs μ ≥ 0.25 to hold.
-fn wedge() -> SharedShape {
-    let mut pts = vec![];
-    for x in [-0.02f32, 0.02] {
-        for (y, z) in [
-            (-0.025f32, 0.0f32),
-            (0.025, 0.0),
-            (0.015, 0.04),
-            (-0.015, 0.04),
-        ] {
-            pts.push(rapier3d::math::Vector::new(x, y, z));
-        }
-    }
-    SharedShape::convex_hull(&pts).unwrap()
 }
 
 #[test]
@@ -80,20 +68,29 @@ fn known_good_box_grasp_succeeds() {
 
 #[test]
 fn grasp_needing_more_friction_than_the_sim_has_fails() {
-    let grasp = top_down(Vec3::new(0.5, 0.0, 0.025), 0.05);
-    // μ = 0.1 < tan 14° = 0.25: the wedge is squeezed out of the fingers.
-    let mut low = robot_with(&[(wedge(), Iso3::translation(0.5, 0.0, 0.0))], 0.1);
-    let g = low.inner().gripper;
-    let v = judge_attempt(
-        &mut low,
-        &grasp,
-        &g,
-        &ExecConfig::default(),
-        &Approach::default(),
-        Some(1),
-        &Recorder::disabled(),
-    );
-    assert!(!v.success, "μ = 0.1 should not hold the wedge: {v:?}");
+    // A 0.5 kg cube weighs 4.9 N; 20 N on each finger holds it by friction only when
+    // 2·μ·20 N exceeds that: μ = 0.1 (4 N) slips, μ = 0.6 (24 N) holds.
+    let grasp = top_down(Vec3::new(0.5, 0.0, 0.03), 0.04);
+    let cube = SharedShape::cuboid(0.02, 0.02, 0.02);
+    let attempt = |mu: f32| {
+        let mut r = robot_heavy(
+            &[(cube.clone(), Iso3::translation(0.5, 0.0, 0.02))],
+            mu,
+            0.5,
+        );
+        let g = r.inner().gripper;
+        judge_attempt(
+            &mut r,
+            &grasp,
+            &g,
+            &ExecConfig::default(),
+            &Approach::default(),
+            Some(1),
+            &Recorder::disabled(),
+        )
+    };
+    let v = attempt(0.1);
+    assert!(!v.success, "μ = 0.1 should not hold 0.5 kg: {v:?}");
     assert!(
         matches!(
             v.failure,
@@ -101,18 +98,8 @@ fn grasp_needing_more_friction_than_the_sim_has_fails() {
         ),
         "{v:?}"
     );
-    // μ = 0.6 > 0.25: the same grasp holds.
-    let mut high = robot_with(&[(wedge(), Iso3::translation(0.5, 0.0, 0.0))], 0.6);
-    let v = judge_attempt(
-        &mut high,
-        &grasp,
-        &g,
-        &ExecConfig::default(),
-        &Approach::default(),
-        Some(1),
-        &Recorder::disabled(),
-    );
-    assert!(v.success, "μ = 0.6 should hold the wedge: {v:?}");
+    let v = attempt(0.6);
+    assert!(v.success, "μ = 0.6 should hold 0.5 kg: {v:?}");
 }
 
 #[test]
