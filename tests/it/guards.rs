@@ -194,11 +194,11 @@ fn classifier_accuracy_on_a_fixed_dataset_stays_at_its_figure() {
     let auc = f(&e["metrics"]["roc_auc"]);
     let n = e["metrics"]["n"].as_u64().unwrap();
     eprintln!("guard: classifier accuracy {accuracy:.4} ROC-AUC {auc:.4} on {n} crops");
-    assert_eq!(n, 229, "the fixed dataset's held-out crops");
+    assert_eq!(n, 231, "the fixed dataset's held-out crops");
     // README: 93.3 % (CPU preset, 20,110 samples); measured here (the cell behind the safety
-    // layer, 3db09ed) 80.8 % (185 of 229), ROC-AUC 0.906; margins 3 points (7 crops) and 0.03.
-    assert!(accuracy >= 0.777, "classifier accuracy {accuracy}");
-    assert!(auc >= 0.875, "classifier ROC-AUC {auc}");
+    // layer, ba24959) 80.1 % (185 of 231), ROC-AUC 0.887; margins 3 points (7 crops) and 0.03.
+    assert!(accuracy >= 0.770, "classifier accuracy {accuracy}");
+    assert!(auc >= 0.857, "classifier ROC-AUC {auc}");
     let _ = std::fs::remove_dir_all(&d);
     let _ = std::fs::remove_dir_all(&m);
 }
@@ -230,10 +230,10 @@ fn seeded_single_target_trial_keeps_its_success_count() {
     );
     eprintln!("guard: single-target baseline {k} / {n}");
     assert_eq!(n, 18);
-    // Measured here with the strict judge behind the safety layer (3db09ed): 12 / 18 (slipped
-    // 4, dropped in hold 2; 16 / 18 under the old judge); margin 1 attempt.
+    // Measured here with the strict judge behind the safety layer (ba24959): 14 / 18 (4
+    // slipped; 16 / 18 under the old judge); margin 1 attempt.
     assert!(
-        k >= 11,
+        k >= 13,
         "single-target successes {k} / {n}: {}",
         r["failures"]
     );
