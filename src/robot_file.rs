@@ -193,7 +193,7 @@ impl RobotConfig {
     /// hand-eye override applied ([`RobotModel::with_hand_eye`]).
     pub fn model(&self) -> Result<RobotModel> {
         let model = match &self.urdf {
-            Some(u) => RobotModel::load(u)?,
+            Some(u) => RobotModel::load(u).map_err(|e| self.err(format!("urdf: {e}")))?,
             None => RobotModel::default_arm(),
         };
         Ok(match self.t_hand_cam()? {

@@ -234,9 +234,8 @@ fn mutated_robot_files_are_errors_naming_the_file() {
         c.safety_limits(&model).map(|_| ())
     };
     load(&path).unwrap();
-    // Errors name arm.toml, or the URDF it names when that cannot be read (that error is the
-    // robot file's to improve: counted and printed).
-    let (mut urdf_only, folder) = (0, d.display().to_string());
+    // Every error names arm.toml (a URDF it names that cannot be read too, after the file).
+    let (mut unnamed, folder) = (0, d.display().to_string());
     let (n, _) = exercise(
         "robot toml",
         &folder,
@@ -244,11 +243,14 @@ fn mutated_robot_files_are_errors_naming_the_file() {
         |b: &[u8]| {
             std::fs::write(&path, b).unwrap();
             let e = load(&path).err()?.to_string();
-            urdf_only += usize::from(!e.contains("arm.toml"));
+            unnamed += usize::from(!e.contains("arm.toml"));
             Some(e)
         },
     );
-    eprintln!("robot toml: {urdf_only} errors name only the URDF the file names");
+    assert_eq!(
+        unnamed, 0,
+        "robot-file errors that do not name the robot file"
+    );
     assert!(n >= 10_000);
     std::fs::remove_dir_all(&d).ok();
 }
