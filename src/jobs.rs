@@ -7,6 +7,7 @@ use crate::collect::records::{CollectReport, Progress};
 use crate::collect::run::collect;
 use crate::dataset::MANIFEST;
 use crate::error::{write_atomic, Error, Result};
+use crate::hardware::checks;
 use crate::hardware::safety::SafetyConfig;
 use crate::outputs::{check_out, OutLock, Owned};
 use crate::robot::RobotModel;
@@ -209,38 +210,22 @@ impl TrialJob {
 /// attempt (grip force, speeds, timeout), naming the setting and the limit.
 fn check_exec_within(exec: &ExecConfig, safety: &SafetyConfig) -> Result<()> {
     let l = safety.resolve(&RobotModel::default_arm())?;
-    let refuse = |key: &str, msg: String| {
-        Err(Error::invalid(
-            format!("exec.{key}"),
-            format!("{msg}: the safety layer would refuse every attempt"),
-        ))
+    let named = |key: &str, r: Result<()>| {
+        r.map_err(|e| {
+            Error::invalid(
+                format!("exec.{key}"),
+                format!("{e}: the safety layer would refuse every attempt"),
+            )
+        })
     };
-    let f = exec.grip_force;
-    if !(f >= l.min_grip_force && f <= l.max_grip_force) {
-        return refuse(
-            "grip_force",
-            format!(
-                "{f} N outside the safety limits [{}, {}] N",
-                l.min_grip_force, l.max_grip_force
-            ),
-        );
-    }
-    for (key, v) in [("speed", exec.speed), ("lift_speed", exec.lift_speed)] {
-        if v > l.max_tcp_speed {
-            return refuse(
-                key,
-                format!("{v} m/s above safety.max_tcp_speed {} m/s", l.max_tcp_speed),
-            );
-        }
-    }
-    if exec.timeout > l.max_timeout_s {
-        return refuse(
-            "timeout",
-            format!(
-                "{} s above safety.max_timeout_s {} s",
-                exec.timeout, l.max_timeout_s
-            ),
-        );
-    }
-    Ok(())
+    named("grip_force", checks::check_grip_force(&l, exec.grip_force))?;
+    named("speed", checks::check_linear_speed(&l, exec.speed))?;
+    named(
+        "lift_speed",
+        checks::check_linear_speed(&l, exec.lift_speed),
+    )?;
+    named(
+        "timeout",
+        checks::check_timeout(&l, exec.timeout, "timeout"),
+    )
 }
