@@ -14,7 +14,7 @@ use super::records::{LogLine, PushRecord};
 use super::run::push_once;
 use crate::error::{Error, Result};
 use crate::grasp::quality::{truth_cloud, PlacedTruth};
-use crate::hardware::moves::go_home;
+use crate::hardware::moves::{go_home, HOME_STEP_TIMEOUT_S};
 use crate::hardware::Robot;
 use crate::math::Pt3;
 use crate::object::{ObjectLibrary, SceneSpec};
@@ -26,9 +26,6 @@ use crate::sim::cell::Cell;
 use crate::sim::sim_robot::SimTruth;
 use crate::viz::Recorder;
 use std::time::Instant;
-
-/// Timeout of each joint step of going home (simulated seconds).
-const HOME_TIMEOUT_S: f64 = 15.0;
 
 fn episode_seed(seed: u64, episode: u64) -> u64 {
     Rng::new(seed).fork(0xE915_0DE0 + episode).next_u64()
@@ -209,7 +206,7 @@ impl CollectCell for SimCollect<'_> {
         let c = self.cell_mut();
         let open = c.sim().gripper.max_opening;
         c.robot.open_gripper(open)?;
-        go_home(&mut c.robot, HOME_TIMEOUT_S)
+        go_home(&mut c.robot, HOME_STEP_TIMEOUT_S)
     }
 
     fn clear_fallen(&mut self) -> Result<Vec<u32>> {

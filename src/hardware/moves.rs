@@ -8,6 +8,9 @@ use crate::error::{Error, Result};
 use crate::math::{line_poses, Iso3};
 use crate::robot::{IkOptions, RobotModel};
 
+/// Timeout of each joint step of going home in a simulated cell (s).
+pub const HOME_STEP_TIMEOUT_S: f64 = 15.0;
+
 /// Largest joint change of one waypoint of [`move_in_steps`] (rad).
 pub const WAYPOINT_STEP: f32 = 0.75;
 

@@ -2,7 +2,7 @@
 //! simulator's truth, every attempt logged to a rerun recording.
 
 use crate::error::{Error, Result};
-use crate::hardware::moves::go_home;
+use crate::hardware::moves::{go_home, HOME_STEP_TIMEOUT_S};
 use crate::hardware::safety::SafetyConfig;
 use crate::hardware::Robot;
 use crate::math::iso_to_rows;
@@ -18,9 +18,6 @@ use crate::trial::protocol::{Judged, Mode, NamedObject, Protocol, Reply, TrialCe
 use crate::trial::results::ChosenGrasp;
 use crate::viz::{paths, pts, score_colour, Recorder};
 use std::sync::Arc;
-
-/// Timeout of each joint step of going home (simulated seconds).
-const HOME_TIMEOUT_S: f64 = 15.0;
 
 /// How the simulated cell runs attempts: the executor, the approach, the simulated robot.
 #[derive(Clone, Debug, Default)]
@@ -219,7 +216,7 @@ impl TrialCell for SimTrialCell<'_> {
         let ready = cell
             .robot
             .open_gripper(gripper.max_opening)
-            .and_then(|()| go_home(&mut cell.robot, HOME_TIMEOUT_S))
+            .and_then(|()| go_home(&mut cell.robot, HOME_STEP_TIMEOUT_S))
             .and_then(|()| cell.robot.wait(0.1));
         if let Err(e) = ready {
             let v = Verdict {
