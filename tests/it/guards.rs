@@ -239,3 +239,37 @@ fn seeded_single_target_trial_keeps_its_success_count() {
     );
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// The no-learning baseline in the clutter protocol, seed 1: two rounds of 6 unknown objects.
+#[test]
+fn seeded_clutter_trial_keeps_its_success_rate() {
+    let out = tmp("clutter");
+    run(
+        &[
+            "trial", "--mode", "clutter", "--rounds", "2", "--seed", "1", "--out",
+        ],
+        &[&out],
+    );
+    let r = json(&out.join("results.json"));
+    let (n, k) = (
+        r["attempts"].as_u64().unwrap(),
+        r["successes"].as_u64().unwrap(),
+    );
+    eprintln!("guard: clutter baseline {k} / {n}");
+    // README: the baseline's clutter SR 54.8 % over 20 rounds × seeds 1–4 (strict judge, behind
+    // the safety layer); measured here (ed44b88) 12 / 16 (3 slipped, 1 touched another), both
+    // rounds cleared; margin 1 attempt.
+    let sr = k as f64 / n as f64;
+    assert!(
+        k >= 11 && sr >= 11.0 / 16.0,
+        "clutter successes {k} / {n}: {}",
+        r["failures"]
+    );
+    assert_eq!(
+        r["round_ends"]["cleared"].as_u64(),
+        Some(2),
+        "{}",
+        r["round_ends"]
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
