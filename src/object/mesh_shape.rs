@@ -2,7 +2,7 @@
 //! uniformly scaled copies of any object shape.
 
 use super::mesh::TriMeshData;
-use super::piece::{nv, pv, Piece, PieceKind};
+use super::piece::{collider_of, nv, pv, Piece, PieceKind};
 use super::shape::{min_width, ObjectShape, SurfacePoint};
 use super::spec::ShapeSpec;
 use crate::math::{Iso3, Pt3, Vec3};
@@ -32,16 +32,7 @@ impl ObjectShape {
         if pieces.is_empty() {
             return Err("no convex piece of the collision mesh has volume".into());
         }
-        let shape = if pieces.len() == 1 {
-            pieces[0].shape.clone()
-        } else {
-            SharedShape::compound(
-                pieces
-                    .iter()
-                    .map(|p| (p.pose.into(), p.shape.clone()))
-                    .collect(),
-            )
-        };
+        let shape = collider_of(&pieces);
         let surface = trimesh(&mesh)?;
         let all: Vec<Vec3> = mesh.vertices.iter().map(|p| Vec3::from(*p)).collect();
         let clampable_width = min_width(&all);
@@ -80,16 +71,7 @@ impl ObjectShape {
         for p in &self.pieces {
             pieces.push(scaled_piece(p, s)?);
         }
-        let shape = if !self.is_compound() {
-            pieces[0].shape.clone()
-        } else {
-            SharedShape::compound(
-                pieces
-                    .iter()
-                    .map(|p| (p.pose.into(), p.shape.clone()))
-                    .collect(),
-            )
-        };
+        let shape = collider_of(&pieces);
         let mesh = TriMeshData {
             vertices: self
                 .mesh

@@ -63,6 +63,20 @@ pub(super) fn radial(x: f32, z: f32) -> (f32, Vec3) {
     }
 }
 
+/// The collider of convex pieces: the piece itself when there is one at the object's origin,
+/// else their compound.
+pub fn collider_of(pieces: &[Piece]) -> SharedShape {
+    if pieces.len() == 1 && pieces[0].pose == Iso3::identity() {
+        return pieces[0].shape.clone();
+    }
+    SharedShape::compound(
+        pieces
+            .iter()
+            .map(|p| (p.pose.into(), p.shape.clone()))
+            .collect(),
+    )
+}
+
 impl Piece {
     pub(super) fn new(pose: Iso3, kind: PieceKind) -> std::result::Result<Self, String> {
         let shape = match &kind {

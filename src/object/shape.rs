@@ -12,7 +12,7 @@
 //! on the origin.
 
 use super::mesh::TriMeshData;
-use super::piece::{nv, pv, Piece, PieceKind};
+use super::piece::{collider_of, nv, pv, Piece, PieceKind};
 use super::spec::ShapeSpec;
 use crate::math::{Iso3, Pt3, Vec3};
 use parry::math::Vector as PVec;
@@ -73,16 +73,7 @@ impl ObjectShape {
     /// Builds the geometry of a shape; the error names the offending field (`shape.…`).
     pub fn new(spec: &ShapeSpec) -> std::result::Result<Self, String> {
         let pieces = spec.pieces()?;
-        let shape = if pieces.len() == 1 && pieces[0].pose == Iso3::identity() {
-            pieces[0].shape.clone()
-        } else {
-            SharedShape::compound(
-                pieces
-                    .iter()
-                    .map(|p| (p.pose.into(), p.shape.clone()))
-                    .collect(),
-            )
-        };
+        let shape = collider_of(&pieces);
         let local: Vec<_> = pieces.iter().map(Piece::local_mesh).collect();
         let tess_tol = local.iter().map(|m| m.2).fold(0.0f32, f32::max);
         let mut out: (Vec<Vec3>, Vec<[u32; 3]>) = (Vec::new(), Vec::new());

@@ -442,13 +442,8 @@ impl World {
         Ok(out)
     }
 
-    /// Sets the motor target of joint `i` (radians or metres) and its force cap.
-    pub fn set_joint_target(
-        &mut self,
-        i: usize,
-        target: f32,
-        max_effort: Option<f32>,
-    ) -> Result<()> {
+    /// The joint of arm joint `i` (whose motor is set) and its kind.
+    fn joint_mut(&mut self, i: usize) -> Result<(&mut GenericJoint, JointKind)> {
         let (h, kind) = {
             let arm = self.arm()?;
             let h = *arm
@@ -457,29 +452,31 @@ impl World {
                 .ok_or_else(|| Error::invalid("joint index", format!("{i} out of range")))?;
             (h, arm.kinds[i])
         };
-        let (stiff, damp, axis) = match kind {
-            JointKind::Revolute => (
-                self.params.joint_stiffness,
-                self.params.joint_damping,
-                JointAxis::AngX,
-            ),
-            JointKind::Prismatic => (
-                self.params.finger_stiffness,
-                self.params.finger_damping,
-                JointAxis::LinX,
-            ),
-        };
         let (mb, link_id) = self
             .phys
             .multibody_joints
             .get_mut(h)
             .ok_or_else(|| Error::Hardware("multibody joint vanished".into()))?;
         let link = mb.link_mut(link_id).expect("link of a joint");
-        link.joint
-            .data
-            .set_motor_position(axis, target, stiff, damp);
+        Ok((&mut link.joint.data, kind))
+    }
+
+    /// Sets the motor target of joint `i` (radians or metres) and its force cap.
+    pub fn set_joint_target(
+        &mut self,
+        i: usize,
+        target: f32,
+        max_effort: Option<f32>,
+    ) -> Result<()> {
+        let p = self.params;
+        let (joint, kind) = self.joint_mut(i)?;
+        let (stiff, damp, axis) = match kind {
+            JointKind::Revolute => (p.joint_stiffness, p.joint_damping, JointAxis::AngX),
+            JointKind::Prismatic => (p.finger_stiffness, p.finger_damping, JointAxis::LinX),
+        };
+        joint.set_motor_position(axis, target, stiff, damp);
         if let Some(f) = max_effort {
-            link.joint.data.set_motor_max_force(axis, f);
+            joint.set_motor_max_force(axis, f);
         }
         Ok(())
     }
@@ -487,25 +484,15 @@ impl World {
     /// Drives prismatic joint `i` at velocity `vel` (m/s) with its motor force capped at
     /// `max_force`: a velocity-controlled, force-limited gripper finger.
     pub fn drive_joint_velocity(&mut self, i: usize, vel: f32, max_force: f32) -> Result<()> {
-        let h = {
-            let arm = self.arm()?;
-            if arm.kinds.get(i) != Some(&JointKind::Prismatic) {
-                return Err(Error::invalid(
-                    "joint index",
-                    format!("{i} is not a prismatic joint"),
-                ));
-            }
-            arm.joints[i]
-        };
         let gain = self.params.finger_velocity_gain;
-        let (mb, link_id) = self
-            .phys
-            .multibody_joints
-            .get_mut(h)
-            .ok_or_else(|| Error::Hardware("multibody joint vanished".into()))?;
-        let link = mb.link_mut(link_id).expect("link of a joint");
-        link.joint
-            .data
+        let (joint, kind) = self.joint_mut(i)?;
+        if kind != JointKind::Prismatic {
+            return Err(Error::invalid(
+                "joint index",
+                format!("{i} is not a prismatic joint"),
+            ));
+        }
+        joint
             .set_motor_velocity(JointAxis::LinX, vel, gain)
             .set_motor_max_force(JointAxis::LinX, max_force);
         Ok(())
