@@ -15,9 +15,9 @@ use crate::robot_file::RobotConfig;
 use crate::settings::Settings;
 use crate::sim::cell::load_scene;
 use crate::trial::executor::ExecConfig;
-use crate::trial::protocol::{Mode, TrialRun};
-use crate::trial::results::{write_results, Attempt, Results};
-use crate::trial::sim_cell::{run_sim_trial, SimCellConfig};
+use crate::trial::protocol::{run_trial, Mode, TrialRun};
+use crate::trial::results::{Attempt, Results};
+use crate::trial::sim_cell::{SimCellConfig, SimTrialCell};
 use crate::viz::Recorder;
 use std::path::{Path, PathBuf};
 
@@ -131,6 +131,7 @@ impl TrialJob {
         self.scene.clone().unwrap_or_else(|| match self.mode {
             Mode::Single => "single".into(),
             Mode::Clutter => "pile".into(),
+            Mode::Vgn => "vgn_pile".into(),
         })
     }
 
@@ -192,17 +193,11 @@ impl TrialJob {
             robot: s.cell.clone(),
             safety,
         };
-        let results = run_sim_trial(
-            &base,
-            &lib,
-            planner.as_mut(),
-            &self.trial_run(),
-            &cell,
-            progress,
-            rec,
-        )?;
-        write_results(out, &results)?;
-        Ok(results)
+        let run = self.trial_run();
+        let mut sim =
+            SimTrialCell::new(run.mode, &base, &lib, &run.protocol, &cell, run.seed, rec)?;
+        // Written after every attempt, so a stopped run keeps what it did.
+        Ok(run_trial(&mut sim, planner.as_mut(), &run, progress, Some(out))?.results)
     }
 }
 

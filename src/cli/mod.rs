@@ -11,6 +11,7 @@ pub mod plan;
 pub mod reconstruct;
 pub mod scene;
 pub mod settings;
+pub mod summarise;
 pub mod table;
 pub mod train;
 pub mod trial;
@@ -21,7 +22,9 @@ use clap::{Parser, Subcommand};
 /// grasp at all (too wide, too heavy for `grip_force`); returns the library's object count.
 pub(crate) fn warn_ungraspable(lib: &crate::object::ObjectLibrary, grip_force: f32) -> usize {
     let g = crate::robot::GripperGeometry::default();
-    for w in crate::robot::graspable::graspability_warnings(lib, &g, grip_force) {
+    let arm = crate::robot::RobotModel::default_arm();
+    let payload = crate::robot::graspable::arm_payload(&arm, &arm.home()).unwrap_or(f32::INFINITY);
+    for w in crate::robot::graspable::graspability_warnings(lib, &g, grip_force, payload) {
         eprintln!("warning: {w}");
     }
     lib.len()
@@ -63,6 +66,8 @@ pub enum Command {
     Plan(plan::PlanArgs),
     /// Grasp experiments in simulation: single target or clutter, SR / CR / PT.
     Trial(trial::TrialArgs),
+    /// One trial's figures over its seeds (mean ± std) from each seed's results.json.
+    Summarise(summarise::SummariseArgs),
     /// The comparison table: two datasets × three classifiers + the baseline, same trials.
     Table(table::TableArgs),
     /// Print the resolved settings (defaults, `--config FILE`, `--set key=value`) as TOML.
@@ -78,6 +83,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Accuracy(a) => accuracy::run(&a),
         Command::Label(a) => label::run(&a),
         Command::Collect(a) => collect::run(&a),
+        Command::Summarise(a) => summarise::run(&a),
         Command::Merge(a) => merge::run(&a),
         Command::ImportBag(a) => import_bag::run(&a),
         Command::Train(a) => train::run(&a),

@@ -21,6 +21,9 @@ pub enum Mode {
     Single,
     /// Six objects piled, up to 10 attempts a round, grasped objects removed.
     Clutter,
+    /// VGN's clutter removal: 5 objects a round (scene `vgn_pile` or `vgn_packed`), until
+    /// cleared, a ✗ (not an attempt), a clear view or 2 failures in a row (simulation).
+    Vgn,
 }
 
 /// Arguments of `ssgrasp trial`.
@@ -88,6 +91,7 @@ impl TrialArgs {
         match self.mode {
             Mode::Single => TrialMode::Single,
             Mode::Clutter => TrialMode::Clutter,
+            Mode::Vgn => TrialMode::Vgn,
         }
     }
 
@@ -179,6 +183,13 @@ fn run_operator(a: &TrialArgs, config: &RobotConfig) -> anyhow::Result<()> {
     if a.scene.is_some() || a.rerun.is_some() {
         eprintln!("warning: --scene and --rerun apply to the simulated cell only; ignored");
     }
+    if matches!(a.mode, Mode::Vgn) {
+        anyhow::bail!(
+            "--mode vgn with --robot {}: VGN's protocol generates its scenes and runs on the \
+             simulated cell only; on a real cell use --mode clutter",
+            a.robot
+        );
+    }
     if config.adapter == AdapterKind::Replay {
         anyhow::bail!(
             "--robot {}: the replay adapter plays a recording and cannot move the arm; a trial \
@@ -199,7 +210,7 @@ fn run_operator(a: &TrialArgs, config: &RobotConfig) -> anyhow::Result<()> {
         rounds: a.rounds,
         attempts: match a.mode {
             Mode::Single => run.protocol.attempts_per_object,
-            Mode::Clutter => run.protocol.clutter_attempts,
+            Mode::Clutter | Mode::Vgn => run.protocol.clutter_attempts,
         },
         exec: settings.exec.clone(),
         approach: settings.approach.clone(),

@@ -156,6 +156,27 @@ pub fn arrange(spec: &SceneSpec, lib: &ObjectLibrary, seed: u64) -> Result<Vec<P
             clearance,
             ..
         } => pack(spec, &objects, &mut rng, *gap, *max_tries, *clearance)?,
+        // The drops themselves (one at a time, into a box) are the physics world's.
+        Arrangement::VgnPile { drop_height, .. } => objects
+            .iter()
+            .map(|_| {
+                let rot = rng.rotation();
+                let x = center[0] + rng.range(-size[0] * 0.5, size[0] * 0.5);
+                let y = center[1] + rng.range(-size[1] * 0.5, size[1] * 0.5);
+                Iso3::from_parts(Translation3::new(x, y, top + drop_height), rot)
+            })
+            .collect(),
+        // One candidate pose per try; the physics world drops the overlapping ones.
+        Arrangement::VgnPacked { clearance, .. } => objects
+            .iter()
+            .map(|obj| {
+                let x = center[0] + rng.range(-size[0] * 0.5, size[0] * 0.5);
+                let y = center[1] + rng.range(-size[1] * 0.5, size[1] * 0.5);
+                let rot = yaw(rng.range(0.0, TAU)) * obj.rest;
+                let z = top + clearance - lowest_z(obj, &rot);
+                Iso3::from_parts(Translation3::new(x, y, z), rot)
+            })
+            .collect(),
     };
     Ok(objects
         .into_iter()

@@ -107,8 +107,9 @@ impl FolderSpec {
                     mass: None,
                     friction: None,
                     rest_rpy_deg: [0.0; 3],
+                    // Relative to the library file, as every entry's file is.
                     shape: ShapeSpec::Urdf {
-                        file,
+                        file: self.path.join(file.file_name().unwrap_or_default()),
                         scale: self.scale,
                     },
                     name,

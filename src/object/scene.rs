@@ -133,6 +133,21 @@ fn default_gap() -> f32 {
 fn default_max_tries() -> u32 {
     2000
 }
+fn default_vgn_drop_height() -> f32 {
+    0.2
+}
+fn default_box_size() -> [f32; 2] {
+    [0.26, 0.26]
+}
+fn default_box_height() -> f32 {
+    0.13
+}
+fn default_drop_settle() -> f32 {
+    1.0
+}
+fn default_max_attempts() -> u32 {
+    12
+}
 
 /// How objects are placed; every mode works in a rectangular region of the table top given by
 /// `center` and `size` (x, y, m).
@@ -182,6 +197,44 @@ pub enum Arrangement {
         #[serde(default = "default_clearance")]
         clearance: f32,
     },
+    /// VGN's pile: objects drawn with replacement, dropped one at a time in random
+    /// orientations from `drop_height` at x, y in the region into a box around it, each
+    /// settling for up to `drop_settle_s`; then the box is removed and the pile settles.
+    VgnPile {
+        /// Region centre (x, y); the box is centred on it.
+        center: [f32; 2],
+        /// Where the objects' origins are dropped (x, y extent; VGN: the middle third of its
+        /// 0.3 m workspace).
+        size: [f32; 2],
+        /// Height of the objects' origins above the table top when dropped (m).
+        #[serde(default = "default_vgn_drop_height")]
+        drop_height: f32,
+        /// Inside extent of the box (x, y, m).
+        #[serde(default = "default_box_size")]
+        box_size: [f32; 2],
+        /// Height of the box walls (m).
+        #[serde(default = "default_box_height")]
+        box_height: f32,
+        /// Longest settling after each drop (simulated s).
+        #[serde(default = "default_drop_settle")]
+        drop_settle_s: f32,
+    },
+    /// VGN's packed: up to `max_attempts` tries, each an object drawn with replacement,
+    /// upright with a random yaw at x, y in the region (its origin), its lowest point
+    /// `clearance` above the table; a try that overlaps an object already there is dropped,
+    /// and the scene stops at `objects.draw` objects.
+    VgnPacked {
+        /// Region centre (x, y).
+        center: [f32; 2],
+        /// Where the objects' origins fall (x, y extent).
+        size: [f32; 2],
+        /// Tries per scene.
+        #[serde(default = "default_max_attempts")]
+        max_attempts: u32,
+        /// Height of each object's lowest point above the table top (m).
+        #[serde(default = "default_clearance")]
+        clearance: f32,
+    },
 }
 
 impl Arrangement {
@@ -191,6 +244,18 @@ impl Arrangement {
             Arrangement::Single { .. } => "single",
             Arrangement::Pile { .. } => "pile",
             Arrangement::Packed { .. } => "packed",
+            Arrangement::VgnPile { .. } => "vgn_pile",
+            Arrangement::VgnPacked { .. } => "vgn_packed",
+        }
+    }
+
+    /// How many objects a draw of `k` picks, with replacement, in VGN's modes (pile: `k`,
+    /// packed: one per try); `None` for the modes that draw `k` distinct objects.
+    pub fn tries(&self, k: usize) -> Option<usize> {
+        match self {
+            Arrangement::VgnPile { .. } => Some(k),
+            Arrangement::VgnPacked { max_attempts, .. } => Some(*max_attempts as usize),
+            _ => None,
         }
     }
 
@@ -199,7 +264,9 @@ impl Arrangement {
         match self {
             Arrangement::Single { center, size, .. }
             | Arrangement::Pile { center, size, .. }
-            | Arrangement::Packed { center, size, .. } => (*center, *size),
+            | Arrangement::Packed { center, size, .. }
+            | Arrangement::VgnPile { center, size, .. }
+            | Arrangement::VgnPacked { center, size, .. } => (*center, *size),
         }
     }
 
@@ -255,6 +322,57 @@ impl Arrangement {
                 nonneg("clearance", *clearance)?;
                 if *max_tries == 0 {
                     return Err("arrangement.max_tries must be at least 1".into());
+                }
+                Ok(())
+            }
+            Arrangement::VgnPile {
+                drop_height,
+                box_size,
+                box_height,
+                drop_settle_s,
+                ..
+            } => {
+                let positive = |what: &str, v: f32| {
+                    if v.is_finite() && v > 0.0 {
+                        Ok(())
+                    } else {
+                        Err(format!("arrangement.{what} must be positive, got {v}"))
+                    }
+                };
+                positive("drop_height", *drop_height)?;
+                positive("box_size[0]", box_size[0])?;
+                positive("box_size[1]", box_size[1])?;
+                positive("box_height", *box_height)?;
+                positive("drop_settle_s", *drop_settle_s)?;
+                if box_size[0] < s[0] || box_size[1] < s[1] {
+                    return Err(format!(
+                        "arrangement.box_size {box_size:?} must enclose the drop region {s:?}"
+                    ));
+                }
+                for k in 0..2 {
+                    let (lo, hi) = (c[k] - box_size[k] * 0.5, c[k] + box_size[k] * 0.5);
+                    let (tlo, thi) = (
+                        table.center[k] - table.size[k] * 0.5,
+                        table.center[k] + table.size[k] * 0.5,
+                    );
+                    if lo < tlo - 1e-6 || hi > thi + 1e-6 {
+                        return Err(format!(
+                            "arrangement.box_size: the box spans {} ∈ [{lo:.3}, {hi:.3}] m, beyond \
+                             the table's [{tlo:.3}, {thi:.3}] m",
+                            ["x", "y"][k]
+                        ));
+                    }
+                }
+                Ok(())
+            }
+            Arrangement::VgnPacked {
+                max_attempts,
+                clearance,
+                ..
+            } => {
+                nonneg("clearance", *clearance)?;
+                if *max_attempts == 0 {
+                    return Err("arrangement.max_attempts must be at least 1".into());
                 }
                 Ok(())
             }
@@ -410,7 +528,10 @@ impl SceneSpec {
                 .filter(|e| self.objects.split.is_none_or(|s| s == e.1))
                 .filter(|e| self.objects.category.is_none_or(|c| c == e.2))
                 .count();
-            if k > n {
+            if k > n || n == 0 {
+                if self.arrangement.tries(k).is_some() && n > 0 {
+                    return Ok(());
+                }
                 return Err(Error::parse(
                     &self.path,
                     format!(
@@ -436,8 +557,15 @@ impl SceneSpec {
         self.check_names(lib)?;
         if let Some(k) = self.objects.draw {
             let mut c = self.candidates(lib);
-            Rng::new(seed).fork(1).shuffle(&mut c);
-            Ok(c.into_iter().take(k).cloned().collect())
+            let mut rng = Rng::new(seed).fork(1);
+            Ok(match self.arrangement.tries(k) {
+                // VGN draws with replacement.
+                Some(n) => (0..n).map(|_| c[rng.below(c.len())].clone()).collect(),
+                None => {
+                    rng.shuffle(&mut c);
+                    c.into_iter().take(k).cloned().collect()
+                }
+            })
         } else {
             Ok(self
                 .objects

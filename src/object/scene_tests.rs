@@ -159,7 +159,13 @@ fn meshes_enclose_the_collision_shapes() {
 
 #[test]
 fn every_scene_loads_and_arranges_deterministically() {
-    for name in ["single.toml", "pile.toml", "packed.toml"] {
+    for name in [
+        "single.toml",
+        "pile.toml",
+        "packed.toml",
+        "vgn_pile.toml",
+        "vgn_packed.toml",
+    ] {
         let (spec, lib) = (scene(name), library());
         let a = arrange(&spec, lib, spec.seed).unwrap();
         let b = arrange(&spec, lib, spec.seed).unwrap();
@@ -192,7 +198,11 @@ fn every_scene_loads_and_arranges_deterministically() {
                 p.name()
             );
         }
-        assert_no_overlap(&a, name);
+        // VGN's modes are drawn one by one into the world (dropped in turn, or a try that
+        // overlaps is dropped there), so only the others place disjoint objects here.
+        if !name.starts_with("vgn_") {
+            assert_no_overlap(&a, name);
+        }
     }
 }
 
@@ -398,4 +408,50 @@ fn table_extent() {
     assert!(!t.on_table(&Iso3::translation(0.85, 0.0, 0.02)));
     assert!(!t.on_table(&Iso3::translation(0.5, 0.0, -0.3)));
     assert!((t.pose().translation.z + 0.025).abs() < 1e-7);
+}
+
+#[test]
+fn vgn_scenes_draw_with_replacement_and_check_their_box() {
+    let lib = library();
+    let pile = scene("vgn_pile.toml");
+    let a = arrange(&pile, lib, 3).unwrap();
+    assert_eq!(a.len(), 5);
+    for p in &a {
+        let t = p.pose.translation.vector;
+        assert!((t.x - 0.5).abs() <= 0.05 && t.y.abs() <= 0.05, "{t:?}");
+        assert!((t.z - 0.2).abs() < 1e-6, "dropped from 0.2 m: {t:?}");
+        assert!(p.object.scale >= 0.8 && p.object.scale <= 1.0);
+    }
+    // Packed: one candidate per try (12), each upright and 2 mm above the table.
+    let packed = scene("vgn_packed.toml");
+    let c = arrange(&packed, lib, 3).unwrap();
+    assert_eq!(c.len(), 12);
+    for p in &c {
+        let (lo, _) = p.object.shape.aabb(&p.pose);
+        assert!(
+            (lo.z - 0.002).abs() < 1e-4,
+            "{}: lowest point {}",
+            p.name(),
+            lo.z
+        );
+    }
+    // With replacement: 12 draws from the 9 test objects repeat some.
+    let mut names: Vec<&str> = c.iter().map(|p| p.name()).collect();
+    names.sort();
+    names.dedup();
+    assert!(names.len() < 12);
+    let bad = |from: &str, to: &str| {
+        let text = std::fs::read_to_string(scenes_dir().join("vgn_pile.toml"))
+            .unwrap()
+            .replace(from, to);
+        SceneSpec::from_toml_str(&text, "bad.toml")
+            .unwrap_err()
+            .to_string()
+    };
+    let e = bad("box_size = [0.26, 0.26]", "box_size = [0.05, 0.26]");
+    assert!(e.contains("bad.toml") && e.contains("box_size"), "{e}");
+    let e = bad("box_size = [0.26, 0.26]", "box_size = [0.26, 0.9]");
+    assert!(e.contains("beyond") && e.contains("table"), "{e}");
+    let e = bad("drop_settle_s = 1.0", "drop_settle_s = -1.0");
+    assert!(e.contains("drop_settle_s"), "{e}");
 }

@@ -4,7 +4,7 @@
 use crate::error::{Error, Result};
 use crate::hardware::safety::{Safe, SafetyConfig};
 use crate::math::Iso3;
-use crate::object::{arrange, ObjectLibrary, PlacedObject, SceneSpec};
+use crate::object::{arrange, Arrangement, ObjectLibrary, PlacedObject, SceneSpec};
 use crate::robot::RobotModel;
 use crate::sim::sim_robot::{SimRobot, SimRobotConfig};
 use crate::sim::world::{PhysicsParams, World};
@@ -13,14 +13,16 @@ use std::path::{Path, PathBuf};
 /// The object library shipped with the binary (`scenes/objects.toml`).
 pub const BUILTIN_LIBRARY: &str = include_str!("../../scenes/objects.toml");
 /// The scene files shipped with the binary, by name.
-pub const BUILTIN_SCENES: [(&str, &str); 3] = [
+pub const BUILTIN_SCENES: [(&str, &str); 5] = [
     ("pile", include_str!("../../scenes/pile.toml")),
     ("packed", include_str!("../../scenes/packed.toml")),
     ("single", include_str!("../../scenes/single.toml")),
+    ("vgn_pile", include_str!("../../scenes/vgn_pile.toml")),
+    ("vgn_packed", include_str!("../../scenes/vgn_packed.toml")),
 ];
 
 /// Loads a scene and its library: a file path, or `builtin:NAME` / a bare built-in name
-/// (`pile`, `packed`, `single`) for the copies embedded in the binary.
+/// (`pile`, `packed`, `single`, `vgn_pile`, `vgn_packed`) for the copies embedded in the binary.
 pub fn load_scene(arg: &str) -> Result<(SceneSpec, ObjectLibrary)> {
     let name = arg.strip_prefix("builtin:").unwrap_or(arg);
     let path = Path::new(arg);
@@ -85,25 +87,57 @@ impl Cell {
         params: PhysicsParams,
         config: SimRobotConfig,
     ) -> Result<Cell> {
-        let placed = arrange(&spec, lib, seed)?;
+        let arranged = arrange(&spec, lib, seed)?;
         let mut world = World::new(params);
         let t = &spec.table;
         world.add_table(t.top_z, t.center, t.size, t.thickness, t.friction);
-        for p in &placed {
-            world.add_object(
-                p.id,
-                p.name(),
-                p.object.shape.shared_shape(),
-                &p.pose,
-                p.object.mass,
-                p.object.friction(),
-            )?;
-            if p.object.shape.is_mesh() {
-                world.set_render_shape(p.id, p.object.shape.render_shape());
+        let start = world.time;
+        let placed = match &spec.arrangement {
+            Arrangement::VgnPile {
+                center,
+                box_size,
+                box_height,
+                drop_settle_s,
+                ..
+            } => {
+                let walls = world.add_box_walls(*center, *box_size, *box_height, BOX_WALL);
+                for p in &arranged {
+                    add(&mut world, p)?;
+                    world.settle(*drop_settle_s as f64);
+                }
+                world.remove_fixed(walls);
+                arranged
             }
-        }
+            Arrangement::VgnPacked { .. } => {
+                let want = spec.objects.draw.unwrap_or(spec.objects.names.len());
+                let mut kept: Vec<PlacedObject> = Vec::new();
+                for p in arranged {
+                    if kept.len() == want {
+                        break;
+                    }
+                    if world.overlaps_objects(&p.object.shape.shared_shape(), &p.pose) {
+                        continue;
+                    }
+                    let p = PlacedObject {
+                        id: kept.len() as u32 + 1,
+                        ..p
+                    };
+                    add(&mut world, &p)?;
+                    world.settle(PACKED_SETTLE_S);
+                    kept.push(p);
+                }
+                kept
+            }
+            _ => {
+                for p in &arranged {
+                    add(&mut world, p)?;
+                }
+                arranged
+            }
+        };
         // Still enough that nothing drifts by a voxel (2 mm) while the views are taken.
-        let settle_seconds = world.settle_below(5.0, 0.001, 0.02, 0.25);
+        world.settle_below(5.0, 0.001, 0.02, 0.25);
+        let settle_seconds = world.time - start;
         let mut fell_off = vec![];
         for p in &placed {
             let pose = world
@@ -161,6 +195,27 @@ impl Cell {
         use crate::sim::sim_robot::SimTruth;
         self.sim().object_poses()
     }
+}
+
+/// Thickness of the walls of a VGN pile's box (m).
+const BOX_WALL: f32 = 0.01;
+/// Longest settling after each object of a VGN packed scene (simulated s).
+const PACKED_SETTLE_S: f64 = 1.0;
+
+/// Adds a placed object to the world, with its mesh as what the camera sees.
+fn add(world: &mut World, p: &PlacedObject) -> Result<()> {
+    world.add_object(
+        p.id,
+        p.name(),
+        p.object.shape.shared_shape(),
+        &p.pose,
+        p.object.mass,
+        p.object.friction(),
+    )?;
+    if p.object.shape.is_mesh() {
+        world.set_render_shape(p.id, p.object.shape.render_shape());
+    }
+    Ok(())
 }
 
 /// `sim` behind the safety layer with `safety` resolved against its model, on simulated time,

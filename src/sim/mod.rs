@@ -3,6 +3,7 @@
 pub mod arm_build;
 pub mod cell;
 pub mod contacts;
+pub mod fixed;
 pub mod record;
 pub mod sim_robot;
 pub mod truth;

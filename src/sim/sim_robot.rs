@@ -21,6 +21,10 @@ use serde::{Deserialize, Serialize};
 pub const MAX_JOINT_TOLERANCE: f32 = 0.05;
 /// Loosest tcp tolerance of a simulated move's arrival (m).
 pub const MAX_TCP_TOLERANCE: f32 = 0.002;
+/// Integral gain of the arm's position hold (1/s): a steady sag is taken out in ~1/this s.
+const ARM_INTEGRAL_GAIN: f32 = 10.0;
+/// Largest integral correction per joint (rad).
+const ARM_INTEGRAL_LIMIT: f32 = 0.02;
 
 /// Settings of the simulated robot beyond the physics: motion, gripper and camera.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -351,12 +355,22 @@ impl SimRobot {
         Ok(())
     }
 
-    /// Steps the world until the arm is within tolerance of `q` or `timeout` simulated seconds pass.
+    /// Steps the world until the arm is within tolerance of `q` or `timeout` simulated seconds
+    /// pass. The joint motors are PD springs, which sag under a held load; an integral term
+    /// (like a real arm's controller) takes the sag out.
     fn settle_arm(&mut self, q: &[f32], timeout: f64) -> Result<()> {
         let start = self.world.time;
         let goal = self.model.tcp_pose(q)?.translation.vector;
+        let mut bias = vec![0.0f32; q.len()];
+        let dt = self.world.params.dt;
         loop {
             let now = self.arm_q()?;
+            for ((b, want), got) in bias.iter_mut().zip(q).zip(&now) {
+                *b = (*b + ARM_INTEGRAL_GAIN * dt * (want - got))
+                    .clamp(-ARM_INTEGRAL_LIMIT, ARM_INTEGRAL_LIMIT);
+            }
+            let cmd: Vec<f32> = q.iter().zip(&bias).map(|(a, b)| a + b).collect();
+            self.set_arm_targets(&cmd)?;
             let err = now
                 .iter()
                 .zip(q)

@@ -144,7 +144,7 @@ pub struct World {
 /// Collision group of the robot's colliders.
 const GROUP_ROBOT: Group = Group::GROUP_1;
 /// Collision group of the table and objects.
-const GROUP_SCENE: Group = Group::GROUP_2;
+pub(super) const GROUP_SCENE: Group = Group::GROUP_2;
 
 impl World {
     /// An empty world with z-up gravity.
@@ -172,32 +172,14 @@ impl World {
         }
     }
 
-    /// Adds the table as a fixed box whose top is at `top` (world z), centred at (cx, cy).
-    pub fn add_table(
-        &mut self,
-        top: f32,
-        center: [f32; 2],
-        size: [f32; 2],
-        thickness: f32,
-        friction: f32,
-    ) {
-        let body = self
-            .phys
-            .insert_body(RigidBodyBuilder::fixed().translation(to_gvec(&Vec3::new(
-                center[0],
-                center[1],
-                top - thickness * 0.5,
-            ))));
-        let col = ColliderBuilder::cuboid(size[0] * 0.5, size[1] * 0.5, thickness * 0.5)
-            .friction(friction)
-            .collision_groups(InteractionGroups::new(
-                GROUP_SCENE,
-                Group::ALL,
-                InteractionTestMode::And,
-            ))
-            .build();
-        self.table = Some(self.phys.insert_collider(col, Some(body)));
-        self.table_top = top;
+    /// Whether `shape` at `pose` would overlap an object already in the world.
+    pub fn overlaps_objects(&self, shape: &SharedShape, pose: &Iso3) -> bool {
+        let at = to_pose(pose);
+        self.objects.iter().any(|o| {
+            let c = &self.phys.colliders[o.collider];
+            rapier3d::parry::query::intersection_test(c.position(), c.shape(), &at, shape.as_ref())
+                .map_or(true, |r| r.intersecting)
+        })
     }
 
     /// Adds a free object with a shape, pose, mass and friction; returns its body handle.

@@ -49,11 +49,27 @@ pub struct Verdict {
     pub closed_width: Option<f32>,
     /// Free-text detail (error messages).
     pub detail: String,
+    /// VGN's weaker test, where it was judged: after the lift the fingers still touch an
+    /// object and are open by more than [`VGN_MIN_OPENING`] of their travel.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weak: Option<bool>,
 }
 
 /// Fraction of the commanded lift the target must rise by (from where it was when the fingers
 /// closed) after the lift and at every slice of the hold.
 pub const LIFT_FRACTION: f32 = 0.8;
+
+/// Fraction of the opening the fingers must still be apart by for VGN's weaker test.
+pub const VGN_MIN_OPENING: f32 = 0.1;
+
+/// How strictly an attempt is driven: `weak` also judges VGN's weaker test, so a collision
+/// on the way in (which VGN's clutter removal allows) does not stop the attempt before the
+/// lift; it still fails the paper's criterion.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct JudgeOptions {
+    /// Also judge VGN's weaker test after the lift.
+    pub weak: bool,
+}
 
 /// The failure an executor error stands for when no phase check named one.
 pub fn failure_of(e: &Error) -> Failure {
@@ -74,6 +90,7 @@ pub fn judge_attempt(
     cfg: &ExecConfig,
     approach: &Approach,
     intended: Option<u32>,
+    options: JudgeOptions,
     rec: &Recorder,
 ) -> Verdict {
     robot.inner_mut().reset_touches();
@@ -82,6 +99,9 @@ pub fn judge_attempt(
     let mut approach_touch: Vec<u32> = vec![];
     let mut reached: Option<Phase> = None;
     let mut notes: Vec<String> = vec![];
+    let mut weak: Option<bool> = None;
+    // A failure found at closing that the weak test lets go on to the lift.
+    let mut deferred: Option<String> = None;
     let start_poses = robot.inner().object_poses();
     // The target's height and the tcp's when the fingers closed.
     let mut z_closed: Option<(f32, f32)> = None;
@@ -173,28 +193,46 @@ pub fn judge_attempt(
                         .object_pose(t)
                         .map(|p| (p.translation.vector.z, tcp.translation.vector.z));
                 }
-                let Some(t) = target else {
+                let (f, why) = match target {
                     // Closing on nothing after knocking objects on the way in is the
                     // collision's fault, not a slip.
-                    if !approach_touch.is_empty() {
-                        failure.get_or_insert(Failure::CollisionOnApproach);
-                        return Err(Error::Hardware(format!(
+                    None if !approach_touch.is_empty() => (
+                        Failure::CollisionOnApproach,
+                        format!(
                             "nothing between the fingers after touching {approach_touch:?} on \
                              the way in"
-                        )));
+                        ),
+                    ),
+                    None => (Failure::Slipped, "nothing between the fingers".into()),
+                    // Brushing the object that ends up grasped is fine; any other one is not.
+                    Some(t) if approach_touch.iter().any(|id| *id != t) => {
+                        (Failure::CollisionOnApproach, "collision on approach".into())
                     }
-                    failure.get_or_insert(Failure::Slipped);
-                    return Err(Error::Hardware("nothing between the fingers".into()));
+                    Some(_) => return Ok(()),
                 };
-                // Brushing the object that ends up grasped is fine; any other one is not.
-                if approach_touch.iter().any(|id| *id != t) {
-                    failure.get_or_insert(Failure::CollisionOnApproach);
-                    return Err(Error::Hardware("collision on approach".into()));
+                failure.get_or_insert(f);
+                if !options.weak {
+                    return Err(Error::Hardware(why));
                 }
+                deferred = Some(why);
             }
             // The last slice of the hold was checked as it ended.
             Phase::Held => {}
             Phase::Lifted | Phase::Holding => {
+                if phase == Phase::Lifted && options.weak {
+                    let [f0, f1] = per_finger(r);
+                    let width = safe.gripper_width().unwrap_or(0.0);
+                    let open = width > VGN_MIN_OPENING * gripper.max_opening;
+                    weak = Some(open && !(f0.is_empty() && f1.is_empty()));
+                    notes.push(format!(
+                        "VGN's test after the lift: fingers touch {f0:?} / {f1:?}, open {:.1} mm",
+                        width * 1e3
+                    ));
+                }
+                if let Some(why) = deferred.take() {
+                    return Err(Error::Hardware(why));
+                }
+                let r: &SimRobot = safe.inner();
                 let t = target.expect("set at close");
                 let (z0, tcp0) = z_closed.unwrap_or((f32::NAN, f32::NAN));
                 let rise = r
@@ -272,6 +310,7 @@ pub fn judge_attempt(
         touched_others,
         closed_width,
         detail,
+        weak,
     }
 }
 

@@ -6,9 +6,10 @@ pub mod judge;
 pub mod operator;
 pub mod protocol;
 pub mod results;
+pub mod seeds;
 pub mod sim_cell;
 
 pub use executor::{execute, ExecConfig, Grasp, Phase};
-pub use judge::{judge_attempt, Failure, Verdict};
+pub use judge::{judge_attempt, Failure, JudgeOptions, Verdict};
 pub use protocol::{run_trial, Mode, Protocol, TrialCell, TrialRun};
 pub use results::{results_markdown, write_results, Attempt, Results};

@@ -339,6 +339,7 @@ impl<'a, R: Robot> OperatorCell<'a, R> {
             touched_others: vec![],
             closed_width,
             detail,
+            weak: None,
         };
         let judged = |verdict: Verdict, grasp: Option<ChosenGrasp>, quit: bool| Judged {
             verdict,
@@ -432,6 +433,7 @@ impl<'a, R: Robot> OperatorCell<'a, R> {
                             touched_others: vec![],
                             closed_width: Some(width),
                             detail,
+                            weak: None,
                         }
                     }
                 }

@@ -1,7 +1,9 @@
-//! The paper's two grasp protocols, each written once over a [`TrialCell`]: single target
+//! The grasp protocols, each written once over a [`TrialCell`]: the paper's single target
 //! (each object alone, several attempts per object and set) and clutter (a pile, attempts until
-//! cleared, a limit, a ✗ or a clear view). The simulated cell judges from physics, the operator
-//! console from the person at a real cell; the loops here do not know which.
+//! cleared, a limit, a ✗ or a clear view), and VGN's clutter removal (the same loop under
+//! VGN's rules: no limit, a ✗ is not an attempt, two failures in a row end the round). The
+//! simulated cell judges from physics, the operator console from the person at a real cell;
+//! the loops here do not know which.
 
 use crate::error::Result;
 use crate::object::Split;
@@ -20,6 +22,8 @@ pub enum Mode {
     Single,
     /// A pile of objects, grasped one after another.
     Clutter,
+    /// VGN's clutter-removal benchmark (Breyer et al.): rounds of `vgn_objects` objects.
+    Vgn,
 }
 
 impl Mode {
@@ -28,7 +32,13 @@ impl Mode {
         match self {
             Mode::Single => "single",
             Mode::Clutter => "clutter",
+            Mode::Vgn => "vgn",
         }
+    }
+
+    /// Whether rounds of several objects are cleared (clutter, VGN).
+    pub fn is_clutter(self) -> bool {
+        self != Mode::Single
     }
 }
 
@@ -45,6 +55,10 @@ pub struct Protocol {
     pub clutter_attempts: usize,
     /// Which library split the objects come from (simulation).
     pub split: Split,
+    /// Objects per VGN round (VGN: 5).
+    pub vgn_objects: usize,
+    /// Failures in a row that end a VGN round (VGN: 2).
+    pub vgn_failures_in_a_row: usize,
 }
 
 impl Default for Protocol {
@@ -54,6 +68,8 @@ impl Default for Protocol {
             clutter_objects: 6,
             clutter_attempts: 10,
             split: Split::Test,
+            vgn_objects: 5,
+            vgn_failures_in_a_row: 2,
         }
     }
 }
@@ -175,7 +191,7 @@ struct Book<'a> {
 
 impl Book<'_> {
     fn results(&self) -> Results {
-        let cr = (self.run.mode == Mode::Clutter && self.placed > 0)
+        let cr = (self.run.mode.is_clutter() && self.placed > 0)
             .then(|| (self.removed + self.pending) as f64 / self.placed as f64);
         let mut r = summarise(
             self.run.mode.name(),
@@ -238,7 +254,23 @@ pub fn run_trial(
     };
     let result = match run.mode {
         Mode::Single => single(cell, planner, &mut book, progress),
-        Mode::Clutter => clutter(cell, planner, &mut book, progress),
+        Mode::Clutter => {
+            let p = &run.protocol;
+            let rules = Rules {
+                attempt_limit: Some(p.clutter_attempts),
+                no_grasp_is_attempt: true,
+                failures_in_a_row: None,
+            };
+            clutter(cell, planner, &mut book, progress, rules)
+        }
+        Mode::Vgn => {
+            let rules = Rules {
+                attempt_limit: None,
+                no_grasp_is_attempt: false,
+                failures_in_a_row: Some(run.protocol.vgn_failures_in_a_row.max(1)),
+            };
+            clutter(cell, planner, &mut book, progress, rules)
+        }
     };
     // Whatever happened, the results so far are written.
     book.save()?;
@@ -289,15 +321,28 @@ fn single(
     Ok(Ended::Done)
 }
 
-/// Clutter: per round a pile, up to `clutter_attempts` attempts; a round ends when cleared, at
-/// the limit, at a ✗ (counted as a failed attempt: the scene has not changed, so planning it
-/// again gives the same answer) or when the view holds nothing above the table (not an
-/// attempt). Objects left count against CR.
+/// How a clutter round ends besides a clear table or a clear view.
+#[derive(Clone, Copy, Debug)]
+struct Rules {
+    /// Attempts per round (the paper: 10; VGN: none).
+    attempt_limit: Option<usize>,
+    /// Whether a ✗ (no feasible grasp) is recorded as a failed attempt (the paper) or only
+    /// ends the round (VGN).
+    no_grasp_is_attempt: bool,
+    /// Failures in a row that end the round (VGN: 2).
+    failures_in_a_row: Option<usize>,
+}
+
+/// Clutter: per round a pile, attempts until it is cleared, the view holds nothing above the
+/// table (not an attempt) or a ✗ (the scene has not changed, so planning it again gives the
+/// same answer), and by `rules` an attempt limit or failures in a row. Objects left count
+/// against CR.
 fn clutter(
     cell: &mut dyn TrialCell,
     planner: &mut dyn GraspPlanner,
     book: &mut Book,
     progress: &mut dyn FnMut(&Attempt),
+    rules: Rules,
 ) -> Result<Ended> {
     let run = book.run;
     for round in 0..run.rounds {
@@ -308,11 +353,15 @@ fn clutter(
         book.placed += placed;
         planner.new_scene();
         let mut successes = 0usize;
+        let mut in_a_row = 0usize;
         let mut end = "attempt_limit";
         let mut quit = false;
-        for k in 0..run.protocol.clutter_attempts {
+        for k in 0.. {
             if cell.cleared(successes) {
                 end = "cleared";
+                break;
+            }
+            if rules.attempt_limit.is_some_and(|n| k >= n) {
                 break;
             }
             let name = format!("round {round} attempt {k}");
@@ -324,9 +373,14 @@ fn clutter(
                 end = "view_clear";
                 break;
             }
-            successes += j.verdict.success as usize;
             let no_grasp = j.verdict.failure == Some(Failure::NoGrasp);
             quit = j.quit;
+            if no_grasp && !rules.no_grasp_is_attempt {
+                end = "no_grasp";
+                break;
+            }
+            successes += j.verdict.success as usize;
+            in_a_row = if j.verdict.success { 0 } else { in_a_row + 1 };
             let object = j.object.clone();
             book.record(round, k, object, j);
             progress(book.log.last().expect("just recorded"));
@@ -340,6 +394,10 @@ fn clutter(
                     "round {round}: no feasible grasp (✗), the round ends"
                 ))?;
                 end = "no_grasp";
+                break;
+            }
+            if rules.failures_in_a_row.is_some_and(|n| in_a_row >= n) {
+                end = "failures_in_a_row";
                 break;
             }
         }
@@ -361,4 +419,141 @@ fn clutter(
         book.save()?;
     }
     Ok(Ended::Done)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::DepthFrame;
+    use crate::plan::Plan;
+    use crate::robot::RobotModel;
+
+    /// Plans nothing: the scripted cell below never asks it.
+    struct Unused;
+    impl GraspPlanner for Unused {
+        fn name(&self) -> String {
+            "scripted".into()
+        }
+        fn plan(&mut self, _: &DepthFrame, _: &RobotModel, _: &[f32]) -> Result<Plan> {
+            unreachable!("the scripted cell does not plan")
+        }
+    }
+
+    /// A cell whose attempts follow a script per round: `s` success, `f` failure, `x` no
+    /// grasp, `v` clear view; a round places 5 objects and each success removes one.
+    struct Scripted {
+        rounds: Vec<&'static str>,
+        round: usize,
+        at: usize,
+        left: usize,
+        removed: usize,
+    }
+
+    impl TrialCell for Scripted {
+        fn single_object(&mut self, _: usize, _: usize) -> Result<Reply<Option<NamedObject>>> {
+            unreachable!()
+        }
+        fn place_single(&mut self, _: usize, _: usize, _: usize, _: usize) -> Result<Reply<bool>> {
+            unreachable!()
+        }
+        fn place_clutter(&mut self, round: usize, _: usize) -> Result<Reply<usize>> {
+            (self.round, self.at, self.left, self.removed) = (round, 0, 5, 0);
+            Ok(Reply::Answer(5))
+        }
+        fn cleared(&mut self, _: usize) -> bool {
+            self.left == 0
+        }
+        fn attempt(
+            &mut self,
+            _: &mut dyn GraspPlanner,
+            _: usize,
+            _: &str,
+        ) -> Result<Option<Judged>> {
+            let c = self.rounds[self.round].as_bytes()[self.at];
+            self.at += 1;
+            let success = c == b's';
+            if success {
+                self.left -= 1;
+                self.removed += 1;
+            }
+            let failure = match c {
+                b's' => None,
+                b'x' | b'v' => Some(Failure::NoGrasp),
+                _ => Some(Failure::Slipped),
+            };
+            Ok(Some(Judged {
+                verdict: Verdict {
+                    success,
+                    failure,
+                    target: None,
+                    touched_others: vec![],
+                    closed_width: None,
+                    detail: String::new(),
+                    weak: Some(success || c == b'f'),
+                },
+                pt_s: 0.1,
+                view_clear: c == b'v',
+                object: None,
+                grasp: None,
+                scene_seed: None,
+                target_pose: None,
+                quit: false,
+            }))
+        }
+        fn removed(&mut self, _: usize, _: usize) -> Result<Reply<usize>> {
+            Ok(Reply::Answer(self.removed))
+        }
+        fn say(&mut self, _: &str) -> Result<()> {
+            Ok(())
+        }
+    }
+
+    fn run(mode: Mode, rounds: Vec<&'static str>) -> Results {
+        let n = rounds.len();
+        let mut cell = Scripted {
+            rounds,
+            round: 0,
+            at: 0,
+            left: 0,
+            removed: 0,
+        };
+        let run = TrialRun {
+            mode,
+            rounds: n,
+            seed: 1,
+            protocol: Protocol::default(),
+            invocation: serde_json::Value::Null,
+            settings: serde_json::Value::Null,
+        };
+        run_trial(&mut cell, &mut Unused, &run, &mut |_| {}, None)
+            .unwrap()
+            .results
+    }
+
+    #[test]
+    fn vgn_rounds_end_at_two_failures_in_a_row_and_a_no_grasp_is_not_an_attempt() {
+        // Round 0: s f s f f → two in a row end it (5 attempts, 2 removed).
+        // Round 1: s s s s s → cleared. Round 2: f s x → the ✗ ends it, not recorded.
+        // Round 3: v → the clear view ends it before any attempt.
+        let r = run(Mode::Vgn, vec!["sfsff", "sssss", "fsx", "v"]);
+        assert_eq!((r.attempts, r.successes), (5 + 5 + 2, 2 + 5 + 1));
+        assert_eq!(r.round_ends.get("failures_in_a_row"), Some(&1));
+        assert_eq!(r.round_ends.get("cleared"), Some(&1));
+        assert_eq!(r.round_ends.get("no_grasp"), Some(&1));
+        assert_eq!(r.round_ends.get("view_clear"), Some(&1));
+        assert!(!r.failures.contains_key("no_grasp"), "{:?}", r.failures);
+        // DR: 8 removed of 20 placed; VGN's test passes the successes and the plain failures.
+        assert!((r.cr.unwrap() - 8.0 / 20.0).abs() < 1e-12);
+        assert!((r.weak_sr.unwrap() - 12.0 / 12.0).abs() < 1e-12);
+        assert_eq!(r.mode, "vgn");
+    }
+
+    #[test]
+    fn the_papers_clutter_counts_a_no_grasp_and_goes_on_after_failures() {
+        // Failures in a row do not end a paper round; the ✗ is a recorded failed attempt.
+        let r = run(Mode::Clutter, vec!["ffsx"]);
+        assert_eq!((r.attempts, r.successes), (4, 1));
+        assert_eq!(r.failures.get("no_grasp"), Some(&1));
+        assert_eq!(r.round_ends.get("no_grasp"), Some(&1));
+    }
 }

@@ -77,8 +77,12 @@ pub struct Results {
     pub seed: u64,
     /// Success rate: successes / attempts.
     pub sr: f64,
-    /// Completion rate (clutter): objects removed / objects placed.
+    /// Completion rate (clutter; VGN's declutter rate): objects removed / objects placed.
     pub cr: Option<f64>,
+    /// Success rate by VGN's weaker test (after the lift the fingers still touch an object),
+    /// where the trial judged it (`vgn`); an attempt that never reached the lift fails it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weak_sr: Option<f64>,
     /// Preparation time mean and 95th percentile (s).
     pub pt_s: PtStats,
     /// Attempts made.
@@ -170,6 +174,10 @@ pub fn summarise(
     };
     let successes = log.iter().filter(|a| a.verdict.success).count();
     let attempts = log.len();
+    let weak_sr = log.iter().any(|a| a.verdict.weak.is_some()).then(|| {
+        let n = log.iter().filter(|a| a.verdict.weak == Some(true)).count();
+        n as f64 / attempts as f64
+    });
     Results {
         mode: mode.into(),
         planner: planner.into(),
@@ -180,6 +188,7 @@ pub fn summarise(
             successes as f64 / attempts as f64
         },
         cr,
+        weak_sr,
         pt_s,
         attempts,
         successes,
@@ -212,6 +221,17 @@ pub fn results_markdown(r: &Results) -> String {
             cat("box"),
             cat("column"),
             pct(r.sr)
+        );
+    } else if r.mode == "vgn" {
+        s += "| Model | GSR | DR | GSR, VGN's test | PT mean | PT p95 |\n|---|---|---|---|---|---|\n";
+        s += &format!(
+            "| {} | {} | {} | {} | {:.2} s | {:.2} s |\n",
+            r.planner,
+            pct(r.sr),
+            r.cr.map(pct).unwrap_or_else(|| "–".into()),
+            r.weak_sr.map(pct).unwrap_or_else(|| "–".into()),
+            r.pt_s.mean,
+            r.pt_s.p95
         );
     } else {
         s += "| Model | SR | CR | PT mean | PT p95 |\n|---|---|---|---|---|\n";

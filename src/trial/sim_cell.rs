@@ -13,7 +13,7 @@ use crate::sim::cell::Cell;
 use crate::sim::record::{log_cell, log_frame, log_poses};
 use crate::sim::sim_robot::{SimRobotConfig, SimTruth};
 use crate::trial::executor::{ExecConfig, Grasp};
-use crate::trial::judge::{failure_of, judge_attempt, Failure, Verdict};
+use crate::trial::judge::{failure_of, judge_attempt, Failure, JudgeOptions, Verdict};
 use crate::trial::protocol::{Judged, Mode, NamedObject, Protocol, Reply, TrialCell};
 use crate::trial::results::ChosenGrasp;
 use crate::viz::{paths, pts, score_colour, Recorder};
@@ -184,7 +184,10 @@ impl TrialCell for SimTrialCell<'_> {
             name: format!("clutter_{round}"),
             seed,
             objects: ObjectSelection {
-                draw: Some(self.protocol.clutter_objects),
+                draw: Some(match self.mode {
+                    Mode::Vgn => self.protocol.vgn_objects,
+                    _ => self.protocol.clutter_objects,
+                }),
                 split: Some(self.protocol.split),
                 ..Default::default()
             },
@@ -192,8 +195,13 @@ impl TrialCell for SimTrialCell<'_> {
         };
         self.intended = None;
         self.removed = 0;
+        let mode = self.mode;
         let cell = self.build(spec, seed, step)?;
-        Ok(Reply::Answer(cell.placed.len()))
+        Ok(Reply::Answer(match mode {
+            // VGN counts what is on the table once the scene is made.
+            Mode::Vgn => cell.sim().object_poses().len(),
+            _ => cell.placed.len(),
+        }))
     }
 
     fn cleared(&mut self, _successes: usize) -> bool {
@@ -209,6 +217,7 @@ impl TrialCell for SimTrialCell<'_> {
         _name: &str,
     ) -> Result<Option<Judged>> {
         let (rec, cfg, intended, scene_seed) = (self.rec, self.cfg, self.intended, self.scene_seed);
+        let mode = self.mode;
         rec.set_step("attempt", step as i64);
         let cell = self.cell()?;
         // Home with the gripper open, through the safety layer like every other move.
@@ -226,6 +235,7 @@ impl TrialCell for SimTrialCell<'_> {
                 touched_others: vec![],
                 closed_width: None,
                 detail: format!("before the attempt: {e}"),
+                weak: None,
             };
             return Ok(Some(Judged {
                 verdict: v,
@@ -298,9 +308,10 @@ impl TrialCell for SimTrialCell<'_> {
                 touched_others: vec![],
                 closed_width: None,
                 detail: String::new(),
+                weak: None,
             };
             rec.text(paths::LOG, "verdict: fail (no_grasp)")?;
-            if view_clear && self.mode == Mode::Clutter {
+            if view_clear && self.mode.is_clutter() {
                 rec.text(
                     paths::LOG,
                     &format!(
@@ -330,7 +341,19 @@ impl TrialCell for SimTrialCell<'_> {
             pose: best.pose,
             width: best.width,
         };
-        let v = judge_attempt(robot, &g, &gripper, &cfg.exec, &cfg.approach, intended, rec);
+        let options = JudgeOptions {
+            weak: mode == Mode::Vgn,
+        };
+        let v = judge_attempt(
+            robot,
+            &g,
+            &gripper,
+            &cfg.exec,
+            &cfg.approach,
+            intended,
+            options,
+            rec,
+        );
         if !v.success {
             planner.grasp_failed(&g.pose);
         }
@@ -356,7 +379,7 @@ impl TrialCell for SimTrialCell<'_> {
                     Some(category_name(p.object.category())),
                 )
             });
-        if self.mode == Mode::Clutter {
+        if self.mode.is_clutter() {
             self.after_clutter_attempt(&v)?;
         }
         Ok(Some(Judged {

@@ -151,3 +151,74 @@ fn motion_errors_are_clear() {
         .add_object(9, "bad", SharedShape::ball(0.02), &nan, 0.1, 0.5)
         .is_err());
 }
+
+#[test]
+fn vgn_scenes_build_as_vgn_makes_them() {
+    use rapier3d::parry::query::intersection_test;
+    // Pile: the box held the drops together, then went: the objects lie within it and still.
+    let (spec, lib) = load_scene("vgn_pile").unwrap();
+    let cell = Cell::seeded(spec, &lib, 4, &SimRobotConfig::default()).unwrap();
+    assert_eq!(cell.placed.len(), 5);
+    let poses = cell.object_poses();
+    assert!(poses.len() + cell.report.fell_off.len() == 5);
+    assert!(poses.len() >= 4, "{:?}", cell.report.fell_off);
+    for (id, p) in &poses {
+        let t = p.translation.vector;
+        assert!(
+            (t.x - 0.5).abs() < 0.2 && t.y.abs() < 0.2 && t.z < 0.13,
+            "object {id} at {t:?}: not in the pile"
+        );
+    }
+    // Packed: up to 5 objects, none overlapping another at placement.
+    let (spec, lib) = load_scene("vgn_packed").unwrap();
+    for seed in [1, 2] {
+        let cell = Cell::seeded(spec.clone(), &lib, seed, &SimRobotConfig::default()).unwrap();
+        let n = cell.placed.len();
+        assert!((1..=5).contains(&n), "{n} objects");
+        let ids: Vec<u32> = cell.placed.iter().map(|p| p.id).collect();
+        assert_eq!(ids, (1..=n as u32).collect::<Vec<_>>());
+        for (i, a) in cell.placed.iter().enumerate() {
+            for b in &cell.placed[i + 1..] {
+                let hit = intersection_test(
+                    &ssgrasp::math::to_pose(&a.pose),
+                    a.object.shape.shared_shape().as_ref(),
+                    &ssgrasp::math::to_pose(&b.pose),
+                    b.object.shape.shared_shape().as_ref(),
+                )
+                .unwrap()
+                .intersecting;
+                assert!(!hit, "seed {seed}: {} overlaps {}", a.name(), b.name());
+            }
+        }
+    }
+}
+
+#[test]
+fn a_box_holds_what_rests_on_it_until_it_is_removed() {
+    let mut w = World::new(PhysicsParams::default());
+    w.add_table(0.0, [0.5, 0.0], [0.6, 0.8], 0.05, 0.5);
+    let walls = w.add_box_walls([0.5, 0.0], [0.2, 0.2], 0.1, 0.01);
+    // A cube standing on the +x wall's top (the wall spans x ∈ [0.6, 0.61]).
+    let pose = Iso3::translation(0.605, 0.0, 0.1 + 0.01);
+    w.add_object(
+        1,
+        "cube",
+        SharedShape::cuboid(0.01, 0.01, 0.01),
+        &pose,
+        0.05,
+        0.5,
+    )
+    .unwrap();
+    assert!(w.overlaps_objects(
+        &SharedShape::ball(0.01),
+        &Iso3::translation(0.605, 0.0, 0.115)
+    ));
+    assert!(!w.overlaps_objects(&SharedShape::ball(0.01), &Iso3::translation(0.5, 0.0, 0.3)));
+    w.settle(1.0);
+    let z = w.object_pose(1).unwrap().translation.vector.z;
+    assert!((z - 0.11).abs() < 0.003, "held on the wall: z {z}");
+    w.remove_fixed(walls);
+    w.settle(2.0);
+    let z = w.object_pose(1).unwrap().translation.vector.z;
+    assert!(z < 0.02, "fell to the table once the box went: z {z}");
+}

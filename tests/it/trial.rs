@@ -11,7 +11,7 @@ use ssgrasp::sim::world::{PhysicsParams, World};
 use ssgrasp::trial::protocol::{Mode, Protocol, TrialRun};
 use ssgrasp::trial::results::{results_markdown, Attempt, Results};
 use ssgrasp::trial::sim_cell::{run_sim_trial, SimCellConfig};
-use ssgrasp::trial::{judge_attempt, ExecConfig, Failure, Grasp};
+use ssgrasp::trial::{judge_attempt, ExecConfig, Failure, Grasp, JudgeOptions};
 use ssgrasp::viz::Recorder;
 
 /// A top-down grasp at `p`: approach −z, closing along world y.
@@ -60,6 +60,7 @@ fn known_good_box_grasp_succeeds() {
         &ExecConfig::default(),
         &Approach::default(),
         Some(1),
+        JudgeOptions::default(),
         &Recorder::disabled(),
     );
     assert!(v.success, "{v:?}");
@@ -86,6 +87,7 @@ fn grasp_needing_more_friction_than_the_sim_has_fails() {
             &ExecConfig::default(),
             &Approach::default(),
             Some(1),
+            JudgeOptions::default(),
             &Recorder::disabled(),
         )
     };
@@ -124,6 +126,7 @@ fn judge_flags_contact_with_a_neighbour() {
         &ExecConfig::default(),
         &Approach::default(),
         Some(1),
+        JudgeOptions::default(),
         &Recorder::disabled(),
     );
     assert!(!v.success, "{v:?}");
@@ -349,4 +352,96 @@ fn a_trial_whose_settings_break_the_robot_files_limits_is_refused_at_start() {
         assert!(!out.join("results.json").exists());
     }
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// `rounds` rounds of VGN's protocol (5 objects, two failures in a row end a round).
+fn vgn_run(rounds: usize, seed: u64) -> TrialRun {
+    TrialRun {
+        mode: Mode::Vgn,
+        rounds,
+        seed,
+        protocol: Protocol::default(),
+        invocation: serde_json::Value::Null,
+        settings: serde_json::Value::Null,
+    }
+}
+
+#[test]
+fn a_vgn_round_follows_vgns_rules_and_judges_both_ways() {
+    let (base, lib) = ssgrasp::sim::cell::load_scene("vgn_pile").unwrap();
+    let mut planner = SingleViewPlanner::new(
+        PlannerConfig::default(),
+        ssgrasp::robot::Approach::default(),
+        ssgrasp::robot::GripperGeometry::default(),
+        GeometricScorer::default(),
+    );
+    let cfg = SimCellConfig::default();
+    let r = run_sim_trial(
+        &base,
+        &lib,
+        &mut planner,
+        &vgn_run(1, 3),
+        &cfg,
+        &mut |_| {},
+        &Recorder::disabled(),
+    )
+    .unwrap();
+    assert_eq!(r.mode, "vgn");
+    assert!(r.attempts >= 1, "{:?}", r.round_ends);
+    assert_eq!(r.round_ends.values().sum::<usize>(), 1);
+    let end = r.round_ends.keys().next().unwrap().clone();
+    assert!(
+        ["cleared", "failures_in_a_row", "no_grasp", "view_clear"].contains(&end.as_str()),
+        "{end}"
+    );
+    // A ✗ only ends the round; it is never an attempt.
+    assert!(r
+        .log
+        .iter()
+        .all(|a| a.verdict.failure != Some(Failure::NoGrasp)));
+    // No two failures in a row before the last attempt; two at the end if that ended it.
+    let fails: Vec<bool> = r.log.iter().map(|a| !a.verdict.success).collect();
+    let n = fails.len();
+    assert!(
+        fails[..n.saturating_sub(1)]
+            .windows(2)
+            .all(|w| !(w[0] && w[1])),
+        "{fails:?}"
+    );
+    if end == "failures_in_a_row" {
+        assert!(n >= 2 && fails[n - 1] && fails[n - 2], "{fails:?}");
+    }
+    // Every attempt is judged by VGN's test too, and a strict success passes it.
+    for a in &r.log {
+        let weak = a.verdict.weak.expect("VGN's test judged");
+        assert!(weak || !a.verdict.success, "{:?}", a.verdict);
+    }
+    let weak_sr = r.weak_sr.unwrap();
+    assert!(
+        weak_sr >= r.sr - 1e-9,
+        "VGN's test {weak_sr} below ours {}",
+        r.sr
+    );
+    assert!((0.0..=1.0).contains(&r.cr.unwrap()));
+    let md = results_markdown(&r);
+    assert!(md.contains("VGN's test"), "{md}");
+
+    // A planner that finds nothing ends each round without an attempt.
+    let mut blind = Blind {
+        sees: true,
+        calls: 0,
+    };
+    let r = run_sim_trial(
+        &base,
+        &lib,
+        &mut blind,
+        &vgn_run(2, 3),
+        &cfg,
+        &mut |_| {},
+        &Recorder::disabled(),
+    )
+    .unwrap();
+    assert_eq!((r.attempts, blind.calls), (0, 2));
+    assert_eq!(r.round_ends.get("no_grasp"), Some(&2));
+    assert_eq!(r.cr, Some(0.0));
 }
