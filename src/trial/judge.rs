@@ -62,11 +62,14 @@ pub const LIFT_FRACTION: f32 = 0.8;
 /// Fraction of the opening the fingers must still be apart by for VGN's weaker test.
 pub const VGN_MIN_OPENING: f32 = 0.1;
 
-/// How strictly an attempt is driven: `weak` also judges VGN's weaker test, so a collision
-/// on the way in (which VGN's clutter removal allows) does not stop the attempt before the
-/// lift; it still fails the paper's criterion.
+/// What the judge knows of an attempt and how strictly it is driven: `weak` also judges VGN's
+/// weaker test, so a collision on the way in (which VGN's clutter removal allows) does not
+/// stop the attempt before the lift; it still fails the paper's criterion.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct JudgeOptions {
+    /// The object the planner aimed at, when known (contacts with it on approach are then not
+    /// "other objects").
+    pub intended: Option<u32>,
     /// Also judge VGN's weaker test after the lift.
     pub weak: bool,
 }
@@ -80,19 +83,18 @@ pub fn failure_of(e: &Error) -> Failure {
     }
 }
 
-/// Executes `grasp` on the simulated robot (behind its safety layer) and judges it, logging the arm's and objects' poses
-/// to `rec` at the end of each phase. `intended` is the object the planner aimed at, when known
-/// (contacts with it on approach are then not "other objects").
+/// Executes `grasp` on the simulated robot (behind its safety layer) and judges it, logging
+/// the arm's and objects' poses to `rec` at the end of each phase.
 pub fn judge_attempt(
     robot: &mut Safe<SimRobot>,
     grasp: &Grasp,
     gripper: &GripperGeometry,
     cfg: &ExecConfig,
     approach: &Approach,
-    intended: Option<u32>,
     options: JudgeOptions,
     rec: &Recorder,
 ) -> Verdict {
+    let intended = options.intended;
     robot.inner_mut().reset_touches();
     let mut target: Option<u32> = None;
     let mut failure: Option<Failure> = None;

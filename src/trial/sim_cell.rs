@@ -342,18 +342,10 @@ impl TrialCell for SimTrialCell<'_> {
             width: best.width,
         };
         let options = JudgeOptions {
+            intended,
             weak: mode == Mode::Vgn,
         };
-        let v = judge_attempt(
-            robot,
-            &g,
-            &gripper,
-            &cfg.exec,
-            &cfg.approach,
-            intended,
-            options,
-            rec,
-        );
+        let v = judge_attempt(robot, &g, &gripper, &cfg.exec, &cfg.approach, options, rec);
         if !v.success {
             planner.grasp_failed(&g.pose);
         }

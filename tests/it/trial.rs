@@ -59,8 +59,10 @@ fn known_good_box_grasp_succeeds() {
         &g,
         &ExecConfig::default(),
         &Approach::default(),
-        Some(1),
-        JudgeOptions::default(),
+        JudgeOptions {
+            intended: Some(1),
+            weak: false,
+        },
         &Recorder::disabled(),
     );
     assert!(v.success, "{v:?}");
@@ -86,8 +88,10 @@ fn grasp_needing_more_friction_than_the_sim_has_fails() {
             &g,
             &ExecConfig::default(),
             &Approach::default(),
-            Some(1),
-            JudgeOptions::default(),
+            JudgeOptions {
+                intended: Some(1),
+                weak: false,
+            },
             &Recorder::disabled(),
         )
     };
@@ -125,8 +129,10 @@ fn judge_flags_contact_with_a_neighbour() {
         &g,
         &ExecConfig::default(),
         &Approach::default(),
-        Some(1),
-        JudgeOptions::default(),
+        JudgeOptions {
+            intended: Some(1),
+            weak: false,
+        },
         &Recorder::disabled(),
     );
     assert!(!v.success, "{v:?}");
