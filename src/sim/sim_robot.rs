@@ -24,7 +24,10 @@ pub const MAX_TCP_TOLERANCE: f32 = 0.002;
 /// Integral gain of the arm's position hold (1/s): a steady sag is taken out in ~1/this s.
 const ARM_INTEGRAL_GAIN: f32 = 10.0;
 /// Largest integral correction per joint (rad).
-const ARM_INTEGRAL_LIMIT: f32 = 0.02;
+const ARM_INTEGRAL_LIMIT: f32 = 0.01;
+/// Joint errors integrate only within this band (rad): a sag under load, not a blocked or
+/// still-moving arm, whose wound-up correction would jerk it when freed.
+const ARM_INTEGRAL_BAND: f32 = 0.01;
 
 /// Settings of the simulated robot beyond the physics: motion, gripper and camera.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -162,6 +165,9 @@ pub struct SimRobot {
     /// then fingers) since [`SimRobot::reset_peak_speeds`].
     last_q: Vec<f32>,
     peak_speeds: Vec<f32>,
+    /// The arm's position hold's integral correction per joint (rad), added to every joint
+    /// target; it persists from move to move, as a real controller's does.
+    arm_bias: Vec<f32>,
     /// Objects in real contact with each finger at some step since the last
     /// [`SimRobot::take_held`].
     held: [std::collections::BTreeSet<u32>; 2],
@@ -220,6 +226,7 @@ impl SimRobot {
             touches: Default::default(),
             last_q: vec![],
             peak_speeds: vec![],
+            arm_bias: vec![],
             held: Default::default(),
         };
         robot.fingers.force = robot.config.open_force;
@@ -237,8 +244,9 @@ impl SimRobot {
         self.world.set_joint_positions(&all)?;
         self.fingers.goal = fingers;
         self.fingers.hold = false;
-        // A reset is no motion: speeds are measured from here.
+        // A reset is no motion: speeds are measured from here, the hold starts afresh.
         self.last_q.clear();
+        self.arm_bias.clear();
         Ok(())
     }
 
@@ -348,9 +356,11 @@ impl SimRobot {
         Ok(q)
     }
 
+    /// Sets the arm's joint targets to `q` plus the integral correction.
     fn set_arm_targets(&mut self, q: &[f32]) -> Result<()> {
         for (i, &v) in q.iter().enumerate() {
-            self.world.set_joint_target(i, v, None)?;
+            let b = self.arm_bias.get(i).copied().unwrap_or(0.0);
+            self.world.set_joint_target(i, v + b, None)?;
         }
         Ok(())
     }
@@ -361,16 +371,18 @@ impl SimRobot {
     fn settle_arm(&mut self, q: &[f32], timeout: f64) -> Result<()> {
         let start = self.world.time;
         let goal = self.model.tcp_pose(q)?.translation.vector;
-        let mut bias = vec![0.0f32; q.len()];
+        self.arm_bias.resize(q.len(), 0.0);
         let dt = self.world.params.dt;
         loop {
             let now = self.arm_q()?;
-            for ((b, want), got) in bias.iter_mut().zip(q).zip(&now) {
-                *b = (*b + ARM_INTEGRAL_GAIN * dt * (want - got))
-                    .clamp(-ARM_INTEGRAL_LIMIT, ARM_INTEGRAL_LIMIT);
+            for ((b, want), got) in self.arm_bias.iter_mut().zip(q).zip(&now) {
+                let e = want - got;
+                if e.abs() < ARM_INTEGRAL_BAND {
+                    *b = (*b + ARM_INTEGRAL_GAIN * dt * e)
+                        .clamp(-ARM_INTEGRAL_LIMIT, ARM_INTEGRAL_LIMIT);
+                }
             }
-            let cmd: Vec<f32> = q.iter().zip(&bias).map(|(a, b)| a + b).collect();
-            self.set_arm_targets(&cmd)?;
+            self.set_arm_targets(q)?;
             let err = now
                 .iter()
                 .zip(q)
