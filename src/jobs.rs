@@ -9,7 +9,7 @@ use crate::dataset::MANIFEST;
 use crate::error::{write_atomic, Error, Result};
 use crate::hardware::checks;
 use crate::hardware::safety::SafetyConfig;
-use crate::outputs::{check_out, OutLock, Owned};
+use crate::outputs::{check_out, remove_stale_temps, OutLock, Owned};
 use crate::robot::RobotModel;
 use crate::robot_file::RobotConfig;
 use crate::settings::Settings;
@@ -178,6 +178,8 @@ impl TrialJob {
         progress: &mut dyn FnMut(&Attempt),
     ) -> Result<Results> {
         let _lock = OutLock::acquire(out, "trial")?;
+        // A run killed while writing its results left a temporary file; this run rewrites them.
+        remove_stale_temps(out);
         let (base, lib) = load_scene(&self.scene_arg())?;
         let s = self.resolved();
         let mut planner = crate::plan::learned::planner_named(

@@ -174,6 +174,29 @@ fn remove_stale_partials(parent: &Path, name: &str) {
     }
 }
 
+/// Removes the temporary files `.NAME.tmpPID` of [`crate::error::write_atomic`] in `dir` whose
+/// process no longer runs (a write killed before its rename); a live process's file stays.
+pub fn remove_stale_temps(dir: &Path) {
+    if !Path::new("/proc/self").exists() {
+        return;
+    }
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let file = e.file_name();
+        let name = file.to_string_lossy();
+        let pid = name
+            .strip_prefix('.')
+            .and_then(|n| n.rsplit_once(".tmp"))
+            .and_then(|(_, p)| p.parse::<u32>().ok());
+        let is_file = e.file_type().is_ok_and(|t| t.is_file());
+        if is_file && pid.is_some_and(|p| p != std::process::id() && start_time(p).is_none()) {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+}
+
 /// Moves the finished partial folder `tmp` to `out`: renamed whole when `out` does not exist,
 /// else the command's own entries in `out` are replaced and everything else there stays.
 pub fn move_into_place(tmp: &Path, out: &Path, owned: &Owned) -> Result<()> {
@@ -377,6 +400,30 @@ mod tests {
         assert!(!glob("camera.json", "camera.json~"));
         assert!(CAPTURE.owns(".camera.json.tmp123"));
         assert!(!CAPTURE.owns("notes.txt"));
+    }
+
+    #[test]
+    fn only_temporary_files_of_gone_processes_are_removed() {
+        let d = tmp("temps");
+        std::fs::create_dir_all(&d).unwrap();
+        // A pid above the kernel's largest (2^22) runs nowhere.
+        let gone = ".results.json.tmp4999999";
+        let mine = format!(".results.json.tmp{}", std::process::id());
+        for f in [
+            gone,
+            mine.as_str(),
+            "results.json",
+            ".notes.tmpx",
+            "a.tmp12",
+        ] {
+            std::fs::write(d.join(f), "x").unwrap();
+        }
+        remove_stale_temps(&d);
+        assert!(!d.join(gone).exists());
+        for f in [mine.as_str(), "results.json", ".notes.tmpx", "a.tmp12"] {
+            assert!(d.join(f).exists(), "{f} removed");
+        }
+        let _ = std::fs::remove_dir_all(&d);
     }
 
     #[test]

@@ -194,11 +194,13 @@ fn classifier_accuracy_on_a_fixed_dataset_stays_at_its_figure() {
     let auc = f(&e["metrics"]["roc_auc"]);
     let n = e["metrics"]["n"].as_u64().unwrap();
     eprintln!("guard: classifier accuracy {accuracy:.4} ROC-AUC {auc:.4} on {n} crops");
-    assert_eq!(n, 231, "the fixed dataset's held-out crops");
+    assert_eq!(n, 232, "the fixed dataset's held-out crops");
     // README: 93.3 % (CPU preset, 20,110 samples); measured here (the cell behind the safety
-    // layer, ba24959) 80.1 % (185 of 231), ROC-AUC 0.887; margins 3 points (7 crops) and 0.03.
-    assert!(accuracy >= 0.770, "classifier accuracy {accuracy}");
-    assert!(auc >= 0.857, "classifier ROC-AUC {auc}");
+    // layer, the arm's hold with integral action) 85.8 % (199 of 232), ROC-AUC 0.877 (80.1 %
+    // of 231 and 0.887 before the integral action moved the pushes); margins 3 points (7 crops)
+    // and 0.03.
+    assert!(accuracy >= 0.828, "classifier accuracy {accuracy}");
+    assert!(auc >= 0.847, "classifier ROC-AUC {auc}");
     let _ = std::fs::remove_dir_all(&d);
     let _ = std::fs::remove_dir_all(&m);
 }
@@ -260,18 +262,19 @@ fn seeded_clutter_trial_keeps_its_success_rate() {
     // the safety layer); measured here 11 / 20 (5 slipped, 2 touched another, 1 collision, 1
     // dropped) since the arm's position hold has integral action (12 / 16 before; over 20
     // rounds seeds 1 and 2 it gives 69.2 % and 54.9 % against the README's 64.6 % and 50.8 %, so
-    // the two rounds here moved by chance), both rounds cleared; margin 1 attempt.
+    // the two rounds here moved by chance), one round cleared and one at the 10-attempt limit
+    // (both cleared before); margin 1 attempt.
     let sr = k as f64 / n as f64;
     assert!(
         k >= 10 && sr >= 10.0 / 20.0,
         "clutter successes {k} / {n}: {}",
         r["failures"]
     );
-    assert_eq!(
-        r["round_ends"]["cleared"].as_u64(),
-        Some(2),
-        "{}",
-        r["round_ends"]
+    let ends = &r["round_ends"];
+    let ended = |k: &str| ends[k].as_u64().unwrap_or(0);
+    assert!(
+        ended("cleared") >= 1 && ended("cleared") + ended("attempt_limit") == 2,
+        "{ends}"
     );
     let _ = std::fs::remove_dir_all(&out);
 }
