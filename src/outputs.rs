@@ -155,46 +155,42 @@ pub fn partial_dir(out: &Path, sub: &str) -> Result<PathBuf> {
 /// Removes `.NAME.partial-PID` folders in `parent` whose process no longer runs (only where
 /// `/proc` tells; a live process's folder, or one of a reused pid, stays).
 fn remove_stale_partials(parent: &Path, name: &str) {
-    if !Path::new("/proc/self").exists() {
-        return;
-    }
     let prefix = format!(".{name}.partial-");
-    let Ok(entries) = std::fs::read_dir(parent) else {
-        return;
-    };
-    for e in entries.flatten() {
-        let file = e.file_name();
-        let pid = file
-            .to_string_lossy()
-            .strip_prefix(&prefix)
-            .and_then(|p| p.parse::<u32>().ok());
-        if pid.is_some_and(|p| p != std::process::id() && start_time(p).is_none()) {
-            let _ = std::fs::remove_dir_all(e.path());
-        }
+    for e in left_by_gone_processes(parent, |f| f.strip_prefix(&prefix)?.parse().ok()) {
+        let _ = std::fs::remove_dir_all(e.path());
     }
 }
 
 /// Removes the temporary files `.NAME.tmpPID` of [`crate::error::write_atomic`] in `dir` whose
 /// process no longer runs (a write killed before its rename); a live process's file stays.
 pub fn remove_stale_temps(dir: &Path) {
-    if !Path::new("/proc/self").exists() {
-        return;
-    }
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return;
-    };
-    for e in entries.flatten() {
-        let file = e.file_name();
-        let name = file.to_string_lossy();
-        let pid = name
-            .strip_prefix('.')
-            .and_then(|n| n.rsplit_once(".tmp"))
-            .and_then(|(_, p)| p.parse::<u32>().ok());
-        let is_file = e.file_type().is_ok_and(|t| t.is_file());
-        if is_file && pid.is_some_and(|p| p != std::process::id() && start_time(p).is_none()) {
+    let pid = |f: &str| f.strip_prefix('.')?.rsplit_once(".tmp")?.1.parse().ok();
+    for e in left_by_gone_processes(dir, pid) {
+        if e.file_type().is_ok_and(|t| t.is_file()) {
             let _ = std::fs::remove_file(e.path());
         }
     }
+}
+
+/// The entries of `dir` whose name `pid_of` gives a process id that no longer runs (none where
+/// `/proc` does not tell).
+fn left_by_gone_processes(
+    dir: &Path,
+    pid_of: impl Fn(&str) -> Option<u32>,
+) -> Vec<std::fs::DirEntry> {
+    if !Path::new("/proc/self").exists() {
+        return vec![];
+    }
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return vec![];
+    };
+    entries
+        .flatten()
+        .filter(|e| {
+            pid_of(&e.file_name().to_string_lossy())
+                .is_some_and(|p| p != std::process::id() && start_time(p).is_none())
+        })
+        .collect()
 }
 
 /// Moves the finished partial folder `tmp` to `out`: renamed whole when `out` does not exist,
