@@ -63,6 +63,12 @@ fn lowest_z(obj: &LibraryObject, rot: &UnitQuaternion<f32>) -> f32 {
         .z
 }
 
+/// A uniform point (x, y) of the rectangle `size` centred at `center`.
+fn in_region(rng: &mut Rng, center: [f32; 2], size: [f32; 2]) -> (f32, f32) {
+    let x = center[0] + rng.range(-size[0] * 0.5, size[0] * 0.5);
+    (x, center[1] + rng.range(-size[1] * 0.5, size[1] * 0.5))
+}
+
 fn yaw(a: f32) -> UnitQuaternion<f32> {
     UnitQuaternion::from_axis_angle(&Vec3::z_axis(), a)
 }
@@ -134,8 +140,7 @@ pub fn arrange(spec: &SceneSpec, lib: &ObjectLibrary, seed: u64) -> Result<Vec<P
                     .aabb(&Iso3::from_parts(Translation3::identity(), rot));
                 let half = (hi - lo) * 0.5;
                 let mid = nalgebra::center(&lo, &hi);
-                let cx = center[0] + rng.range(-size[0] * 0.5, size[0] * 0.5);
-                let cy = center[1] + rng.range(-size[1] * 0.5, size[1] * 0.5);
+                let (cx, cy) = in_region(&mut rng, center, size);
                 let mut bottom = top + drop_height;
                 for (blo, bhi) in &boxes {
                     let apart_x = cx + half.x + gap <= blo.x || cx - half.x - gap >= bhi.x;
@@ -161,8 +166,7 @@ pub fn arrange(spec: &SceneSpec, lib: &ObjectLibrary, seed: u64) -> Result<Vec<P
             .iter()
             .map(|_| {
                 let rot = rng.rotation();
-                let x = center[0] + rng.range(-size[0] * 0.5, size[0] * 0.5);
-                let y = center[1] + rng.range(-size[1] * 0.5, size[1] * 0.5);
+                let (x, y) = in_region(&mut rng, center, size);
                 Iso3::from_parts(Translation3::new(x, y, top + drop_height), rot)
             })
             .collect(),
@@ -170,8 +174,7 @@ pub fn arrange(spec: &SceneSpec, lib: &ObjectLibrary, seed: u64) -> Result<Vec<P
         Arrangement::VgnPacked { clearance, .. } => objects
             .iter()
             .map(|obj| {
-                let x = center[0] + rng.range(-size[0] * 0.5, size[0] * 0.5);
-                let y = center[1] + rng.range(-size[1] * 0.5, size[1] * 0.5);
+                let (x, y) = in_region(&mut rng, center, size);
                 let rot = yaw(rng.range(0.0, TAU)) * obj.rest;
                 let z = top + clearance - lowest_z(obj, &rot);
                 Iso3::from_parts(Translation3::new(x, y, z), rot)
