@@ -7,6 +7,7 @@ use crate::collect::records::{CollectReport, Progress};
 use crate::collect::run::collect;
 use crate::dataset::MANIFEST;
 use crate::error::{write_atomic, Error, Result};
+use crate::grasp::pipeline::LabelConfig;
 use crate::hardware::checks;
 use crate::hardware::safety::SafetyConfig;
 use crate::outputs::{check_out, remove_stale_temps, OutLock, Owned};
@@ -67,6 +68,8 @@ pub struct CollectJob {
     pub resume: bool,
     /// Label on the simulator's true surfaces instead of the reconstruction.
     pub truth_labels: bool,
+    /// `sim` (the embedded arm) or a robot file for the sim adapter (its arm is simulated).
+    pub robot: String,
     /// Reconstruction, labelling, push and cell settings.
     pub settings: Settings,
 }
@@ -83,17 +86,26 @@ impl CollectJob {
         let _lock = open_dataset_dir(out)?;
         let (spec, lib) = load_scene(&self.scene)?;
         let s = &self.settings;
+        let robot = RobotConfig::from_arg(&self.robot)?;
+        // A robot file's [sim] replaces the cell settings, as in a trial.
+        let arm = match &robot.source {
+            Some(_) => robot.sim_config()?,
+            None => robot.simulating(s.cell.clone())?,
+        };
+        let model = arm.model();
+        let label = labelling_for(&s.label, &model)?;
         let cfg = CollectConfig {
             samples: self.samples,
             seed: self.seed,
             views: self.views,
+            sphere: robot.view_sphere(),
             pushes: self.pushes,
             shard: self.shard,
             recon: s.recon.clone(),
-            label: s.label.clone(),
+            label,
             push: s.push.clone(),
-            robot: s.cell.clone(),
-            safety: SafetyConfig::default(),
+            robot: arm,
+            safety: robot.safety.clone(),
             max_arrangements: 1000,
             truth_labels: self.truth_labels,
         };
@@ -182,17 +194,21 @@ impl TrialJob {
         remove_stale_temps(out);
         let (base, lib) = load_scene(&self.scene_arg())?;
         let s = self.resolved();
+        let robot = RobotConfig::from_arg(&self.robot)?;
+        let arm = robot.simulating(s.cell.clone())?;
+        let model = arm.model();
         let mut planner = crate::plan::learned::planner_named(
             &self.planner_name(),
             s.planner.clone(),
             s.approach.clone(),
+            model.gripper(),
         )?;
-        let safety = RobotConfig::from_arg(&self.robot)?.safety;
-        check_exec_within(&s.exec, &safety)?;
+        let safety = robot.safety.clone();
+        check_exec_within(&s.exec, &safety, &model)?;
         let cell = SimCellConfig {
             exec: s.exec.clone(),
             approach: s.approach.clone(),
-            robot: s.cell.clone(),
+            robot: arm,
             safety,
         };
         let run = self.trial_run();
@@ -203,10 +219,31 @@ impl TrialJob {
     }
 }
 
+/// The labelling settings for `model`'s gripper: `label.gripper` comes from the URDF, and a
+/// settings file that sets another one is refused.
+pub fn labelling_for(label: &LabelConfig, model: &RobotModel) -> Result<LabelConfig> {
+    let default = LabelConfig::default().gripper;
+    if label.gripper != default && label.gripper != model.gripper() {
+        return Err(Error::invalid(
+            "label.gripper",
+            format!(
+                "{:?} differs from the robot's gripper {:?} ({}): the gripper comes from the URDF",
+                label.gripper,
+                model.gripper(),
+                model.source()
+            ),
+        ));
+    }
+    Ok(LabelConfig {
+        gripper: model.gripper(),
+        ..label.clone()
+    })
+}
+
 /// Refuses, before any attempt, executor settings that the safety layer would refuse at every
 /// attempt (grip force, speeds, timeout), naming the setting and the limit.
-fn check_exec_within(exec: &ExecConfig, safety: &SafetyConfig) -> Result<()> {
-    let l = safety.resolve(&RobotModel::default_arm())?;
+fn check_exec_within(exec: &ExecConfig, safety: &SafetyConfig, model: &RobotModel) -> Result<()> {
+    let l = safety.resolve(model)?;
     let named = |key: &str, r: Result<()>| {
         r.map_err(|e| {
             Error::invalid(

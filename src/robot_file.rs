@@ -10,7 +10,7 @@ use crate::hardware::safety::{Safe, SafetyConfig, SafetyLimits};
 use crate::hardware::topics::Topics;
 use crate::hardware::Robot;
 use crate::math::{iso_from_rows, Iso3};
-use crate::robot::RobotModel;
+use crate::robot::{CameraMount, ModelSpec, RobotModel};
 use crate::ros::bag::ImportOptions;
 use crate::sim::sim_robot::{SimRobot, SimRobotConfig};
 use nalgebra::{Quaternion, Translation3, UnitQuaternion};
@@ -31,11 +31,13 @@ pub enum AdapterKind {
     Ros2,
 }
 
-/// A hand-eye transform `T_hand_cam`: either `matrix` (row-major 4×4) or `translation` +
-/// `rotation_xyzw`.
+/// A hand-eye transform `T_link_cam` (the camera optical frame in `link`, by default the hand):
+/// either `matrix` (row-major 4×4) or `translation` + `rotation_xyzw`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct HandEye {
+    /// The link the transform is given in; it must be fixed to the hand (default: the hand).
+    pub link: Option<String>,
     /// Row-major 4×4 homogeneous matrix.
     pub matrix: Option<[[f32; 4]; 4]>,
     /// Translation in metres (hand frame).
@@ -98,6 +100,11 @@ pub struct RobotConfig {
     /// Hand-eye calibration overriding the URDF's camera mount.
     #[serde(default)]
     pub hand_eye: Option<HandEye>,
+    /// Which links and joints of `urdf` are the base, hand, tcp, fingers and camera, and where
+    /// its meshes are (`[model]`; without it the URDF must use the default arm's names and
+    /// gripper).
+    #[serde(default, rename = "model")]
+    pub model_spec: Option<ModelSpec>,
     /// Safety limits (left-out values come from the URDF).
     #[serde(default)]
     pub safety: SafetyConfig,
@@ -110,9 +117,16 @@ pub struct RobotConfig {
     /// Simulated robot settings (sim adapter).
     #[serde(default)]
     pub sim: Option<SimRobotConfig>,
+    /// Where the multi-view captures are taken (default: a cap of 0.45 m radius, 35–85°
+    /// elevation, seen from the robot's side); an arm with a large hand needs a higher cap.
+    #[serde(default)]
+    pub views: Option<crate::recon::views::ViewSphere>,
     /// The file it was read from (not in the file).
     #[serde(skip)]
     pub source: Option<PathBuf>,
+    /// The robot model, once loaded (meshes are read once per file).
+    #[serde(skip)]
+    loaded: std::sync::OnceLock<RobotModel>,
 }
 
 impl RobotConfig {
@@ -141,6 +155,13 @@ impl RobotConfig {
                 *u = dir.join(&*u);
             }
         }
+        if let Some(m) = &mut c.model_spec {
+            for p in &mut m.package_paths {
+                if p.is_relative() {
+                    *p = dir.join(&*p);
+                }
+            }
+        }
         if let Some(r) = &mut c.replay {
             if r.bag.is_relative() {
                 r.bag = dir.join(&r.bag);
@@ -161,6 +182,9 @@ impl RobotConfig {
         c.source = Some(path.to_path_buf());
         if let Some(h) = &c.hand_eye {
             h.transform().map_err(|m| Error::parse(path, m))?;
+        }
+        if let Some(v) = &c.views {
+            v.validate().map_err(|m| Error::parse(path, m))?;
         }
         let model = c.model()?;
         c.safety_limits(&model)?;
@@ -189,22 +213,72 @@ impl RobotConfig {
         }
     }
 
-    /// The robot model: the file's URDF, or the embedded default arm, with the file's
-    /// hand-eye override applied ([`RobotModel::with_hand_eye`]).
+    /// The robot model: the file's URDF (named by its `[model]` table), or the embedded default
+    /// arm, with the file's `[hand_eye]` as the camera mount. Loaded once per file.
     pub fn model(&self) -> Result<RobotModel> {
+        if let Some(m) = self.loaded.get() {
+            return Ok(m.clone());
+        }
+        let mount = self.mount()?;
+        let spec = self.model_spec.clone().unwrap_or_default();
         let model = match &self.urdf {
-            Some(u) => RobotModel::load(u).map_err(|e| self.err(format!("urdf: {e}")))?,
-            None => RobotModel::default_arm(),
-        };
-        Ok(match self.t_hand_cam()? {
-            Some(t) => model.with_hand_eye(t),
-            None => model,
-        })
+            Some(u) => RobotModel::load_with(u, &spec, mount.as_ref()),
+            None if self.model_spec.is_some() => {
+                return Err(self.err("a [model] table needs `urdf`, the URDF it names".into()))
+            }
+            None if mount.is_none() => Ok(RobotModel::default_arm()),
+            None => RobotModel::parse(
+                crate::robot::DEFAULT_URDF,
+                crate::robot::load::DEFAULT_URDF_SOURCE,
+                &spec,
+                &crate::robot::mesh_link::MeshResolver::default(),
+                mount.as_ref(),
+            ),
+        }
+        .map_err(|e| self.err(format!("urdf: {e}")))?;
+        if self.model_spec.is_none() {
+            // Without a [model] table the default arm's gripper stands for this one.
+            model
+                .check_gripper(&crate::robot::GripperGeometry::default())
+                .map_err(|e| {
+                    self.err(format!(
+                        "urdf: {e} (a URDF with another gripper needs a [model] table)"
+                    ))
+                })?;
+        }
+        Ok(self.loaded.get_or_init(|| model).clone())
     }
 
-    /// The simulated robot's settings: the file's `[sim]` table, else the defaults.
-    pub fn sim_config(&self) -> SimRobotConfig {
-        self.sim.clone().unwrap_or_default()
+    /// The `[hand_eye]` table as a camera mount, if the file has one.
+    fn mount(&self) -> Result<Option<CameraMount>> {
+        self.hand_eye
+            .as_ref()
+            .map(|h| {
+                Ok(CameraMount {
+                    link: h.link.clone(),
+                    t_link_cam: h.transform().map_err(|m| self.err(m))?,
+                })
+            })
+            .transpose()
+    }
+
+    /// The capture views' cap: the file's `[views]`, else the default.
+    pub fn view_sphere(&self) -> crate::recon::views::ViewSphere {
+        self.views.clone().unwrap_or_default()
+    }
+
+    /// The simulated robot's settings: the file's `[sim]` table, else the defaults, simulating
+    /// this file's arm.
+    pub fn sim_config(&self) -> Result<SimRobotConfig> {
+        Ok(self.simulating(self.sim.clone().unwrap_or_default())?)
+    }
+
+    /// `config` set to simulate this file's arm (its URDF and camera mount).
+    pub fn simulating(&self, config: SimRobotConfig) -> Result<SimRobotConfig> {
+        Ok(SimRobotConfig {
+            arm: Some(std::sync::Arc::new(self.model()?)),
+            ..config
+        })
     }
 
     /// `inner` behind the safety layer with this file's limits, resolved against [`Self::model`].
@@ -214,20 +288,18 @@ impl RobotConfig {
         Ok(Safe::with_limits(inner, model, limits))
     }
 
-    /// Checks that a simulated robot can stand for this file (the simulator builds the embedded
-    /// arm, so a file for the sim adapter may not name another URDF) and applies the hand-eye
-    /// override to it (the simulated camera is then mounted there).
+    /// Checks that a simulated robot stands for this file (it simulates the file's URDF, as
+    /// [`RobotConfig::sim_config`] builds it) and mounts its camera at the file's hand-eye.
     pub fn prepare_sim(&self, sim: &mut SimRobot) -> Result<()> {
-        if let Some(u) = &self.urdf {
+        let model = self.model()?;
+        if sim.model.source() != model.source() {
             return Err(self.err(format!(
-                "urdf = {:?}: the sim adapter simulates the embedded arm only; leave `urdf` out \
-                 or use adapter = \"ros2\" / \"replay\"",
-                u.display().to_string()
+                "the simulated cell was built for {}, not for this file's arm {}",
+                sim.model.source(),
+                model.source()
             )));
         }
-        if let Some(t) = self.t_hand_cam()? {
-            sim.model = sim.model.clone().with_hand_eye(t);
-        }
+        sim.model = sim.model.clone().with_hand_eye(model.t_hand_cam());
         Ok(())
     }
 
@@ -271,12 +343,12 @@ impl RobotConfig {
         ))
     }
 
-    /// The hand-eye override, if the file sets one.
+    /// The hand-eye override `T_hand_cam`, if the file sets one.
     pub fn t_hand_cam(&self) -> Result<Option<Iso3>> {
-        self.hand_eye
-            .as_ref()
-            .map(|h| h.transform().map_err(|m| self.err(m)))
-            .transpose()
+        match &self.hand_eye {
+            Some(_) => Ok(Some(self.model()?.t_hand_cam())),
+            None => Ok(None),
+        }
     }
 
     /// The replay adapter of a file with a `[replay]` table (its bag read and matched).

@@ -50,8 +50,8 @@ pub struct CollectArgs {
     /// red bad), push arrows; one `arrangement` step each.
     #[arg(long)]
     pub rerun: Option<PathBuf>,
-    /// `sim` (the simulated cell) or a robot file (TOML): with a `ros2` adapter the loop runs on
-    /// that arm, --pushes is the number of pushes between two re-arrangements by the operator
+    /// `sim` (the simulated cell) or a robot file (TOML): with the `sim` adapter its arm (URDF,
+    /// camera mount, limits) is simulated; with a `ros2` adapter the loop runs on that arm, --pushes is the number of pushes between two re-arrangements by the operator
     /// (asked on the console, also after a push that changed nothing), and --scene gives only
     /// the table (its centre is where pushes aim).
     #[arg(long, default_value = "sim")]
@@ -68,13 +68,6 @@ pub fn run(a: &CollectArgs) -> anyhow::Result<()> {
     if robot.adapter != AdapterKind::Sim {
         return run_live(a, &robot);
     }
-    if robot.source.is_some() {
-        anyhow::bail!(
-            "--robot {}: the simulated collection builds its own cells; use --robot sim (or a \
-             `ros2` robot file)",
-            a.robot
-        );
-    }
     let job = CollectJob {
         scene: a.scene.clone(),
         samples: a.samples,
@@ -84,10 +77,11 @@ pub fn run(a: &CollectArgs) -> anyhow::Result<()> {
         shard: parse_shard(&a.shard)?,
         resume: a.resume,
         truth_labels: a.truth_labels,
+        robot: a.robot.clone(),
         settings: a.settings.load()?,
     };
     let (_, lib) = load_scene(&job.scene)?;
-    super::warn_ungraspable(&lib, job.settings.exec.grip_force);
+    super::warn_ungraspable(&lib, job.settings.exec.grip_force, &robot.model()?);
     let rec = match &a.rerun {
         Some(p) => Recorder::to_file(p)?,
         None => Recorder::disabled(),
@@ -165,9 +159,10 @@ fn run_live(a: &CollectArgs, config: &RobotConfig) -> anyhow::Result<()> {
         samples: a.samples,
         seed: a.seed,
         views: a.views,
+        sphere: config.view_sphere(),
         rearrange_every: a.pushes,
         recon: settings.recon.clone(),
-        label: settings.label.clone(),
+        label: crate::jobs::labelling_for(&settings.label, &config.model()?)?,
         push: settings.push.clone(),
         workspace_center: spec.table.center,
         max_arrangements: 1000,

@@ -76,6 +76,7 @@ pub fn run(a: &DemoArgs) -> anyhow::Result<()> {
         shard: (0, 1),
         resume: false,
         truth_labels: false,
+        robot: "sim".into(),
         settings: settings.clone(),
     }
     .run(&dataset, &no_rec, &mut print_progress(Instant::now()))?;

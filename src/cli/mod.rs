@@ -18,12 +18,15 @@ pub mod trial;
 
 use clap::{Parser, Subcommand};
 
-/// Prints a warning for each object of the scene `scene`'s library that the gripper cannot
+/// Prints a warning for each object of the scene `scene`'s library that `arm`'s gripper cannot
 /// grasp at all (too wide, too heavy for `grip_force`); returns the library's object count.
-pub(crate) fn warn_ungraspable(lib: &crate::object::ObjectLibrary, grip_force: f32) -> usize {
-    let g = crate::robot::GripperGeometry::default();
-    let arm = crate::robot::RobotModel::default_arm();
-    let payload = crate::robot::graspable::arm_payload(&arm, &arm.home()).unwrap_or(f32::INFINITY);
+pub(crate) fn warn_ungraspable(
+    lib: &crate::object::ObjectLibrary,
+    grip_force: f32,
+    arm: &crate::robot::RobotModel,
+) -> usize {
+    let g = arm.gripper();
+    let payload = crate::robot::graspable::arm_payload(arm, &arm.home()).unwrap_or(f32::INFINITY);
     for w in crate::robot::graspable::graspability_warnings(lib, &g, grip_force, payload) {
         eprintln!("warning: {w}");
     }

@@ -85,8 +85,9 @@ pub fn make_planner(
     model: &str,
     cfg: PlannerConfig,
     approach: Approach,
+    gripper: crate::robot::GripperGeometry,
 ) -> anyhow::Result<Box<dyn GraspPlanner>> {
-    crate::plan::learned::planner_named(model, cfg, approach)
+    crate::plan::learned::planner_named(model, cfg, approach, gripper)
         .with_context(|| format!("loading model {model}"))
 }
 
@@ -160,6 +161,7 @@ pub fn run(a: &PlanArgs) -> anyhow::Result<()> {
         &a.model,
         settings.planner.clone(),
         settings.approach.clone(),
+        model.gripper(),
     )?;
     let plan: Plan = planner.plan(frame, &model, &frame.joints)?;
     print_plan(&plan, &planner.name(), a.top);

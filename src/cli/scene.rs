@@ -74,13 +74,13 @@ pub fn run(a: &SceneArgs) -> anyhow::Result<()> {
     let t_load = std::time::Instant::now();
     let (spec, lib) = load_scene(&a.scene)?;
     let grip = crate::settings::Settings::default().exec.grip_force;
-    let n = super::warn_ungraspable(&lib, grip);
+    let n = super::warn_ungraspable(&lib, grip, &robot.model()?);
     eprintln!(
         "library: {n} objects loaded in {:.2} s",
         t_load.elapsed().as_secs_f64()
     );
     let seed = a.seed.unwrap_or(spec.seed);
-    let mut config = robot.sim_config();
+    let mut config = robot.sim_config()?;
     config.seed = seed;
     if a.noise {
         config.noise = crate::camera::noise::NoiseModel::d435();
@@ -110,7 +110,7 @@ pub fn run(a: &SceneArgs) -> anyhow::Result<()> {
         Some(p) => Recorder::to_file(p)?,
         None => Recorder::disabled(),
     };
-    let result = capture_scene(a, &mut cell, &tmp, &mut rec, seed);
+    let result = capture_scene(a, &robot.view_sphere(), &mut cell, &tmp, &mut rec, seed);
     let (frames, skipped) = match result {
         Ok(v) => v,
         Err(e) => {
@@ -149,7 +149,7 @@ fn run_robot(a: &SceneArgs, config: &RobotConfig, final_dir: &Path) -> anyhow::R
     }
     let mut robot = config.open(None)?;
     let model = robot.model().clone();
-    let views = ViewSphere::default().views(a.views);
+    let views = config.view_sphere().views(a.views);
     let tmp = partial_dir(final_dir, "meshes")?;
     let mut records = vec![];
     let result = (|| -> anyhow::Result<CaptureRun> {
@@ -198,6 +198,7 @@ fn run_robot(a: &SceneArgs, config: &RobotConfig, final_dir: &Path) -> anyhow::R
 
 fn capture_scene(
     a: &SceneArgs,
+    sphere: &ViewSphere,
     cell: &mut Cell,
     dir: &Path,
     rec: &mut Recorder,
@@ -225,7 +226,7 @@ fn capture_scene(
             mesh,
         });
     }
-    let views = ViewSphere::default().views(a.views);
+    let views = sphere.views(a.views);
     let model = robot.model.clone();
     let safe = &mut cell.robot;
     let mut records = vec![];

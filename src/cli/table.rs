@@ -119,6 +119,7 @@ pub fn run(a: &TableArgs) -> anyhow::Result<()> {
             shard: (0, 1),
             resume: path(&dir).join(MANIFEST).exists(),
             truth_labels: data == "truth",
+            robot: "sim".into(),
             settings: settings.clone(),
         }
         .run(&path(&dir), &no_rec, &mut print_progress(Instant::now()))?;

@@ -4,7 +4,6 @@
 //! ([`crate::trial::operator`]).
 
 use crate::jobs::TrialJob;
-use crate::robot::GripperGeometry;
 use crate::robot_file::{AdapterKind, RobotConfig};
 use crate::trial::operator::{run_operator_trial, Console, Ended, OperatorConfig};
 use crate::trial::protocol::Mode as TrialMode;
@@ -103,7 +102,7 @@ impl TrialArgs {
             s.protocol.attempts_per_object = n;
         }
         if robot.source.is_some() && robot.adapter == AdapterKind::Sim {
-            s.cell = robot.sim_config();
+            s.cell = robot.sim_config()?;
         }
         Ok(TrialJob {
             mode: self.protocol_mode(),
@@ -150,20 +149,9 @@ pub fn run(a: &TrialArgs) -> anyhow::Result<()> {
     if a.drop_pose.is_some() {
         eprintln!("warning: --drop-pose applies to a real arm only; ignored");
     }
-    if robot.source.is_some() {
-        // A robot file for the simulator: its [sim] settings; the trial builds the embedded arm
-        // for every cell, so a hand-eye override or another URDF cannot apply.
-        if robot.urdf.is_some() || robot.hand_eye.is_some() {
-            anyhow::bail!(
-                "--robot {}: the simulated trial builds the embedded arm with its own camera \
-                 mount; leave `urdf` and `[hand_eye]` out (or use a `ros2` adapter)",
-                a.robot
-            );
-        }
-    }
     let job = a.job(&robot)?;
     let (_, lib) = crate::sim::cell::load_scene(&job.scene_arg())?;
-    super::warn_ungraspable(&lib, job.resolved().exec.grip_force);
+    super::warn_ungraspable(&lib, job.resolved().exec.grip_force, &robot.model()?);
     let rec = match &a.rerun {
         Some(p) => Recorder::to_file(p)?,
         None => Recorder::disabled(),
@@ -199,10 +187,12 @@ fn run_operator(a: &TrialArgs, config: &RobotConfig) -> anyhow::Result<()> {
     }
     let job = a.job(config)?;
     let settings = job.resolved();
+    let gripper = config.model()?.gripper();
     let mut planner = super::plan::make_planner(
         &job.planner_name(),
         settings.planner.clone(),
         settings.approach.clone(),
+        gripper,
     )?;
     let run = job.trial_run();
     let ocfg = OperatorConfig {
@@ -227,7 +217,7 @@ fn run_operator(a: &TrialArgs, config: &RobotConfig) -> anyhow::Result<()> {
     let run = run_operator_trial(
         &mut robot,
         planner.as_mut(),
-        &GripperGeometry::default(),
+        &gripper,
         &ocfg,
         &mut console,
         Some(&a.out),

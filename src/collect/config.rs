@@ -19,6 +19,8 @@ pub struct CollectConfig {
     pub seed: u64,
     /// Views per arrangement.
     pub views: usize,
+    /// Where the views are taken.
+    pub sphere: crate::recon::views::ViewSphere,
     /// Pushes per episode before the scene is reset from the file.
     pub pushes: usize,
     /// Only arrangements `k` with `k % shards.1 == shards.0` (parallel jobs).
@@ -86,6 +88,14 @@ pub fn manifest_config(base: &SceneSpec, cfg: &CollectConfig) -> Result<serde_js
         "robot": serde_json::to_value(&cfg.robot).map_err(enc)?,
         "truth_labels": cfg.truth_labels,
     });
+    let mut collect = collect;
+    // Recorded when not the defaults, so datasets of the default cell keep their config.
+    if cfg.sphere != crate::recon::views::ViewSphere::default() {
+        collect["view_sphere"] = serde_json::to_value(&cfg.sphere).map_err(enc)?;
+    }
+    if let Some(arm) = &cfg.robot.arm {
+        collect["arm"] = serde_json::json!({ "urdf": arm.source(), "gripper": arm.gripper() });
+    }
     match v.as_object_mut() {
         Some(o) => {
             o.insert("collect".into(), collect);

@@ -42,6 +42,8 @@ pub struct LiveConfig {
     pub seed: u64,
     /// Views per arrangement.
     pub views: usize,
+    /// Where the views are taken.
+    pub sphere: ViewSphere,
     /// Pushes between two re-arrangements by the operator.
     pub rearrange_every: usize,
     /// Reconstruction settings.
@@ -102,6 +104,10 @@ fn manifest_config(cfg: &LiveConfig) -> Result<serde_json::Value> {
         "push": serde_json::to_value(&cfg.push).map_err(enc)?,
         "workspace_center": cfg.workspace_center,
     });
+    let mut live = live;
+    if cfg.sphere != ViewSphere::default() {
+        live["view_sphere"] = serde_json::to_value(&cfg.sphere).map_err(enc)?;
+    }
     match v.as_object_mut() {
         Some(o) => {
             o.insert("collect_live".into(), live);
@@ -287,7 +293,7 @@ fn live_into<R: Robot>(
     let job = LoopJob {
         quota: cfg.samples,
         seed: cfg.seed,
-        views: ViewSphere::default().views(cfg.views),
+        views: cfg.sphere.views(cfg.views),
         recon: &cfg.recon,
         label: &cfg.label,
         push: &cfg.push,

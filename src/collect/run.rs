@@ -28,7 +28,6 @@ use crate::grasp::views::view_cloud;
 use crate::math::{Iso3, Pt3, Vec3};
 use crate::object::{ObjectLibrary, SceneSpec};
 use crate::recon::pipeline::{reconstruct, ReconstructConfig, Reconstruction, RERUN_ROOT};
-use crate::recon::views::ViewSphere;
 use crate::rng::Rng;
 use crate::viz::{paths, Recorder};
 use std::collections::BTreeMap;
@@ -109,7 +108,7 @@ impl<'a> LoopJob<'a> {
         LoopJob {
             quota: shard_quota(cfg.samples, cfg.shard),
             seed: cfg.seed,
-            views: ViewSphere::default().views(cfg.views),
+            views: cfg.sphere.views(cfg.views),
             recon: &cfg.recon,
             label: &cfg.label,
             push: &cfg.push,

@@ -19,7 +19,6 @@ use crate::hardware::Robot;
 use crate::math::Pt3;
 use crate::object::{ObjectLibrary, SceneSpec};
 use crate::recon::pipeline::reconstruct;
-use crate::recon::views::ViewSphere;
 use crate::rng::Rng;
 use crate::robot::RobotModel;
 use crate::sim::cell::Cell;
@@ -121,7 +120,7 @@ impl CollectCell for SimCollect<'_> {
         // Replay the episode's pushes exactly as they were made: capture, reconstruct, push
         // planned from the reconstruction (physics is deterministic). Sharded runs replay the
         // pushes after other shards' arrangements here too.
-        let views = ViewSphere::default().views(self.cfg.views);
+        let views = self.cfg.sphere.views(self.cfg.views);
         let off = Recorder::disabled();
         let cfg = self.cfg;
         let next = self.cell.as_ref().expect("built").1;

@@ -4,7 +4,7 @@
 
 use crate::error::{Error, Result};
 use crate::math::Vec3;
-use crate::robot::{ArmQ, RobotModel, DOF, TCP_LINK};
+use crate::robot::{ArmQ, RobotModel, DOF};
 use serde::{Deserialize, Serialize};
 
 /// An axis-aligned box in the world frame (metres).
@@ -200,12 +200,14 @@ pub fn min_move_duration(d: f32, v: f32, a: f32) -> f32 {
 }
 
 /// Upper bounds `Rᵢ` on the distance from each arm joint's axis to the tcp: the sum of the
-/// URDF joint offsets after joint i on the way to the tcp link.
+/// URDF joint offsets after joint i on the way to the hand link, plus the tcp's offset from
+/// the hand.
 pub fn tcp_lever_bounds(model: &RobotModel) -> ArmQ {
     let joints = model.joints();
-    // The joints from the tcp link up to the root.
+    let hand_to_tcp = model.t_hand_tcp().translation.vector.norm();
+    // The joints from the hand link up to the root.
     let mut path = vec![];
-    let mut link = TCP_LINK.to_string();
+    let mut link = model.hand_link().to_string();
     while let Some(ji) = model.link(&link).and_then(|l| l.parent_joint) {
         path.push(ji);
         link = joints[ji].parent.clone();
@@ -220,7 +222,8 @@ pub fn tcp_lever_bounds(model: &RobotModel) -> ArmQ {
         path[after..]
             .iter()
             .map(|&j| joints[j].origin.translation.vector.norm())
-            .sum()
+            .sum::<f32>()
+            + hand_to_tcp
     })
 }
 
@@ -333,12 +336,6 @@ impl SafetyConfig {
             d.max_joint_step,
             "rad",
         )?;
-        if model.link(TCP_LINK).is_none() {
-            return Err(Error::invalid(
-                "robot model",
-                format!("no `{TCP_LINK}` link"),
-            ));
-        }
         let reach = tcp_lever_bounds(model)[0]
             + model
                 .arm_joints()

@@ -111,7 +111,7 @@ pub fn load_mesh_object(
             ))
         }
     };
-    let (hulls, pieces_from) = pieces(src_file, src_mesh, src_ref, vhacd)?;
+    let (hulls, pieces_from) = convex_pieces(src_file, src_mesh, &src_ref.path, vhacd)?;
     let surface = match &vis {
         Some((_, v)) => v.clone(),
         None => src_mesh.clone(),
@@ -139,7 +139,7 @@ fn check_scale(file: &Path, s: f32) -> Result<()> {
 }
 
 /// The mesh's vertices scaled, then moved by the mesh origin (the object frame).
-fn place(mesh: &TriMeshData, m: &MeshRef) -> TriMeshData {
+pub fn place(mesh: &TriMeshData, m: &MeshRef) -> TriMeshData {
     let mut out = TriMeshData {
         vertices: mesh
             .vertices
@@ -158,11 +158,12 @@ fn place(mesh: &TriMeshData, m: &MeshRef) -> TriMeshData {
     out
 }
 
-/// The convex pieces (object-frame point sets) of the collision source mesh.
-fn pieces(
+/// The convex pieces (point sets in `placed`'s frame) of a mesh read from `path`: its groups,
+/// its hull when it is convex, else V-HACD's parts.
+pub fn convex_pieces(
     file: &MeshFile,
     placed: &TriMeshData,
-    r: &MeshRef,
+    path: &Path,
     vhacd: &VhacdSettings,
 ) -> Result<(Vec<Vec<[f32; 3]>>, PiecesFrom)> {
     let placed_points = |g: usize| group_points(placed, file.groups[g].triangles.clone());
@@ -175,7 +176,7 @@ fn pieces(
     }
     let (hulls, cached) = vhacd
         .decompose(placed)
-        .map_err(|e| Error::parse(&r.path, format!("convex decomposition: {e}")))?;
+        .map_err(|e| Error::parse(path, format!("convex decomposition: {e}")))?;
     Ok((hulls, PiecesFrom::Vhacd(cached)))
 }
 

@@ -42,7 +42,7 @@ impl ArmShapes {
                 shapes.push(LinkShape {
                     link: i,
                     origin: p.origin,
-                    shape: p.shape,
+                    shape: p.shape.clone(),
                 });
             }
         }
@@ -85,26 +85,37 @@ impl ArmShapes {
 fn count_inside(cloud: &Cloud, pose: &Iso3, shape: &Shape, margin: f32) -> usize {
     // Half extents of the bounding box, and the squared radius of the round part: about the
     // z axis for a cylinder, about the centre for a sphere.
-    let (h, axis_r2, ball_r2) = match *shape {
-        Shape::Box { half_extents } => (half_extents.add_scalar(margin), None, None),
+    let (centre, h, axis_r2, ball_r2) = match shape {
+        Shape::Box { half_extents } => (Vec3::zeros(), half_extents.add_scalar(margin), None, None),
         Shape::Cylinder {
             radius,
             half_length,
         } => {
             let r = radius + margin;
-            (Vec3::new(r, r, half_length + margin), Some(r * r), None)
+            (
+                Vec3::zeros(),
+                Vec3::new(r, r, half_length + margin),
+                Some(r * r),
+                None,
+            )
         }
         Shape::Sphere { radius } => {
             let r = radius + margin;
-            (Vec3::repeat(r), None, Some(r * r))
+            (Vec3::zeros(), Vec3::repeat(r), None, Some(r * r))
+        }
+        // A mesh piece counts as its bounding box (conservative).
+        Shape::Convex { .. } => {
+            let (c, h) = shape.local_box();
+            (c, h.add_scalar(margin), None, None)
         }
     };
+    let pose = pose * Iso3::translation(centre.x, centre.y, centre.z);
     let bx = GraspBox {
         min: Pt3::from(-h),
         max: Pt3::from(h),
     };
     let mut n = 0;
-    cloud.visit_box(pose, &bx, |_, p| {
+    cloud.visit_box(&pose, &bx, |_, p| {
         let in_axis = axis_r2.is_none_or(|r2| p.x * p.x + p.y * p.y <= r2);
         let in_ball = ball_r2.is_none_or(|r2| p.coords.norm_squared() <= r2);
         if in_axis && in_ball {

@@ -21,15 +21,8 @@ pub fn hand_boxes(
     let t_tcp_hand = model.t_hand_tcp().inverse();
     let mut add = |t_tcp_link: Iso3, link: Option<&crate::robot::Link>| {
         for prim in link.map(|l| l.collisions.as_slice()).unwrap_or_default() {
-            let h = match prim.shape {
-                crate::robot::Shape::Box { half_extents } => half_extents,
-                crate::robot::Shape::Cylinder {
-                    radius,
-                    half_length,
-                } => Vec3::new(radius, radius, half_length),
-                crate::robot::Shape::Sphere { radius } => Vec3::repeat(radius),
-            };
-            let t = t_tcp_link * prim.origin;
+            let (c, h) = prim.shape.local_box();
+            let t = t_tcp_link * prim.origin * Iso3::translation(c.x, c.y, c.z);
             let (mut lo, mut hi) = (Vec3::repeat(f32::INFINITY), Vec3::repeat(f32::NEG_INFINITY));
             for k in 0..8 {
                 let c = Vec3::new(
@@ -47,7 +40,7 @@ pub fn hand_boxes(
             });
         }
     };
-    let hand = model.link(crate::robot::HAND_LINK);
+    let hand = model.link(model.hand_link());
     // The palm primitive is the gripper geometry's palm; the fingers are separate links.
     add(t_tcp_hand, hand);
     add(

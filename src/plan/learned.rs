@@ -61,6 +61,7 @@ pub fn planner(
     model: &Path,
     cfg: PlannerConfig,
     approach: Approach,
+    gripper: GripperGeometry,
 ) -> Result<Box<dyn GraspPlanner>> {
     let classifier = Classifier::load(model)?;
     let crop = CropConfig {
@@ -74,7 +75,7 @@ pub fn planner(
     Ok(Box::new(SingleViewPlanner::new(
         cfg,
         approach,
-        GripperGeometry::default(),
+        gripper,
         ClassifierScorer {
             classifier,
             crop,
@@ -88,12 +89,13 @@ pub fn planner_named(
     model: &str,
     cfg: PlannerConfig,
     approach: Approach,
+    gripper: GripperGeometry,
 ) -> Result<Box<dyn GraspPlanner>> {
     if model == "geometric" {
         return Ok(Box::new(SingleViewPlanner::new(
             cfg,
             approach,
-            GripperGeometry::default(),
+            gripper,
             GeometricScorer::default(),
         )));
     }
@@ -104,5 +106,5 @@ pub fn planner_named(
             format!("{model}: no such model file (or pass `geometric`)"),
         ));
     }
-    planner(path, cfg, approach)
+    planner(path, cfg, approach, gripper)
 }

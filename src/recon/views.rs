@@ -29,6 +29,32 @@ impl Default for ViewSphere {
     }
 }
 
+impl ViewSphere {
+    /// Checks the cap: a positive radius, elevations within (0, 90]° and ordered, finite values.
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        let [lo, hi] = self.elevation_deg;
+        let [a0, a1] = self.azimuth_deg;
+        if !(self.radius.is_finite() && self.radius > 0.0) {
+            return Err(format!("views.radius = {} m must be positive", self.radius));
+        }
+        if !(lo > 0.0 && lo <= hi && hi <= 90.0) {
+            return Err(format!(
+                "views.elevation_deg = [{lo}, {hi}] must be ordered within (0, 90] degrees"
+            ));
+        }
+        if !(a0.is_finite()
+            && a1.is_finite()
+            && a0 <= a1
+            && self.center.iter().all(|c| c.is_finite()))
+        {
+            return Err(format!(
+                "views.azimuth_deg = [{a0}, {a1}] must be ordered and views.center finite"
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// A camera pose (optical frame: x right, y down, z forward) at `eye` looking at `target`, with
 /// its x axis horizontal (or along world y when looking straight down).
 pub fn look_at(eye: &Vec3, target: &Vec3) -> Iso3 {

@@ -5,6 +5,7 @@ use std::collections::HashMap;
 
 use nalgebra::{Matrix3, Translation3, UnitQuaternion, Vector3};
 
+use super::mesh_link::MeshResolver;
 use super::model::*;
 use crate::math::{Iso3, Vec3};
 
@@ -23,8 +24,32 @@ pub(super) fn finite(p: &urdf_rs::Pose) -> bool {
     p.xyz.iter().chain(p.rpy.iter()).all(|v| v.is_finite())
 }
 
-/// A URDF geometry as a primitive; meshes and capsules are rejected.
-pub(super) fn shape(g: &urdf_rs::Geometry, what: &str) -> std::result::Result<Shape, String> {
+/// A URDF geometry as shapes: one primitive, or a collision mesh's convex pieces (a visual
+/// mesh is checked, not read: nothing uses it); capsules are rejected.
+pub(super) fn shapes(
+    g: &urdf_rs::Geometry,
+    what: &str,
+    meshes: &MeshResolver,
+    collision: bool,
+) -> std::result::Result<Vec<Shape>, String> {
+    if let urdf_rs::Geometry::Mesh { filename, scale } = g {
+        let scale = scale.map_or([1.0; 3], |s| [s[0] as f32, s[1] as f32, s[2] as f32]);
+        let fail = |e: String| format!("{what}: {e}");
+        if !collision {
+            meshes.check(filename).map_err(fail)?;
+            return Ok(vec![]);
+        }
+        let pieces = meshes.pieces(filename, scale).map_err(fail)?;
+        return Ok(pieces
+            .into_iter()
+            .map(|points| Shape::Convex { points })
+            .collect());
+    }
+    shape(g, what).map(|s| vec![s])
+}
+
+/// A URDF primitive geometry as a shape; meshes and capsules are rejected.
+fn shape(g: &urdf_rs::Geometry, what: &str) -> std::result::Result<Shape, String> {
     let positive = |v: f64, field: &str| {
         if v.is_finite() && v > 0.0 {
             Ok(v as f32)
@@ -51,7 +76,7 @@ pub(super) fn shape(g: &urdf_rs::Geometry, what: &str) -> std::result::Result<Sh
             "{what}: capsule is not supported (use box, cylinder or sphere)"
         )),
         urdf_rs::Geometry::Mesh { filename, .. } => Err(format!(
-            "{what}: mesh `{filename}` is not supported (use box, cylinder or sphere)"
+            "{what}: mesh `{filename}` where a primitive was expected"
         )),
     }
 }
@@ -63,7 +88,8 @@ pub(super) fn inertial(l: &urdf_rs::Link) -> std::result::Result<Option<Inertial
         i.ixx, i.ixy, i.ixz, i.ixy, i.iyy, i.iyz, i.ixz, i.iyz, i.izz,
     );
     let mass = l.inertial.mass.value;
-    if mass == 0.0 && m.iter().all(|v| *v == 0.0) {
+    // Mass 0 is a frame link, whatever inertia it states (pybullet's Panda has such links).
+    if mass == 0.0 {
         return Ok(None);
     }
     let name = &l.name;
@@ -100,22 +126,24 @@ pub(super) fn primitives<'a>(
     >,
     link: &str,
     what: &str,
+    meshes: &MeshResolver,
 ) -> std::result::Result<Vec<Primitive>, String> {
-    items
-        .enumerate()
-        .map(|(k, (name, origin, geometry, rgba))| {
-            let label = format!("link `{link}` {what} {k}");
-            if !finite(origin) {
-                return Err(format!("{label}: origin has a non-finite value"));
-            }
-            Ok(Primitive {
+    let mut out = vec![];
+    for (k, (name, origin, geometry, rgba)) in items.enumerate() {
+        let label = format!("link `{link}` {what} {k}");
+        if !finite(origin) {
+            return Err(format!("{label}: origin has a non-finite value"));
+        }
+        for shape in shapes(geometry, &label, meshes, what == "collision")? {
+            out.push(Primitive {
                 name: name.cloned(),
                 origin: iso(origin),
-                shape: shape(geometry, &label)?,
+                shape,
                 rgba,
-            })
-        })
-        .collect()
+            });
+        }
+    }
+    Ok(out)
 }
 
 /// Colour of visuals without a material colour.
@@ -125,6 +153,7 @@ const GREY: [f32; 4] = [0.6, 0.6, 0.6, 1.0];
 pub(super) fn link(
     l: &urdf_rs::Link,
     materials: &HashMap<String, [f32; 4]>,
+    meshes: &MeshResolver,
 ) -> std::result::Result<Link, String> {
     let collisions = primitives(
         l.collision
@@ -132,6 +161,7 @@ pub(super) fn link(
             .map(|c| (c.name.as_ref(), &c.origin, &c.geometry, GREY)),
         &l.name,
         "collision",
+        meshes,
     )?;
     let visuals = primitives(
         l.visual.iter().map(|v| {
@@ -149,6 +179,7 @@ pub(super) fn link(
         }),
         &l.name,
         "visual",
+        meshes,
     )?;
     Ok(Link {
         name: l.name.clone(),
@@ -162,13 +193,14 @@ pub(super) fn link(
 /// A URDF joint, with its type, axis and limits checked.
 pub(super) fn joint(j: &urdf_rs::Joint) -> std::result::Result<Joint, String> {
     let name = &j.name;
+    let continuous = j.joint_type == urdf_rs::JointType::Continuous;
     let kind = match j.joint_type {
-        urdf_rs::JointType::Revolute => JointKind::Revolute,
+        urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => JointKind::Revolute,
         urdf_rs::JointType::Prismatic => JointKind::Prismatic,
         urdf_rs::JointType::Fixed => JointKind::Fixed,
         ref other => {
             return Err(format!(
-            "joint `{name}`: type {other:?} is not supported (only revolute, prismatic and fixed)"
+            "joint `{name}`: type {other:?} is not supported (only revolute, continuous, prismatic and fixed)"
         ))
         }
     };
@@ -194,7 +226,11 @@ pub(super) fn joint(j: &urdf_rs::Joint) -> std::result::Result<Joint, String> {
                 *j.axis.xyz
             ));
         }
-        let l = &j.limit;
+        let mut l = j.limit.clone();
+        if continuous {
+            // A continuous joint turns freely; ±2π covers every angle twice, which IK needs.
+            (l.lower, l.upper) = (-std::f64::consts::TAU, std::f64::consts::TAU);
+        }
         if !(l.lower.is_finite() && l.upper.is_finite() && l.lower < l.upper) {
             return Err(format!(
                 "joint `{name}`: bad limits: lower {} must be below upper {} (is <limit> missing?)",

@@ -7,6 +7,9 @@
 use crate::math::{Iso3, Pt3};
 use serde::{Deserialize, Serialize};
 
+/// Widest opening (m) a gripper of this harness may have; a URDF that opens wider is refused.
+pub const MAX_PLAUSIBLE_OPENING: f32 = 0.3;
+
 /// Dimensions of the gripper in metres, expressed in the grasp frame.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct GripperGeometry {

@@ -9,32 +9,36 @@ use crate::robot::gripper::{GraspBox, GripperGeometry};
 /// Largest difference in metres between the URDF and a geometry that still passes the check.
 pub const GRIPPER_TOLERANCE: f32 = 1e-4;
 
-/// Axis-aligned bounds, in frame `t` coordinates, of a primitive placed at `t_frame_shape`.
-fn bounds(t_frame_shape: &Iso3, shape: &Shape) -> GraspBox {
-    let he = match *shape {
-        Shape::Box { half_extents } => half_extents,
-        Shape::Cylinder {
-            radius,
-            half_length,
-        } => Vec3::new(radius, radius, half_length),
-        Shape::Sphere { radius } => Vec3::repeat(radius),
-    };
-    let r = t_frame_shape.rotation.to_rotation_matrix();
-    let ext = r.matrix().abs() * he;
-    let c = Pt3::from(t_frame_shape.translation.vector);
-    GraspBox {
-        min: c - ext,
-        max: c + ext,
+/// Points whose bounding box in any frame contains the primitive's (box and cylinder: the
+/// corners of their box; a convex piece: its points).
+fn hull_points(shape: &Shape) -> Vec<Vec3> {
+    if let Shape::Convex { points } = shape {
+        return points.iter().map(|p| Vec3::from(*p)).collect();
     }
+    let (c, h) = shape.local_box();
+    (0..8)
+        .map(|k| {
+            c + Vec3::new(
+                if k & 1 == 0 { -h.x } else { h.x },
+                if k & 2 == 0 { -h.y } else { h.y },
+                if k & 4 == 0 { -h.z } else { h.z },
+            )
+        })
+        .collect()
 }
 
-/// Whether a rotation maps the axes onto the axes (a signed permutation), within `tol`.
-fn axis_aligned(t: &Iso3, tol: f32) -> bool {
-    t.rotation
-        .to_rotation_matrix()
-        .matrix()
-        .iter()
-        .all(|v| v.abs() < tol || (v.abs() - 1.0).abs() < tol)
+/// Axis-aligned bounds, in frame `t`'s coordinates, of primitives placed by `t * origin`.
+fn bounds<'a>(t: &Iso3, prims: impl IntoIterator<Item = &'a Primitive>) -> Option<GraspBox> {
+    let mut b: Option<GraspBox> = None;
+    for p in prims {
+        for v in hull_points(&p.shape) {
+            let q = t * p.origin * Pt3::from(v);
+            let bb = b.get_or_insert(GraspBox { min: q, max: q });
+            bb.min = bb.min.inf(&q);
+            bb.max = bb.max.sup(&q);
+        }
+    }
+    b
 }
 
 /// `T_hand_link` of a finger link at joint position `q`.
@@ -48,16 +52,7 @@ fn finger_bounds(model: &RobotModel, which: usize, q: f32) -> GraspBox {
         .link(&model.finger_joints()[which].child)
         .expect("validated at load");
     let t = model.t_hand_tcp.inverse() * finger_frame(model, which, q);
-    let mut b = GraspBox {
-        min: Pt3::new(f32::MAX, f32::MAX, f32::MAX),
-        max: Pt3::new(f32::MIN, f32::MIN, f32::MIN),
-    };
-    for p in &link.collisions {
-        let pb = bounds(&(t * p.origin), &p.shape);
-        b.min = b.min.inf(&pb.min);
-        b.max = b.max.sup(&pb.max);
-    }
-    b
+    bounds(&t, &link.collisions).expect("fingers have collisions (validated at load)")
 }
 
 /// Opening between the inner finger faces along the tcp's y axis for finger positions `ql`, `qr`.
@@ -69,6 +64,9 @@ pub(super) fn opening_at(model: &RobotModel, ql: f32, qr: f32) -> f32 {
         b.min.y - a.max.y
     }
 }
+
+/// Cosine below which two directions count as different.
+const SAME_DIRECTION: f32 = 0.999;
 
 impl RobotModel {
     /// Finger positions `[left, right]` at full opening (the right one from its `<mimic>`).
@@ -95,74 +93,107 @@ impl RobotModel {
         ]
     }
 
-    /// The gripper as the URDF builds it, measured in the tcp frame at full opening: each finger
-    /// and the hand's `palm` collision must be one box aligned with the tcp axes.
-    pub fn gripper_geometry(&self) -> Result<GripperGeometry> {
-        let bad = |msg: String| Error::invalid(format!("gripper of {}", self.source), msg);
+    /// The grasp frame `T_hand_grasp` and the gripper, measured from the finger and hand
+    /// collision geometry at full opening: x = the hand's z (approach), y = the left finger's
+    /// opening direction, origin at the centre of the closing region (between the inner finger
+    /// faces, from the palm's front to the fingertips). The palm is the hand's collision named
+    /// `palm`, else all of the hand's collisions.
+    pub(super) fn measure_gripper(&self) -> std::result::Result<(Iso3, GripperGeometry), String> {
+        let [fl, fr] = self.finger_joints();
+        let dir = |j: &Joint| j.origin.rotation * j.axis;
+        let (dl, dr) = (dir(fl), dir(fr));
+        let approach = Vec3::z();
+        for (j, d) in [(fl, dl), (fr, dr)] {
+            if d.dot(&approach).abs() > 1.0 - SAME_DIRECTION {
+                return Err(format!(
+                    "finger joint `{}` moves along {:?} in the hand frame: it must move across the hand's z (approach) axis",
+                    j.name,
+                    d.as_slice()
+                ));
+            }
+        }
+        if dl.dot(&dr) > -SAME_DIRECTION {
+            return Err(format!(
+                "finger joints `{}` and `{}` open along {:?} and {:?} in the hand frame: a parallel gripper's fingers open in opposite directions",
+                fl.name,
+                fr.name,
+                dl.as_slice(),
+                dr.as_slice()
+            ));
+        }
+        let y = (dl - approach * dl.dot(&approach)).normalize();
+        let rot = crate::math::frame_from_xy(&approach, &y);
+        let t_rot = Iso3::from_parts(nalgebra::Translation3::identity(), rot);
         let [ql, qr] = self.open_finger_positions();
-        let mut fingers = Vec::new();
-        for (which, q) in [(0, ql), (1, qr)] {
+        let inv = t_rot.inverse();
+        let finger = |which: usize, q: f32| {
             let link = self
                 .link(&self.finger_joints()[which].child)
                 .expect("validated at load");
-            let t = self.t_hand_tcp.inverse() * finger_frame(self, which, q);
-            match link.collisions.as_slice() {
-                [p] if matches!(p.shape, Shape::Box { .. }) && axis_aligned(&(t * p.origin), 1e-4) => {
-                    fingers.push(bounds(&(t * p.origin), &p.shape))
-                }
-                _ => {
-                    return Err(bad(format!(
-                        "finger link `{}` must have exactly one collision box aligned with the tcp axes",
-                        link.name
-                    )))
-                }
-            }
-        }
+            bounds(&(inv * finger_frame(self, which, q)), &link.collisions)
+                .expect("fingers have collisions (validated at load)")
+        };
+        let (left, right) = (finger(0, ql), finger(1, qr));
         let hand = &self.links[self.hand];
-        let boxes: Vec<&Primitive> = hand
+        let named: Vec<&Primitive> = hand
             .collisions
             .iter()
-            .filter(|p| matches!(p.shape, Shape::Box { .. }))
+            .filter(|p| p.name.as_deref() == Some("palm"))
             .collect();
-        let palm = boxes
-            .iter()
-            .find(|p| p.name.as_deref() == Some("palm"))
-            .or(if boxes.len() == 1 {
-                boxes.first()
-            } else {
-                None
-            })
-            .ok_or_else(|| {
-                bad(format!(
-                    "link `{HAND_LINK}` has no collision box named `palm`"
-                ))
-            })?;
-        let t_tcp_palm = self.t_hand_tcp.inverse() * palm.origin;
-        if !axis_aligned(&t_tcp_palm, 1e-4) {
-            return Err(bad("the palm box is not aligned with the tcp axes".into()));
-        }
-        let palm = bounds(&t_tcp_palm, &palm.shape);
-        let (lo, hi) = if fingers[0].center().y < fingers[1].center().y {
-            (fingers[0], fingers[1])
+        let palm = if named.is_empty() {
+            bounds(&inv, &hand.collisions)
         } else {
-            (fingers[1], fingers[0])
-        };
+            bounds(&inv, named)
+        }
+        .ok_or_else(|| {
+            format!(
+                "hand link `{}` has no collision geometry (the palm)",
+                hand.name
+            )
+        })?;
+        let tip = left.max.x.min(right.max.x);
+        let front = palm.max.x;
+        let finger_length = tip - front;
+        if finger_length <= 0.0 {
+            return Err(format!(
+                "the fingertips (at {tip:.4} m along the approach axis) do not reach past the palm's front ({front:.4} m)"
+            ));
+        }
+        let opening = left.min.y - right.max.y;
+        if opening <= 0.0 {
+            return Err(format!(
+                "at full opening the fingers overlap by {:.4} m along the closing axis",
+                -opening
+            ));
+        }
         let size = |b: &GraspBox| b.max - b.min;
-        Ok(GripperGeometry {
-            max_opening: hi.min.y - lo.max.y,
-            finger_length: size(&lo).x,
-            finger_width: size(&lo).z,
-            finger_thickness: size(&lo).y,
+        let centre = Vec3::new(
+            0.5 * (front + tip),
+            0.5 * (left.min.y + right.max.y),
+            0.25 * (left.min.z + left.max.z + right.min.z + right.max.z),
+        );
+        let geometry = GripperGeometry {
+            max_opening: opening,
+            finger_length,
+            finger_width: size(&left).z.min(size(&right).z),
+            finger_thickness: size(&left).y.min(size(&right).y),
             palm_depth: size(&palm).x,
             palm_width: size(&palm).z,
-        })
+        };
+        let t_hand_grasp = Iso3::from_parts((rot * centre).into(), rot);
+        Ok((t_hand_grasp, geometry))
     }
 
-    /// Checks that the URDF's gripper matches `g` (dimensions and placement relative to the tcp,
-    /// within [`GRIPPER_TOLERANCE`]); the error names the first mismatching dimension.
+    /// The gripper as the URDF builds it, measured in the grasp frame at full opening.
+    pub fn gripper_geometry(&self) -> Result<GripperGeometry> {
+        Ok(self.gripper)
+    }
+
+    /// Checks that the URDF's gripper matches `g` within [`GRIPPER_TOLERANCE`]; the error names
+    /// the first mismatching dimension.
     pub fn check_gripper(&self, g: &GripperGeometry) -> Result<()> {
         let bad = |msg: String| Error::invalid(format!("gripper of {}", self.source), msg);
-        let m = self.gripper_geometry()?;
+        let m = self.gripper;
         let dims = [
             ("max_opening", m.max_opening, g.max_opening),
             ("finger_length", m.finger_length, g.finger_length),
@@ -172,52 +203,11 @@ impl RobotModel {
             ("palm_width", m.palm_width, g.palm_width),
         ];
         for (name, urdf, geom) in dims {
-            if (urdf - geom).abs() > GRIPPER_TOLERANCE {
+            if !((urdf - geom).abs() <= GRIPPER_TOLERANCE) {
                 return Err(bad(format!(
                     "{name}: URDF has {urdf:.4} m, the gripper geometry {geom:.4} m"
                 )));
             }
-        }
-        // Placement: both fingers (in either order) and the palm where the geometry puts them.
-        let [ql, qr] = self.open_finger_positions();
-        let mut urdf_fingers = [finger_bounds(self, 0, ql), finger_bounds(self, 1, qr)];
-        urdf_fingers.sort_by(|a, b| a.center().y.total_cmp(&b.center().y));
-        let near = |a: &GraspBox, b: &GraspBox| {
-            (a.min - b.min).abs().max() <= GRIPPER_TOLERANCE
-                && (a.max - b.max).abs().max() <= GRIPPER_TOLERANCE
-        };
-        for (u, e) in urdf_fingers.iter().zip(g.fingers(g.max_opening).iter()) {
-            if !near(u, e) {
-                return Err(bad(format!(
-                    "finger placement: a finger spans {:?}..{:?} in the tcp frame, the geometry puts it at {:?}..{:?} (is the tcp at the centre of the closing region?)",
-                    u.min.coords.as_slice(),
-                    u.max.coords.as_slice(),
-                    e.min.coords.as_slice(),
-                    e.max.coords.as_slice()
-                )));
-            }
-        }
-        let hand = &self.links[self.hand];
-        let palm = hand
-            .collisions
-            .iter()
-            .find(|p| p.name.as_deref() == Some("palm"))
-            .or_else(|| {
-                hand.collisions
-                    .iter()
-                    .find(|p| matches!(p.shape, Shape::Box { .. }))
-            })
-            .expect("found by gripper_geometry");
-        let u = bounds(&(self.t_hand_tcp.inverse() * palm.origin), &palm.shape);
-        let e = g.palm();
-        if !near(&u, &e) {
-            return Err(bad(format!(
-                "palm placement: the palm spans {:?}..{:?} in the tcp frame, the geometry puts it at {:?}..{:?}",
-                u.min.coords.as_slice(),
-                u.max.coords.as_slice(),
-                e.min.coords.as_slice(),
-                e.max.coords.as_slice()
-            )));
         }
         Ok(())
     }

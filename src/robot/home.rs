@@ -11,7 +11,7 @@ use crate::math::{frame_from_xy, Iso3, Vec3};
 pub const HOME_TCP_POSITION: [f32; 3] = [0.465, 0.0, 0.4];
 
 /// A nominal home for the default arm (elbow up, q1 = q3 = q5 = q7 = 0), refined by IK.
-const NOMINAL_HOME: ArmQ = [0.0, 0.446, 0.0, -1.737, 0.0, 0.959, 0.0];
+pub(super) const NOMINAL_HOME: ArmQ = [0.0, 0.446, 0.0, -1.737, 0.0, 0.959, 0.0];
 
 /// The home tcp pose: at [`HOME_TCP_POSITION`], approach straight down (−z), closing axis +y.
 pub fn home_tcp_pose() -> Iso3 {
@@ -22,10 +22,10 @@ pub fn home_tcp_pose() -> Iso3 {
     )
 }
 
-/// Solves the home configuration of `model`: IK from the nominal home, else from restarts,
-/// else the nominal home clamped into the limits.
-pub(super) fn solve_home(model: &RobotModel) -> ArmQ {
-    let nominal = model.clamp(&NOMINAL_HOME);
+/// Solves the home configuration of `model`: IK from `seed`, else from restarts; `None` when
+/// the home pose is out of reach.
+pub(super) fn solve_home(model: &RobotModel, seed: &ArmQ) -> Option<ArmQ> {
+    let nominal = model.clamp(seed);
     let tight = IkOptions {
         position_tolerance: 1e-5,
         rotation_tolerance: 1e-5,
@@ -35,5 +35,5 @@ pub(super) fn solve_home(model: &RobotModel) -> ArmQ {
     model
         .ik(&home_tcp_pose(), &nominal, &tight)
         .or_else(|_| model.ik(&home_tcp_pose(), &nominal, &IkOptions::default()))
-        .unwrap_or(nominal)
+        .ok()
 }

@@ -5,7 +5,9 @@ use std::path::Path;
 
 use super::chain::{to64, Chain};
 use super::convert::{joint, link};
+use super::mesh_link::{folder_of, MeshResolver};
 use super::model::*;
+use super::spec::{CameraMount, ModelSpec, STATED_TOLERANCE};
 use crate::error::{Error, Result};
 use crate::math::Iso3;
 
@@ -15,15 +17,45 @@ pub const DEFAULT_URDF: &str = include_str!("../../robots/ssgrasp_arm.urdf");
 /// Where the embedded default URDF came from (used in error messages).
 pub const DEFAULT_URDF_SOURCE: &str = "robots/ssgrasp_arm.urdf (embedded)";
 
+/// Largest URDF file read (bytes).
+const MAX_URDF_BYTES: u64 = 16 << 20;
+
 impl RobotModel {
-    /// Loads and validates a URDF file, whose gripper must match `GripperGeometry::default()`.
+    /// Loads and validates a URDF file built like the default arm (its link and joint names),
+    /// whose gripper must match `GripperGeometry::default()`.
     pub fn load(path: impl AsRef<Path>) -> Result<RobotModel> {
-        let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        let model = Self::from_urdf_str(&text, &path.display().to_string())?;
-        // The planner, labeller and simulator use the one geometry: a file's gripper must be it.
+        let model = Self::load_with(path, &ModelSpec::default(), None)?;
+        // Without a [model] table the planner's defaults stand for this arm: its gripper must be
+        // the default one.
         model.check_gripper(&crate::robot::GripperGeometry::default())?;
         Ok(model)
+    }
+
+    /// Loads and validates a URDF file with the names, mesh search paths and stated gripper of
+    /// `spec`, its camera at `mount` when given (else the spec's camera link).
+    pub fn load_with(
+        path: impl AsRef<Path>,
+        spec: &ModelSpec,
+        mount: Option<&CameraMount>,
+    ) -> Result<RobotModel> {
+        let path = path.as_ref();
+        let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
+        if meta.len() > MAX_URDF_BYTES {
+            return Err(Error::parse(
+                path,
+                format!(
+                    "{} bytes: larger than the {MAX_URDF_BYTES}-byte limit for a URDF",
+                    meta.len()
+                ),
+            ));
+        }
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let meshes = MeshResolver {
+            urdf_dir: folder_of(path),
+            package_paths: spec.package_paths.clone(),
+            ..MeshResolver::default()
+        };
+        Self::parse(&text, &path.display().to_string(), spec, &meshes, mount)
     }
 
     /// The default arm (`robots/ssgrasp_arm.urdf`, embedded in the binary); parsed once per
@@ -38,8 +70,26 @@ impl RobotModel {
             .clone()
     }
 
-    /// Parses and validates URDF text; `source` names it in error messages.
+    /// Parses and validates URDF text with the default arm's names; `source` names it in error
+    /// messages, meshes are looked up from the working directory.
     pub fn from_urdf_str(text: &str, source: &str) -> Result<RobotModel> {
+        Self::parse(
+            text,
+            source,
+            &ModelSpec::default(),
+            &MeshResolver::default(),
+            None,
+        )
+    }
+
+    /// Parses and validates URDF text: `source` names it in errors, `meshes` finds its meshes.
+    pub fn parse(
+        text: &str,
+        source: &str,
+        spec: &ModelSpec,
+        meshes: &MeshResolver,
+        mount: Option<&CameraMount>,
+    ) -> Result<RobotModel> {
         let err = |msg: String| Error::parse(source, msg);
         match root_element(text) {
             Some("robot") => {}
@@ -52,7 +102,7 @@ impl RobotModel {
         }
         let urdf =
             urdf_rs::read_from_string(text).map_err(|e| err(format!("URDF parse error: {e}")))?;
-        build(urdf, source).map_err(err)
+        build(urdf, source, spec, meshes, mount).map_err(err)
     }
 }
 
@@ -80,7 +130,13 @@ fn root_element(text: &str) -> Option<&str> {
 }
 
 /// Builds and validates the model from parsed URDF.
-fn build(urdf: urdf_rs::Robot, source: &str) -> std::result::Result<RobotModel, String> {
+fn build(
+    urdf: urdf_rs::Robot,
+    source: &str,
+    spec: &ModelSpec,
+    meshes: &MeshResolver,
+    mount: Option<&CameraMount>,
+) -> std::result::Result<RobotModel, String> {
     let materials: HashMap<String, [f32; 4]> = urdf
         .materials
         .iter()
@@ -98,7 +154,7 @@ fn build(urdf: urdf_rs::Robot, source: &str) -> std::result::Result<RobotModel, 
     let mut raw_links = urdf
         .links
         .iter()
-        .map(|l| link(l, &materials))
+        .map(|l| link(l, &materials, meshes))
         .collect::<std::result::Result<Vec<_>, _>>()?;
     if raw_links.is_empty() {
         return Err("the URDF has no links".into());
@@ -152,6 +208,20 @@ fn build(urdf: urdf_rs::Robot, source: &str) -> std::result::Result<RobotModel, 
         ));
     }
 
+    if let Some(base) = &spec.base_link {
+        if !link_idx.contains_key(base.as_str()) {
+            return Err(format!(
+                "model.base_link `{base}` is not a link of the URDF"
+            ));
+        }
+        if *base != roots[0] {
+            return Err(format!(
+                "model.base_link `{base}` is not the URDF's root link `{}` (links above the base are not supported)",
+                roots[0]
+            ));
+        }
+    }
+
     // Links in breadth-first order from the root (parents first); catches cycles.
     let root = link_idx[&roots[0]];
     let mut order = vec![root];
@@ -164,7 +234,16 @@ fn build(urdf: urdf_rs::Robot, source: &str) -> std::result::Result<RobotModel, 
         k += 1;
     }
     if order.len() != raw_links.len() {
-        return Err("the links do not form a tree (a cycle of joints?)".into());
+        let cut: Vec<String> = (0..raw_links.len())
+            .filter(|i| !order.contains(i))
+            .take(5)
+            .map(|i| format!("`{}`", raw_links[i].name))
+            .collect();
+        return Err(format!(
+            "the links do not form a tree: {} cannot be reached from the root `{}` (a loop of joints?)",
+            cut.join(", "),
+            raw_links[root].name
+        ));
     }
     for (i, p) in parent_of.iter().enumerate() {
         raw_links[i].parent_joint = *p;
@@ -182,7 +261,9 @@ fn build(urdf: urdf_rs::Robot, source: &str) -> std::result::Result<RobotModel, 
             .copied()
             .ok_or_else(|| format!("missing link `{name}`"))
     };
-    let hand = find_link(HAND_LINK)?;
+    let hand_link = spec.hand_link.as_str();
+    let hand = find_link(hand_link)
+        .map_err(|_| format!("model.hand_link: the URDF has no link `{hand_link}`"))?;
     let parent_joint = |l: usize| links[l].parent_joint.map(|j| &joints[j]);
 
     // The arm chain: from the hand up to the root.
@@ -196,7 +277,7 @@ fn build(urdf: urdf_rs::Robot, source: &str) -> std::result::Result<RobotModel, 
     for &j in &path {
         if joints[j].kind == JointKind::Prismatic {
             return Err(format!(
-                "joint `{}` on the arm chain from `{}` to `{HAND_LINK}` is prismatic, expected revolute or fixed",
+                "joint `{}` on the arm chain from `{}` to `{hand_link}` is prismatic, expected revolute or fixed",
                 joints[j].name, links[0].name
             ));
         }
@@ -208,7 +289,7 @@ fn build(urdf: urdf_rs::Robot, source: &str) -> std::result::Result<RobotModel, 
         .collect();
     if arm.len() != DOF {
         return Err(format!(
-            "the arm chain from `{}` to `{HAND_LINK}` has {} revolute joints ({}), expected {DOF}",
+            "the arm chain from `{}` to `{hand_link}` has {} revolute joints ({}), expected {DOF}",
             links[0].name,
             arm.len(),
             arm.iter()
@@ -240,10 +321,10 @@ fn build(urdf: urdf_rs::Robot, source: &str) -> std::result::Result<RobotModel, 
         let mut t = Iso3::identity();
         while l != hand {
             let j = parent_joint(l)
-                .ok_or_else(|| format!("link `{name}` is not attached to `{HAND_LINK}`"))?;
+                .ok_or_else(|| format!("link `{name}` is not attached to `{hand_link}`"))?;
             if j.kind != JointKind::Fixed {
                 return Err(format!(
-                    "joint `{}` between `{HAND_LINK}` and `{name}` is {:?}, expected fixed",
+                    "joint `{}` between `{hand_link}` and `{name}` is {:?}, expected fixed",
                     j.name, j.kind
                 ));
             }
@@ -252,25 +333,63 @@ fn build(urdf: urdf_rs::Robot, source: &str) -> std::result::Result<RobotModel, 
         }
         Ok(t)
     };
-    let t_hand_tcp = fixed_from_hand(TCP_LINK)?;
-    let t_hand_cam = fixed_from_hand(CAMERA_LINK)?;
+    let t_hand_cam = match mount {
+        Some(m) => {
+            let on = m.link.as_deref().unwrap_or(hand_link);
+            fixed_from_hand(on).map_err(|e| format!("hand_eye.link: {e}"))? * m.t_link_cam
+        }
+        None => {
+            let name = spec.camera_link.as_deref().unwrap_or("camera_optical");
+            if spec.camera_link.is_none() && !index.contains_key(name) {
+                return Err(format!(
+                    "no camera: the URDF has no `{name}` link; give the robot file a [hand_eye] \
+                     calibration (or model.camera_link)"
+                ));
+            }
+            fixed_from_hand(name).map_err(|e| format!("model.camera_link: {e}"))?
+        }
+    };
+    let named_tcp = match (&spec.tcp_link, &spec.tcp_offset) {
+        (Some(_), Some(_)) => {
+            return Err("give model.tcp_link or model.tcp_offset, not both".into());
+        }
+        (Some(l), None) => Some((
+            format!("model.tcp_link `{l}`"),
+            fixed_from_hand(l).map_err(|e| format!("model.tcp_link: {e}"))?,
+        )),
+        (None, Some(o)) => {
+            if o.iter().any(|v| !v.is_finite()) {
+                return Err(format!("model.tcp_offset {o:?} must be finite"));
+            }
+            // Only a position: the grasp frame's axes come from the hand and fingers.
+            Some((
+                format!("model.tcp_offset {o:?}"),
+                Iso3::translation(o[0], o[1], o[2]),
+            ))
+        }
+        (None, None) if index.contains_key("tcp") => {
+            Some(("link `tcp`".to_string(), fixed_from_hand("tcp")?))
+        }
+        (None, None) => None,
+    };
 
     // Fingers: prismatic children of the hand.
     let mut fingers = [0; 2];
-    for (f, name) in fingers.iter_mut().zip(FINGER_JOINTS) {
+    for (f, name) in fingers.iter_mut().zip(&spec.finger_joints) {
+        let name = name.as_str();
         let ji = *joint_names
             .get(name)
-            .ok_or_else(|| format!("missing joint `{name}`"))?;
+            .ok_or_else(|| format!("model.finger_joints: the URDF has no joint `{name}`"))?;
         let j = &joints[ji];
         if j.kind != JointKind::Prismatic {
             return Err(format!(
-                "joint `{name}` is {:?}, expected prismatic",
+                "finger joint `{name}` is {:?}, expected prismatic",
                 j.kind
             ));
         }
-        if j.parent != HAND_LINK {
+        if j.parent != hand_link {
             return Err(format!(
-                "joint `{name}`: parent is `{}`, expected `{HAND_LINK}`",
+                "finger joint `{name}`: parent is `{}`, expected the hand link `{hand_link}`",
                 j.parent
             ));
         }
@@ -285,7 +404,7 @@ fn build(urdf: urdf_rs::Robot, source: &str) -> std::result::Result<RobotModel, 
         *f = ji;
     }
     for j in &joints {
-        if j.mimic.is_some() && !FINGER_JOINTS.contains(&j.name.as_str()) {
+        if j.mimic.is_some() && !spec.finger_joints.contains(&j.name) {
             return Err(format!(
                 "joint `{}`: <mimic> is supported on the finger joints only",
                 j.name
@@ -309,10 +428,11 @@ fn build(urdf: urdf_rs::Robot, source: &str) -> std::result::Result<RobotModel, 
         fingers,
         hand,
         t_link7_hand,
-        t_hand_tcp,
+        t_hand_tcp: Iso3::identity(),
         t_hand_cam,
         chain,
         home: [0.0; DOF],
+        gripper: crate::robot::GripperGeometry::default(),
     };
     for f in model.finger_joints() {
         let count = model
@@ -321,11 +441,57 @@ fn build(urdf: urdf_rs::Robot, source: &str) -> std::result::Result<RobotModel, 
             .unwrap_or(0);
         if count == 0 {
             return Err(format!(
-                "finger link `{}` has no collision primitive",
+                "finger link `{}` has no collision geometry",
                 f.child
             ));
         }
     }
-    model.home = super::home::solve_home(&model);
+    let (t_hand_grasp, gripper) = model.measure_gripper()?;
+    let mut t_hand_grasp = t_hand_grasp;
+    if let Some((what, mut t)) = named_tcp {
+        if spec.tcp_offset.is_some() {
+            t.rotation = t_hand_grasp.rotation;
+        }
+        let off = (t.translation.vector - t_hand_grasp.translation.vector).norm();
+        let turn = t.rotation.angle_to(&t_hand_grasp.rotation);
+        let p = t_hand_grasp.translation.vector;
+        if off > STATED_TOLERANCE || turn > 1e-3 {
+            return Err(format!(
+                "{what}: the grasp frame must sit at the centre of the closing region, at [{:.4}, {:.4}, {:.4}] m in the hand frame with x along the hand's z and y along the left finger's opening direction, but it is {off:.4} m and {turn:.4} rad away (set model.tcp_offset = [{:.4}, {:.4}, {:.4}] or leave the tcp out)",
+                p.x, p.y, p.z, p.x, p.y, p.z
+            ));
+        }
+        // The URDF's own frame, exactly (the measurement agrees within rounding).
+        t_hand_grasp = t;
+    }
+
+    let max_open = crate::robot::gripper::MAX_PLAUSIBLE_OPENING;
+    if gripper.max_opening > max_open {
+        return Err(format!(
+            "the gripper opens {:.3} m between the fingers, more than the {max_open} m a parallel gripper of this harness may open (check the finger joints' limits)",
+            gripper.max_opening
+        ));
+    }
+    if let Some(stated) = &spec.gripper {
+        stated.check(&gripper)?;
+    }
+    model.t_hand_tcp = t_hand_grasp;
+    model.gripper = gripper;
+    let default = crate::robot::GripperGeometry::default();
+    if *spec == ModelSpec::default() && model.check_gripper(&default).is_ok() {
+        // The default arm's gripper is the default geometry, exactly.
+        model.gripper = default;
+    }
+    let seed = match spec.home_seed {
+        Some(s) => s,
+        None if *spec == ModelSpec::default() => super::home::NOMINAL_HOME,
+        None => model.mid_range(),
+    };
+    model.home = super::home::solve_home(&model, &seed).ok_or_else(|| {
+        format!(
+            "the home pose (tcp at {:?} m, pointing down) is out of this arm's reach from the IK seed {seed:?}; give model.home_seed",
+            super::home::HOME_TCP_POSITION
+        )
+    })?;
     Ok(model)
 }

@@ -4,11 +4,14 @@
 //! - [`model`]: the public data the simulator builds the arm from (links, joints, inertials,
 //!   collision primitives) and the fixed hand frames `T_link7_hand`, `T_hand_tcp`, `T_hand_cam`.
 //! - [`load`]: URDF → [`RobotModel`] with validation; [`RobotModel::default_arm`] is embedded.
+//! - [`spec`]: what a robot file names (base, hand, tcp, fingers, camera, mesh paths);
+//!   [`mesh_link`]: link meshes found and cut into convex pieces.
 //! - [`kinematics`]: link poses, tcp and camera poses (eq. 1), the tcp Jacobian.
 //! - [`ik`]: limit-respecting IK with restarts; [`home`]: the ready pose.
 //! - [`approach`]: the approach geometry planner and executor share.
 //! - [`gripper`]: the one gripper geometry (grasp frame: x approach, y closing);
 //!   [`gripper_check`]: the URDF's gripper against it.
+//! - [`reach`]: where the gripper can point straight down.
 //! - [`graspable`]: whether a library object can be grasped at all (width, weight).
 
 #![warn(missing_docs)]
@@ -23,7 +26,10 @@ pub mod home;
 pub mod ik;
 pub mod kinematics;
 pub mod load;
+pub mod mesh_link;
 pub mod model;
+pub mod reach;
+pub mod spec;
 #[cfg(test)]
 mod tests;
 
@@ -34,6 +40,6 @@ pub use ik::{IkOptions, IkSolution};
 pub use kinematics::Jacobian;
 pub use load::DEFAULT_URDF;
 pub use model::{
-    ArmQ, Inertial, Joint, JointKind, JointLimits, Link, Mimic, Primitive, RobotModel, Shape,
-    CAMERA_LINK, DOF, FINGER_JOINTS, HAND_LINK, TCP_LINK,
+    ArmQ, Inertial, Joint, JointKind, JointLimits, Link, Mimic, Primitive, RobotModel, Shape, DOF,
 };
+pub use spec::{CameraMount, ModelSpec, StatedGripper};

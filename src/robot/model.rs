@@ -11,16 +11,8 @@ pub const DOF: usize = 7;
 /// Arm joint positions in radians, in chain order (joint1 first).
 pub type ArmQ = [f32; DOF];
 
-/// Name of the hand link (the end effector `ee`; its frame is the flange frame).
-pub const HAND_LINK: &str = "hand";
-/// Name of the fixed link whose frame is the grasp frame at full opening.
-pub const TCP_LINK: &str = "tcp";
-/// Name of the fixed link whose frame is the depth camera's optical frame.
-pub const CAMERA_LINK: &str = "camera_optical";
-/// Names of the two prismatic finger joints (left = +y of the hand, right = −y).
-pub const FINGER_JOINTS: [&str; 2] = ["finger_left_joint", "finger_right_joint"];
-
-/// Kind of a joint as the model keeps it (URDF continuous, floating and planar are rejected).
+/// Kind of a joint as the model keeps it (URDF continuous joints are revolute with a ±2π range;
+/// floating and planar ones are rejected).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum JointKind {
     /// Rotation about `axis`, position in radians.
@@ -111,7 +103,7 @@ pub struct Inertial {
 }
 
 /// A collision or visual primitive, centred on its own frame.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub enum Shape {
     /// Box with half extents along the frame's x, y, z.
     Box {
@@ -130,6 +122,34 @@ pub enum Shape {
         /// Radius in metres.
         radius: f32,
     },
+    /// The convex hull of points (one piece of a mesh), in the frame's coordinates.
+    Convex {
+        /// The points (metres).
+        points: std::sync::Arc<[[f32; 3]]>,
+    },
+}
+
+impl Shape {
+    /// Centre and half extents of the shape's bounding box in its own frame.
+    pub fn local_box(&self) -> (Vec3, Vec3) {
+        match self {
+            Shape::Box { half_extents } => (Vec3::zeros(), *half_extents),
+            Shape::Cylinder {
+                radius,
+                half_length,
+            } => (Vec3::zeros(), Vec3::new(*radius, *radius, *half_length)),
+            Shape::Sphere { radius } => (Vec3::zeros(), Vec3::repeat(*radius)),
+            Shape::Convex { points } => {
+                let (mut lo, mut hi) = (Vec3::repeat(f32::MAX), Vec3::repeat(f32::MIN));
+                for p in points.iter() {
+                    let v = Vec3::from(*p);
+                    lo = lo.inf(&v);
+                    hi = hi.sup(&v);
+                }
+                ((lo + hi) * 0.5, (hi - lo) * 0.5)
+            }
+        }
+    }
 }
 
 /// A primitive placed in a link: `origin` is `T_link_shape`.
@@ -152,11 +172,11 @@ pub struct Link {
     pub name: String,
     /// Index into [`RobotModel::joints`] of the joint whose child this link is (`None` for the root).
     pub parent_joint: Option<usize>,
-    /// Mass properties; `None` for massless frame links (`tcp`, `camera_optical`).
+    /// Mass properties; `None` for massless frame links (a tcp or camera frame).
     pub inertial: Option<Inertial>,
-    /// Collision primitives.
+    /// Collision primitives (a mesh gives one convex piece each).
     pub collisions: Vec<Primitive>,
-    /// Visual primitives.
+    /// Visual primitives (visual meshes are checked but not kept).
     pub visuals: Vec<Primitive>,
 }
 
@@ -182,6 +202,7 @@ pub struct RobotModel {
     pub(super) t_hand_cam: Iso3,
     pub(super) chain: Chain,
     pub(super) home: ArmQ,
+    pub(super) gripper: super::GripperGeometry,
 }
 
 impl RobotModel {
@@ -220,6 +241,18 @@ impl RobotModel {
     /// The arm joints' names in chain order.
     pub fn arm_joint_names(&self) -> Vec<String> {
         self.arm_joints().map(|j| j.name.clone()).collect()
+    }
+    /// The hand (flange) link's name.
+    pub fn hand_link(&self) -> &str {
+        &self.links[self.hand].name
+    }
+    /// The hand link's index in [`RobotModel::links`].
+    pub fn hand_index(&self) -> usize {
+        self.hand
+    }
+    /// The gripper measured from the URDF's finger links, in the grasp frame.
+    pub fn gripper(&self) -> super::GripperGeometry {
+        self.gripper
     }
     /// The finger joints `[left, right]` (prismatic, children of the hand).
     pub fn finger_joints(&self) -> [&Joint; 2] {

@@ -76,7 +76,7 @@ fn loads_default_and_file() {
         .collect();
     assert!(masses.windows(2).all(|w| w[0] >= w[1]), "{masses:?}");
     for l in m.links() {
-        let frame_only = l.name == TCP_LINK || l.name == CAMERA_LINK;
+        let frame_only = l.name == "tcp" || l.name == "camera_optical";
         assert_eq!(l.collisions.is_empty(), frame_only, "{}", l.name);
         assert_eq!(l.visuals.is_empty(), frame_only, "{}", l.name);
         assert_eq!(l.inertial.is_none(), frame_only, "{}", l.name);
@@ -126,7 +126,7 @@ fn fk_zero_configuration() {
     let tcp = m.tcp_pose(&q).unwrap();
     assert_pos(&tcp, [0.0, 0.0, flange + FLANGE_TCP], "tcp");
     assert_axes(&tcp, [0.0, 0.0, 1.0], [0.0, 1.0, 0.0], "tcp");
-    let tree = m.link_pose(&q, TCP_LINK).unwrap();
+    let tree = m.link_pose(&q, "tcp").unwrap();
     assert!(
         (tree.translation.vector - tcp.translation.vector).norm() < 1e-6
             && tree.rotation.angle_to(&tcp.rotation) < 1e-5
@@ -138,7 +138,12 @@ fn fk_zero_configuration() {
     assert_axes(&cam, [0.0, 1.0, 0.0], [-c, 0.0, -s], "camera");
     assert!((cam.rotation * Vec3::z() - Vec3::new(-s, 0.0, c)).norm() < 1e-5);
     assert!(
-        (m.link_pose(&q, CAMERA_LINK).unwrap().translation.vector - cam.translation.vector).norm()
+        (m.link_pose(&q, "camera_optical")
+            .unwrap()
+            .translation
+            .vector
+            - cam.translation.vector)
+            .norm()
             < 1e-6
     );
     // Fingers fully open: inner faces 35 mm either side of the hand's y = 0 plane.
@@ -392,11 +397,22 @@ fn malformed_urdf_errors() {
         "<joint name=\"joint3\" type=\"fixed\">",
     ));
     assert!(e.contains("6 revolute joints"), "{e}");
+    // A continuous joint is a revolute one over ±2π.
+    let m = RobotModel::from_urdf_str(
+        &edited(
+            "<joint name=\"joint3\" type=\"revolute\">",
+            "<joint name=\"joint3\" type=\"continuous\">",
+        ),
+        "c.urdf",
+    )
+    .unwrap();
+    let l = m.joint("joint3").unwrap().limits;
+    assert!((l.upper - std::f32::consts::TAU).abs() < 1e-6 && l.lower == -l.upper);
     let e = load_err(&edited(
         "<joint name=\"joint3\" type=\"revolute\">",
-        "<joint name=\"joint3\" type=\"continuous\">",
+        "<joint name=\"joint3\" type=\"floating\">",
     ));
-    assert!(e.contains("joint3") && e.contains("Continuous"), "{e}");
+    assert!(e.contains("joint3") && e.contains("Floating"), "{e}");
     let e = load_err(&edited(
         "lower=\"-2.094395\" upper=\"2.094395\"",
         "lower=\"2.094395\" upper=\"-2.094395\"",
@@ -453,17 +469,18 @@ fn gripper_check() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("palm_width"), "{e}");
-    // A tcp moved off the closing region's centre fails on placement.
+    // A tcp link moved off the closing region's centre is refused at load, naming it.
     let shifted = edited(
         "<origin xyz=\"0 0 0.045\" rpy=\"0 -1.5707963 0\"/>",
         "<origin xyz=\"0 0 0.05\" rpy=\"0 -1.5707963 0\"/>",
     );
     let e = RobotModel::from_urdf_str(&shifted, "shifted.urdf")
-        .unwrap()
-        .check_gripper(&g)
         .unwrap_err()
         .to_string();
-    assert!(e.contains("placement"), "{e}");
+    assert!(
+        e.contains("shifted.urdf") && e.contains("tcp") && e.contains("0.0450"),
+        "{e}"
+    );
     // Finger widths map to finger joint positions.
     assert_eq!(m.finger_positions_for_width(0.07), [0.035, 0.035]);
     let [a, b] = m.finger_positions_for_width(0.03);
@@ -515,4 +532,16 @@ fn ik_stress() {
             start.elapsed() / n as u32
         );
     }
+}
+
+#[test]
+fn the_default_arm_points_straight_down_only_beyond_a_third_of_a_metre() {
+    let m = model();
+    let r = super::reach::top_down_reach(&m, [0.2, 0.0], [0.7, 0.0], 0.05, 0.05);
+    assert_eq!(r.xs.len(), 11);
+    // Near the base the wrist cannot fold far enough; from the middle of the table on it can.
+    assert!(!r.reached[0][0], "{r:?}");
+    assert!(r.reached[0][6], "{r:?}");
+    let min_x = r.min_x().unwrap();
+    assert!((0.3..=0.4).contains(&min_x), "{min_x}");
 }

@@ -119,11 +119,23 @@ pub fn arm_build(model: &RobotModel) -> Result<ArmBuild> {
                 .push((inertial.mass, t_b_l * inertial.com, inertial.inertia));
         }
         for p in &l.collisions {
-            let shape = match p.shape {
+            let shape = match &p.shape {
                 Shape::Box { half_extents } => {
                     SharedShape::cuboid(half_extents.x, half_extents.y, half_extents.z)
                 }
-                Shape::Sphere { radius } => SharedShape::ball(radius),
+                Shape::Sphere { radius } => SharedShape::ball(*radius),
+                Shape::Convex { points } => {
+                    let pts: Vec<_> = points
+                        .iter()
+                        .map(|v| rapier3d::math::Vector::new(v[0], v[1], v[2]))
+                        .collect();
+                    SharedShape::convex_hull(&pts).ok_or_else(|| {
+                        Error::invalid(
+                            format!("link `{}`", l.name),
+                            "a collision mesh piece has no volume (flat or too few points)",
+                        )
+                    })?
+                }
                 Shape::Cylinder {
                     radius,
                     half_length,
@@ -132,7 +144,7 @@ pub fn arm_build(model: &RobotModel) -> Result<ArmBuild> {
                     let rot = Iso3::rotation(crate::math::Vec3::x() * std::f32::consts::FRAC_PI_2);
                     bodies[b].shapes.push((
                         t_b_l * p.origin * rot,
-                        SharedShape::cylinder(half_length, radius),
+                        SharedShape::cylinder(*half_length, *radius),
                     ));
                     continue;
                 }

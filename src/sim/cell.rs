@@ -5,7 +5,6 @@ use crate::error::{Error, Result};
 use crate::hardware::safety::{Safe, SafetyConfig};
 use crate::math::Iso3;
 use crate::object::{arrange, Arrangement, ObjectLibrary, PlacedObject, SceneSpec};
-use crate::robot::RobotModel;
 use crate::sim::sim_robot::{SimRobot, SimRobotConfig};
 use crate::sim::world::{PhysicsParams, World};
 use std::path::{Path, PathBuf};
@@ -148,7 +147,8 @@ impl Cell {
                 world.remove_object(p.id);
             }
         }
-        let sim = SimRobot::new(world, RobotModel::default_arm(), config)?;
+        let model = config.model();
+        let sim = SimRobot::new(world, model, config)?;
         let robot = behind_safety(sim, &SafetyConfig::default())?;
         Ok(Cell {
             robot,

@@ -5,6 +5,7 @@ pub mod cell;
 pub mod contacts;
 pub mod fixed;
 pub mod record;
+pub mod robot_config;
 pub mod sim_robot;
 pub mod truth;
 pub mod world;

@@ -1,7 +1,6 @@
 //! `SimRobot`: the [`Robot`] adapter trait implemented by stepping the rapier world, and the
 //! sim-only [`SimTruth`] interface used for judging and for measuring data quality.
 
-use crate::camera::noise::NoiseModel;
 use crate::camera::raycast::RenderScene;
 use crate::camera::{DepthFrame, Intrinsics};
 use crate::error::{Error, Result};
@@ -14,13 +13,9 @@ use crate::robot::{IkOptions, RobotModel};
 use crate::sim::arm_build::{arm_build, ArmBuild};
 use crate::sim::world::World;
 
+pub use super::robot_config::{SimRobotConfig, MAX_JOINT_TOLERANCE, MAX_TCP_TOLERANCE};
 pub use super::truth::SimTruth;
-use serde::{Deserialize, Serialize};
 
-/// Loosest joint tolerance of a simulated move's arrival (rad).
-pub const MAX_JOINT_TOLERANCE: f32 = 0.05;
-/// Loosest tcp tolerance of a simulated move's arrival (m).
-pub const MAX_TCP_TOLERANCE: f32 = 0.002;
 /// Integral gain of the arm's position hold (1/s): a steady sag is taken out in ~1/this s.
 const ARM_INTEGRAL_GAIN: f32 = 10.0;
 /// Largest integral correction per joint (rad).
@@ -28,107 +23,6 @@ const ARM_INTEGRAL_LIMIT: f32 = 0.01;
 /// Joint errors integrate only within this band (rad): a sag under load, not a blocked or
 /// still-moving arm, whose wound-up correction would jerk it when freed.
 const ARM_INTEGRAL_BAND: f32 = 0.01;
-
-/// Settings of the simulated robot beyond the physics: motion, gripper and camera.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct SimRobotConfig {
-    /// Joint speed used to interpolate joint-space moves (rad/s).
-    pub joint_speed: f32,
-    /// A move has arrived when every joint is within this many radians of its target and the
-    /// tcp within `tcp_tolerance`.
-    pub joint_tolerance: f32,
-    /// A move has arrived when the tcp is within this many metres of the target joints' tcp
-    /// (and every joint within `joint_tolerance`).
-    pub tcp_tolerance: f32,
-    /// Force used to open the fingers (N).
-    pub open_force: f32,
-    /// Depth camera intrinsics.
-    pub intrinsics: Intrinsics,
-    /// Maximum depth range of the camera (m); farther returns read 0.
-    pub max_range: f32,
-    /// Depth noise model.
-    pub noise: NoiseModel,
-    /// Hand-eye calibration error applied to the *reported* camera pose: translation (m) and
-    /// rotation (rad, axis-angle vector), to study calibration sensitivity.
-    pub hand_eye_error: [f32; 6],
-    /// Whether the fingers are visible to the depth camera.
-    pub fingers_in_view: bool,
-    /// Seed of the camera noise.
-    pub seed: u64,
-}
-
-impl SimRobotConfig {
-    /// Checks the motion and gripper settings against `model`'s URDF; the message names
-    /// `section.key` (e.g. `sim.joint_speed`).
-    pub fn check(&self, model: &RobotModel, section: &str) -> std::result::Result<(), String> {
-        let fastest = model
-            .arm_joints()
-            .map(|j| j.limits.velocity)
-            .fold(0.0f32, f32::max);
-        let v = self.joint_speed;
-        if !(v.is_finite() && v > 0.0) {
-            return Err(format!(
-                "{section}.joint_speed = {v} must be a positive number (rad/s)"
-            ));
-        }
-        if v > fastest * (1.0 + 1e-6) {
-            return Err(format!(
-                "{section}.joint_speed = {v} rad/s exceeds the URDF's fastest joint ({fastest} rad/s); \
-                 the simulator moves no joint faster than its URDF limit"
-            ));
-        }
-        for (key, tol, max_tol, unit) in [
-            (
-                "joint_tolerance",
-                self.joint_tolerance,
-                MAX_JOINT_TOLERANCE,
-                "rad",
-            ),
-            ("tcp_tolerance", self.tcp_tolerance, MAX_TCP_TOLERANCE, "m"),
-        ] {
-            if !(tol.is_finite() && tol > 0.0 && tol <= max_tol) {
-                return Err(format!(
-                    "{section}.{key} = {tol} {unit} must lie in (0, {max_tol}] {unit}"
-                ));
-            }
-        }
-        let effort = model
-            .finger_joints()
-            .first()
-            .map_or(f32::INFINITY, |j| j.limits.effort);
-        let f = self.open_force;
-        if !(f.is_finite() && f > 0.0 && f <= effort * (1.0 + 1e-6)) {
-            return Err(format!(
-                "{section}.open_force = {f} N must lie in (0, {effort}] N (the fingers' URDF effort)"
-            ));
-        }
-        if !(self.max_range.is_finite() && self.max_range > 0.0) {
-            return Err(format!(
-                "{section}.max_range = {} m must be a positive number",
-                self.max_range
-            ));
-        }
-        Ok(())
-    }
-}
-
-impl Default for SimRobotConfig {
-    fn default() -> Self {
-        SimRobotConfig {
-            joint_speed: 1.5,
-            joint_tolerance: 0.01,
-            tcp_tolerance: 0.001,
-            open_force: 40.0,
-            intrinsics: Intrinsics::default(),
-            max_range: 2.0,
-            noise: NoiseModel::default(),
-            hand_eye_error: [0.0; 6],
-            fingers_in_view: true,
-            seed: 0,
-        }
-    }
-}
 
 /// What the fingers' controller drives toward: goal joint positions and the force cap; `hold`
 /// once a grip has closed (the fingers then squeeze from position targets, see
@@ -198,14 +92,9 @@ impl SimRobot {
             .map_err(|m| Error::invalid("simulated robot settings", m))?;
         let build = arm_build(&model)?;
         world.add_articulation(&Iso3::identity(), &build.links, &build.joints)?;
-        let gripper = GripperGeometry::default();
-        model.check_gripper(&gripper)?;
+        let gripper = model.gripper();
         let arm_dofs = model.arm_joints().len();
-        let hand_index = model
-            .links()
-            .iter()
-            .position(|l| l.name == crate::robot::HAND_LINK)
-            .ok_or_else(|| Error::invalid("robot model", "no hand link"))?;
+        let hand_index = model.hand_index();
         let hand_body = build.link_bodies[hand_index].0;
         let rng = Rng::new(config.seed);
         let mut robot = SimRobot {
@@ -229,7 +118,7 @@ impl SimRobot {
             arm_bias: vec![],
             held: Default::default(),
         };
-        robot.fingers.force = robot.config.open_force;
+        robot.fingers.force = robot.config.open_force(&robot.model);
         let home = robot.model.home();
         robot.teleport(&home, robot.gripper.max_opening)?;
         Ok(robot)
@@ -478,12 +367,7 @@ impl SimRobot {
 
     /// The simulated (true) pose of the hand link, for judging and tests.
     pub fn true_hand_pose(&self) -> Result<Iso3> {
-        let hand_index = self
-            .model
-            .links()
-            .iter()
-            .position(|l| l.name == crate::robot::HAND_LINK)
-            .unwrap_or(0);
+        let hand_index = self.model.hand_index();
         Ok(self.world.link_pose(self.hand_body)? * self.build.link_bodies[hand_index].1)
     }
 
@@ -619,7 +503,7 @@ impl Robot for SimRobot {
             });
         }
         let goal = self.model.finger_positions_for_width(width);
-        let force = self.config.open_force;
+        let force = self.config.open_force(&self.model);
         self.move_fingers(goal, force, 1.0, |w| (w - width).abs() < 5e-4)?;
         Ok(())
     }
@@ -670,6 +554,11 @@ impl Robot for SimRobot {
         let scene = RenderScene::from_shapes(shapes)?;
         let intr = self.config.intrinsics;
         let mut img = scene.render(&intr, &t_true, self.config.max_range)?;
+        let near = self.config.min_range;
+        img.depth
+            .iter_mut()
+            .filter(|d| **d < near)
+            .for_each(|d| *d = 0.0);
         self.config.noise.apply(&mut img, &mut self.rng);
         let t_world_cam = self.reported_camera_pose(&q)?;
         Ok(img.into_frame(t_world_cam, self.world.time, q))

@@ -51,6 +51,7 @@ fn live_collection_quits_resumes_and_stops_at_exactly_n() {
         samples: 150,
         seed: 4,
         views: 4,
+        sphere: Default::default(),
         rearrange_every: 1,
         recon: ReconstructConfig::default(),
         label: LabelConfig {

@@ -26,4 +26,5 @@ mod safety;
 mod scene_cli;
 mod tidy;
 mod trial;
+mod urdf_arm;
 mod wrong_successes;

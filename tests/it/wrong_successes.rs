@@ -215,7 +215,7 @@ fn plan_refuses_a_urdf_with_another_gripper_or_another_root_element() {
         (
             "wide",
             arm.replace("upper=\"0.035\"", "upper=\"0.5\""),
-            "max_opening: URDF has 1.0000 m",
+            "opens 1.000 m",
         ),
         (
             "robo",
