@@ -21,6 +21,7 @@ fn one_arrangement(c: &mut Criterion) {
         samples: 1_000_000,
         seed: 1,
         views: 6,
+        sphere: Default::default(),
         pushes: 0,
         shard: (0, 1),
         recon: Default::default(),

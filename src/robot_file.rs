@@ -270,7 +270,7 @@ impl RobotConfig {
     /// The simulated robot's settings: the file's `[sim]` table, else the defaults, simulating
     /// this file's arm.
     pub fn sim_config(&self) -> Result<SimRobotConfig> {
-        Ok(self.simulating(self.sim.clone().unwrap_or_default())?)
+        self.simulating(self.sim.clone().unwrap_or_default())
     }
 
     /// `config` set to simulate this file's arm (its URDF and camera mount).

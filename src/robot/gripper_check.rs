@@ -203,7 +203,9 @@ impl RobotModel {
             ("palm_width", m.palm_width, g.palm_width),
         ];
         for (name, urdf, geom) in dims {
-            if !((urdf - geom).abs() <= GRIPPER_TOLERANCE) {
+            // NaN is never within.
+            let within = (urdf - geom).abs() <= GRIPPER_TOLERANCE;
+            if !within {
                 return Err(bad(format!(
                     "{name}: URDF has {urdf:.4} m, the gripper geometry {geom:.4} m"
                 )));
