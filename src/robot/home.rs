@@ -22,8 +22,9 @@ pub fn home_tcp_pose() -> Iso3 {
     )
 }
 
-/// Solves the home configuration of `model`: IK from `seed`, else from restarts; `None` when
-/// the home pose is out of reach.
+/// Solves the home configuration of `model`: IK from `seed`, else from restarts, for the home
+/// pose and for it turned by π about the approach (the same for a parallel gripper), keeping the
+/// solution farther from the joint limits; `None` when neither is in reach.
 pub(super) fn solve_home(model: &RobotModel, seed: &ArmQ) -> Option<ArmQ> {
     let nominal = model.clamp(seed);
     let tight = IkOptions {
@@ -32,8 +33,27 @@ pub(super) fn solve_home(model: &RobotModel, seed: &ArmQ) -> Option<ArmQ> {
         restarts: 0,
         ..IkOptions::default()
     };
-    model
-        .ik(&home_tcp_pose(), &nominal, &tight)
-        .or_else(|_| model.ik(&home_tcp_pose(), &nominal, &IkOptions::default()))
-        .ok()
+    let solve = |pose: &Iso3| {
+        model
+            .ik(pose, &nominal, &tight)
+            .or_else(|_| model.ik(pose, &nominal, &IkOptions::default()))
+            .ok()
+    };
+    let home = home_tcp_pose();
+    let turned = home * Iso3::rotation(Vec3::x() * std::f32::consts::PI);
+    // Squared distance from mid-range in units of each joint's half range.
+    let (lo, hi) = (model.lower(), model.upper());
+    let spread = |q: &ArmQ| -> f32 {
+        (0..q.len())
+            .map(|i| {
+                let h = 0.5 * (hi[i] - lo[i]);
+                ((q[i] - 0.5 * (hi[i] + lo[i])) / h).powi(2)
+            })
+            .sum()
+    };
+    match (solve(&home), solve(&turned)) {
+        (Some(a), Some(b)) if spread(&b) < spread(&a) => Some(b),
+        (Some(a), _) => Some(a),
+        (None, b) => b,
+    }
 }

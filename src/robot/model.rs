@@ -310,7 +310,8 @@ impl RobotModel {
         super::gripper_check::opening_at(self, ql, qr)
     }
     /// The ready pose: the gripper pointing straight down over the workspace, tcp at
-    /// [`super::HOME_TCP_POSITION`], closing axis along world y, elbow up.
+    /// [`super::HOME_TCP_POSITION`], closing axis along world ±y (whichever keeps the joints
+    /// farther from their limits), elbow up.
     pub fn home(&self) -> ArmQ {
         self.home
     }
