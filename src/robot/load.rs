@@ -316,22 +316,34 @@ fn build(
     let t_link7_hand = acc;
 
     // tcp and camera: fixed to the hand through fixed joints only.
-    let fixed_from_hand = |name: &str| -> std::result::Result<Iso3, String> {
-        let mut l = find_link(name)?;
-        let mut t = Iso3::identity();
-        while l != hand {
-            let j = parent_joint(l)
-                .ok_or_else(|| format!("link `{name}` is not attached to `{hand_link}`"))?;
+    // `T_from_to` along fixed joints from link `from` down to its descendant `to`.
+    let fixed_down = |from: usize, to: usize| -> Option<std::result::Result<Iso3, String>> {
+        // `None` unless `from` is `to` or one of its ancestors.
+        let mut a = to;
+        while a != from {
+            a = index[parent_joint(a)?.parent.as_str()];
+        }
+        let (mut l, mut t) = (to, Iso3::identity());
+        while l != from {
+            let j = parent_joint(l)?;
             if j.kind != JointKind::Fixed {
-                return Err(format!(
-                    "joint `{}` between `{hand_link}` and `{name}` is {:?}, expected fixed",
-                    j.name, j.kind
-                ));
+                return Some(Err(format!(
+                    "joint `{}` between `{}` and `{}` is {:?}, expected fixed",
+                    j.name, links[from].name, links[to].name, j.kind
+                )));
             }
             t = j.origin * t;
             l = index[j.parent.as_str()];
         }
-        Ok(t)
+        Some(Ok(t))
+    };
+    // `T_hand_link` of a link fixed to the hand: below it (a tcp, a camera) or above it (the
+    // flange the hand is bolted to).
+    let fixed_from_hand = |name: &str| -> std::result::Result<Iso3, String> {
+        let l = find_link(name)?;
+        fixed_down(hand, l)
+            .or_else(|| fixed_down(l, hand).map(|t| t.map(|t| t.inverse())))
+            .unwrap_or_else(|| Err(format!("link `{name}` is not attached to `{hand_link}`")))
     };
     let t_hand_cam = match mount {
         Some(m) => {

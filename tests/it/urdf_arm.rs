@@ -125,7 +125,7 @@ fn write_arm(dir: &Path) -> PathBuf {
     }
     u += &link("hand", "package://my_arm_description/meshes/hand.stl");
     u += &format!(
-        "<joint name=\"hand_fixed\" type=\"fixed\"><parent link=\"{parent}\"/><child link=\"hand\"/><origin xyz=\"0 0 0\" rpy=\"0 0 0\"/></joint>\n"
+        "<joint name=\"hand_fixed\" type=\"fixed\"><parent link=\"{parent}\"/><child link=\"hand\"/><origin xyz=\"0 0 0.01\" rpy=\"0 0 0\"/></joint>\n"
     );
     let finger = "package://my_arm_description/meshes/finger.obj";
     u += &format!(
@@ -177,7 +177,7 @@ fn a_mesh_arm_loads_with_fk_as_its_dh_parameters_and_a_gripper_measured_from_its
     let mut rng = ssgrasp::rng::Rng::new(3);
     for _ in 0..20 {
         let q: Vec<f32> = (0..7).map(|_| rng.range(-2.5, 2.5)).collect();
-        let ours = m.link_pose(&q, "hand").unwrap().cast::<f64>();
+        let ours = m.link_pose(&q, "f7").unwrap().cast::<f64>();
         let dh = dh_fk(&q);
         let dp = (ours.translation.vector - dh.translation.vector).norm();
         let dr = ours.rotation.angle_to(&dh.rotation);
@@ -213,6 +213,22 @@ fn a_mesh_arm_loads_with_fk_as_its_dh_parameters_and_a_gripper_measured_from_its
     // The home pose points the gripper down at the home position.
     let home = m.tcp_pose(&m.home()).unwrap();
     assert!((home.rotation * nalgebra::Vector3::x()).z < -0.999);
+    // A hand-eye given in the flange above the hand (fixed to it) is the same mount.
+    let dir2 = tmp("flange");
+    write_arm(&dir2);
+    let p = robot_file(&dir2, "");
+    let text = std::fs::read_to_string(&p).unwrap();
+    std::fs::write(
+        &p,
+        text.replace("[hand_eye]\n", "[hand_eye]\nlink = \"f7\"\n"),
+    )
+    .unwrap();
+    let flange = RobotConfig::load(&p).unwrap().model().unwrap();
+    let cam = flange.t_hand_cam().translation.vector;
+    assert!(
+        (cam.x - 0.07).abs() < 1e-6 && (cam.z + 0.01).abs() < 1e-6,
+        "{cam:?}"
+    );
     // A stated gripper that agrees passes; a tcp where the closing region is centred passes.
     let ok = RobotConfig::load(robot_file(
         &dir,
