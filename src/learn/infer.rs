@@ -52,8 +52,13 @@ impl Classifier {
 
     /// Reads a model file (or a checkpoint's network).
     pub fn load(path: &Path) -> Result<Self> {
-        let (spec, net, _) = super::file::load_model(path, &super::cpu())?;
-        Ok(Classifier::new(&spec, &net))
+        Ok(Self::load_with_info(path)?.0)
+    }
+
+    /// Loads a model file with its `info` (training options, validation, the gripper).
+    pub fn load_with_info(path: &Path) -> Result<(Self, serde_json::Value)> {
+        let (spec, net, info) = super::file::load_model(path, &super::cpu())?;
+        Ok((Classifier::new(&spec, &net), info))
     }
 
     /// The network's description.

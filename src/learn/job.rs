@@ -144,7 +144,13 @@ impl Prepared<'_> {
     pub fn train(self, progress: &mut dyn FnMut(&Progress)) -> Result<Trained> {
         let job = self.job;
         let _lock = OutLock::acquire(&job.out, "train")?;
-        let files = TrainFiles::beside(&job.out);
+        let files = TrainFiles {
+            gripper: crate::dataset::manifest::Manifest::load(&job.data)?
+                .config
+                .get("gripper")
+                .cloned(),
+            ..TrainFiles::beside(&job.out)
+        };
         // A run killed before its first checkpoint has nothing to continue: it starts over.
         let resume = job.resume && files.checkpoint.exists();
         if job.resume && !resume {

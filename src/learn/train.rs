@@ -126,6 +126,9 @@ pub struct TrainFiles {
     pub model: PathBuf,
     /// Last epoch's checkpoint (network + optimizer + history).
     pub checkpoint: PathBuf,
+    /// The gripper the training data was labelled and cropped for (the dataset manifest's
+    /// `config.gripper`), recorded in the model so a planner for another gripper refuses it.
+    pub gripper: Option<serde_json::Value>,
 }
 
 impl TrainFiles {
@@ -136,6 +139,7 @@ impl TrainFiles {
         TrainFiles {
             model: out.to_path_buf(),
             checkpoint: PathBuf::from(c),
+            gripper: None,
         }
     }
 }
@@ -323,11 +327,14 @@ pub fn train(
             state.best = Some(m.clone());
             let valid = net.valid();
             if let Some(f) = files {
-                let info = serde_json::json!({
+                let mut info = serde_json::json!({
                     "epoch": epoch,
                     "validation": m,
                     "options": opts,
                 });
+                if let Some(g) = &f.gripper {
+                    info["gripper"] = g.clone();
+                }
                 file::save_model(&f.model, spec, &valid, info)?;
             }
             best_net = Some(valid);

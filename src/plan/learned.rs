@@ -63,7 +63,8 @@ pub fn planner(
     approach: Approach,
     gripper: GripperGeometry,
 ) -> Result<Box<dyn GraspPlanner>> {
-    let classifier = Classifier::load(model)?;
+    let (classifier, info) = Classifier::load_with_info(model)?;
+    check_trained_gripper(model, &info, &gripper)?;
     let crop = CropConfig {
         points: classifier.spec().num_points,
         ..CropConfig::default()
@@ -82,6 +83,46 @@ pub fn planner(
             name,
         },
     )))
+}
+
+/// Refuses a model trained on data of another gripper than `gripper` (a model file records its
+/// dataset's gripper; older files record none and are taken as they are).
+fn check_trained_gripper(
+    model: &Path,
+    info: &serde_json::Value,
+    gripper: &GripperGeometry,
+) -> Result<()> {
+    let Some(g) = info.get("gripper") else {
+        return Ok(());
+    };
+    let trained: GripperGeometry = serde_json::from_value(g.clone())
+        .map_err(|e| Error::parse(model, format!("info.gripper: {e}")))?;
+    let dims = [
+        ("max_opening", trained.max_opening, gripper.max_opening),
+        (
+            "finger_length",
+            trained.finger_length,
+            gripper.finger_length,
+        ),
+        ("finger_width", trained.finger_width, gripper.finger_width),
+        (
+            "finger_thickness",
+            trained.finger_thickness,
+            gripper.finger_thickness,
+        ),
+    ];
+    for (name, t, g) in dims {
+        let same = (t - g).abs() <= crate::robot::spec::STATED_TOLERANCE;
+        if !same {
+            return Err(Error::parse(
+                model,
+                format!(
+                    "trained on data of a gripper with {name} {t:.4} m, but this arm's gripper has {g:.4} m: train on data collected with this arm"
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// The planner named by `model`: `geometric` (the no-learning baseline) or a model file.

@@ -36,13 +36,18 @@ fn s(p: &Path) -> &str {
 /// A dataset of 32-point crops: scene 0 (train) and scene 1 (test), 12 samples each (6 good,
 /// 6 bad) in one shard per scene.
 fn dataset(dir: &Path) {
-    let m = Manifest::new(1, 0.5, 32, false, 12, serde_json::json!({}));
+    dataset_of(dir, 32)
+}
+
+/// A dataset of 12 samples a split with `n` points each.
+fn dataset_of(dir: &Path, n: usize) {
+    let m = Manifest::new(1, 0.5, n, false, 12, serde_json::json!({}));
     let mut w = DatasetWriter::create(dir, m).unwrap();
     for split in [Split::Train, Split::Test] {
         let (id, _) = w.begin_scene(Some(split)).unwrap();
         for i in 0..12u32 {
             w.push(&Sample {
-                points: (0..32)
+                points: (0..n)
                     .map(|k| [k as f32 * 1e-3, i as f32 * 1e-3, 0.0])
                     .collect(),
                 normals: None,
@@ -247,4 +252,68 @@ fn plan_refuses_a_urdf_with_another_gripper_or_another_root_element() {
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     std::fs::remove_dir_all(&root).unwrap();
+}
+
+#[test]
+fn a_model_trained_for_another_gripper_is_refused_by_the_planner() {
+    use ssgrasp::plan::learned::planner;
+    use ssgrasp::robot::GripperGeometry;
+    let root = tmp("gripper");
+    let (spec, net) = tiny_model(&root.join("unused.ssg"));
+    let panda_like = GripperGeometry {
+        max_opening: 0.0797,
+        finger_length: 0.0463,
+        ..GripperGeometry::default()
+    };
+    let model = root.join("panda.ssg");
+    file::save_model(
+        &model,
+        &spec,
+        &net,
+        serde_json::json!({ "gripper": panda_like }),
+    )
+    .unwrap();
+    let plan = |g: GripperGeometry| {
+        planner(&model, Default::default(), Default::default(), g).map(|p| p.name())
+    };
+    let e = plan(GripperGeometry::default()).err().unwrap().to_string();
+    assert!(
+        e.contains("panda.ssg") && e.contains("max_opening") && e.contains("this arm"),
+        "{e}"
+    );
+    assert!(plan(panda_like).is_ok());
+    // A model file without the record (older files) plans as before.
+    assert!(planner(
+        &root.join("unused.ssg"),
+        Default::default(),
+        Default::default(),
+        GripperGeometry::default()
+    )
+    .is_ok());
+}
+
+#[test]
+fn training_records_the_datasets_gripper_in_the_model() {
+    let root = tmp("records");
+    let data = root.join("data");
+    dataset_of(&data, 1024);
+    let gripper = serde_json::json!(ssgrasp::robot::GripperGeometry::default());
+    edit_manifest(&data, |v| v["config"]["gripper"] = gripper.clone());
+    let model = root.join("m.ssg");
+    let o = run(&[
+        "train",
+        "--data",
+        s(&data),
+        "--model",
+        "pointnet",
+        "--preset",
+        "tiny",
+        "--epochs",
+        "1",
+        "--out",
+        s(&model),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (_, _, info) = file::load_model(&model, &learn::cpu()).unwrap();
+    assert_eq!(info["gripper"], gripper, "{info}");
 }
