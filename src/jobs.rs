@@ -87,11 +87,7 @@ impl CollectJob {
         let (spec, lib) = load_scene(&self.scene)?;
         let s = &self.settings;
         let robot = RobotConfig::from_arg(&self.robot)?;
-        // A robot file's [sim] replaces the cell settings, as in a trial.
-        let arm = match &robot.source {
-            Some(_) => robot.sim_config()?,
-            None => robot.simulating(s.cell.clone())?,
-        };
+        let arm = robot.sim_cell(&s.cell)?;
         let model = arm.model();
         let label = labelling_for(&s.label, &model)?;
         let cfg = CollectConfig {
@@ -195,7 +191,7 @@ impl TrialJob {
         let (base, lib) = load_scene(&self.scene_arg())?;
         let s = self.resolved();
         let robot = RobotConfig::from_arg(&self.robot)?;
-        let arm = robot.simulating(s.cell.clone())?;
+        let arm = robot.sim_cell(&s.cell)?;
         let model = arm.model();
         let mut planner = crate::plan::learned::planner_named(
             &self.planner_name(),

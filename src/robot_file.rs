@@ -273,6 +273,15 @@ impl RobotConfig {
         self.simulating(self.sim.clone().unwrap_or_default())
     }
 
+    /// The simulated cell of a run whose settings give `cell`: a robot file's [`Self::sim_config`]
+    /// (its `[sim]` replaces the cell settings), else `cell` simulating the embedded arm.
+    pub fn sim_cell(&self, cell: &SimRobotConfig) -> Result<SimRobotConfig> {
+        match &self.source {
+            Some(_) => self.sim_config(),
+            None => self.simulating(cell.clone()),
+        }
+    }
+
     /// `config` set to simulate this file's arm (its URDF and camera mount).
     pub fn simulating(&self, config: SimRobotConfig) -> Result<SimRobotConfig> {
         Ok(SimRobotConfig {

@@ -178,7 +178,7 @@ mod tests {
         use crate::plan::{GeometricScorer, PlannerConfig, SingleViewPlanner};
         use crate::robot::IkOptions;
         let model = RobotModel::default_arm();
-        let gripper = model.gripper_geometry().unwrap();
+        let gripper = model.gripper();
         let planner = SingleViewPlanner::new(
             PlannerConfig::default(),
             crate::robot::Approach::default(),

@@ -97,32 +97,16 @@ fn check_trained_gripper(
     };
     let trained: GripperGeometry = serde_json::from_value(g.clone())
         .map_err(|e| Error::parse(model, format!("info.gripper: {e}")))?;
-    let dims = [
-        ("max_opening", trained.max_opening, gripper.max_opening),
-        (
-            "finger_length",
-            trained.finger_length,
-            gripper.finger_length,
-        ),
-        ("finger_width", trained.finger_width, gripper.finger_width),
-        (
-            "finger_thickness",
-            trained.finger_thickness,
-            gripper.finger_thickness,
-        ),
-    ];
-    for (name, t, g) in dims {
-        let same = (t - g).abs() <= crate::robot::spec::STATED_TOLERANCE;
-        if !same {
-            return Err(Error::parse(
-                model,
-                format!(
-                    "trained on data of a gripper with {name} {t:.4} m, but this arm's gripper has {g:.4} m: train on data collected with this arm"
-                ),
-            ));
-        }
+    // The finger dimensions decide labels and crops (the palm only the collision checks).
+    match trained.first_difference(gripper, 4, crate::robot::spec::STATED_TOLERANCE) {
+        Some((name, t, g)) => Err(Error::parse(
+            model,
+            format!(
+                "trained on data of a gripper with {name} {t:.4} m, but this arm's gripper has {g:.4} m: train on data collected with this arm"
+            ),
+        )),
+        None => Ok(()),
     }
-    Ok(())
 }
 
 /// The planner named by `model`: `geometric` (the no-learning baseline) or a model file.

@@ -71,6 +71,37 @@ impl GraspBox {
 }
 
 impl GripperGeometry {
+    /// The dimensions by name, in the order of the fields.
+    pub fn dims(&self) -> [(&'static str, f32); 6] {
+        [
+            ("max_opening", self.max_opening),
+            ("finger_length", self.finger_length),
+            ("finger_width", self.finger_width),
+            ("finger_thickness", self.finger_thickness),
+            ("palm_depth", self.palm_depth),
+            ("palm_width", self.palm_width),
+        ]
+    }
+
+    /// The first of the first `n` dimensions (in [`GripperGeometry::dims`] order) in which
+    /// `self` and `other` differ by more than `tol` (NaN always differs): name, ours, theirs.
+    pub fn first_difference(
+        &self,
+        other: &Self,
+        n: usize,
+        tol: f32,
+    ) -> Option<(&'static str, f32, f32)> {
+        self.dims()
+            .into_iter()
+            .zip(other.dims())
+            .take(n)
+            .find(|((_, a), (_, b))| {
+                let within = (a - b).abs() <= tol;
+                !within
+            })
+            .map(|((name, a), (_, b))| (name, a, b))
+    }
+
     /// The closing region for an opening `width`: between the inner finger faces, fingertip to palm.
     pub fn closing_region(&self, width: f32) -> GraspBox {
         let (l, w, h) = (

@@ -184,33 +184,15 @@ impl RobotModel {
         Ok((t_hand_grasp, geometry))
     }
 
-    /// The gripper as the URDF builds it, measured in the grasp frame at full opening.
-    pub fn gripper_geometry(&self) -> Result<GripperGeometry> {
-        Ok(self.gripper)
-    }
-
     /// Checks that the URDF's gripper matches `g` within [`GRIPPER_TOLERANCE`]; the error names
     /// the first mismatching dimension.
     pub fn check_gripper(&self, g: &GripperGeometry) -> Result<()> {
         let bad = |msg: String| Error::invalid(format!("gripper of {}", self.source), msg);
-        let m = self.gripper;
-        let dims = [
-            ("max_opening", m.max_opening, g.max_opening),
-            ("finger_length", m.finger_length, g.finger_length),
-            ("finger_width", m.finger_width, g.finger_width),
-            ("finger_thickness", m.finger_thickness, g.finger_thickness),
-            ("palm_depth", m.palm_depth, g.palm_depth),
-            ("palm_width", m.palm_width, g.palm_width),
-        ];
-        for (name, urdf, geom) in dims {
-            // NaN is never within.
-            let within = (urdf - geom).abs() <= GRIPPER_TOLERANCE;
-            if !within {
-                return Err(bad(format!(
-                    "{name}: URDF has {urdf:.4} m, the gripper geometry {geom:.4} m"
-                )));
-            }
+        match self.gripper.first_difference(g, 6, GRIPPER_TOLERANCE) {
+            Some((name, urdf, geom)) => Err(bad(format!(
+                "{name}: URDF has {urdf:.4} m, the gripper geometry {geom:.4} m"
+            ))),
+            None => Ok(()),
         }
-        Ok(())
     }
 }

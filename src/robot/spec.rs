@@ -88,17 +88,13 @@ pub const STATED_TOLERANCE: f32 = 1e-3;
 impl StatedGripper {
     /// Checks `measured` against every stated value; the message names the first that differs.
     pub fn check(&self, measured: &GripperGeometry) -> std::result::Result<(), String> {
-        let dims = [
-            ("max_opening", self.max_opening, measured.max_opening),
-            ("finger_length", self.finger_length, measured.finger_length),
-            ("finger_width", self.finger_width, measured.finger_width),
-            (
-                "finger_thickness",
-                self.finger_thickness,
-                measured.finger_thickness,
-            ),
+        let stated = [
+            self.max_opening,
+            self.finger_length,
+            self.finger_width,
+            self.finger_thickness,
         ];
-        for (name, stated, urdf) in dims {
+        for ((name, urdf), stated) in measured.dims().into_iter().zip(stated) {
             if let Some(s) = stated {
                 if !(s.is_finite() && (s - urdf).abs() <= STATED_TOLERANCE) {
                     return Err(format!(

@@ -434,7 +434,7 @@ fn gripper_check() {
     let m = model();
     let g = GripperGeometry::default();
     m.check_gripper(&g).unwrap();
-    let measured = m.gripper_geometry().unwrap();
+    let measured = m.gripper();
     for (a, b) in [
         (measured.max_opening, g.max_opening),
         (measured.finger_length, g.finger_length),
