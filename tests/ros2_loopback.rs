@@ -1,16 +1,20 @@
-//! The live ROS 2 adapter (feature `ros2`) against a fake arm node on loopback: a second DDS
-//! participant in this process plays a ros2_control robot (joint_trajectory_controller topic,
-//! forward_command_controller gripper, joint_state_broadcaster, depth camera), and the adapter
-//! drives it from a robot file through the safety layer.
+//! The live ROS 2 adapter (feature `ros2`) against fake arms on loopback, each playing a
+//! ros2_control robot (joint_trajectory_controller topic, forward_command_controller gripper,
+//! joint_state_broadcaster, depth camera) that the adapter drives from a robot file through the
+//! safety layer: one on RustDDS in this process, one on Cyclone DDS in a Python process
+//! (`tests/peers/cyclone_fake_arm.py`, the `cyclonedds` package from PyPI). Every participant
+//! is localhost-only, and a test checks that such a participant sends nothing through another
+//! interface.
 //!
-//! `cargo test --release --features ros2 --test ros2_loopback`
+//! `cargo test --release --features ros2 --test ros2_loopback` (the Cyclone test needs
+//! `pip install cyclonedds`; with `SSGRASP_REQUIRE_CYCLONEDDS=1`, as in CI, its absence fails).
 
 use ros2_client::{
-    Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher,
-    QosProfile, Subscription,
+    MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile, Subscription,
 };
 use ssgrasp::error::Error;
-use ssgrasp::hardware::ros2::now_s;
+use ssgrasp::hardware::discovery::DiscoveryRange;
+use ssgrasp::hardware::ros2::{local_interfaces, now_s, participant};
 use ssgrasp::hardware::Robot;
 use ssgrasp::math::Iso3;
 use ssgrasp::robot::{RobotModel, DOF};
@@ -18,7 +22,10 @@ use ssgrasp::robot_file::RobotConfig;
 use ssgrasp::ros::msgs::{
     CameraInfo, Float64MultiArray, Header, Image, JointStateMsg, JointTrajectoryMsg, Time,
 };
+use std::io::{BufRead, BufReader, Write};
+use std::net::{IpAddr, Ipv4Addr, SocketAddr, UdpSocket};
 use std::path::Path;
+use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -29,21 +36,71 @@ const OBJECT_WIDTH: f32 = 0.03;
 const W: u32 = 32;
 const H: u32 = 24;
 
-#[derive(Default)]
-struct Seen {
-    trajectories: Vec<JointTrajectoryMsg>,
-    gripper: Vec<Float64MultiArray>,
+/// One trajectory point as a fake arm received it.
+#[derive(Clone, Debug)]
+struct Point {
+    t: f64,
+    positions: Vec<f64>,
+    velocities: Vec<f64>,
 }
 
-struct Fake {
+/// One trajectory as a fake arm received it.
+#[derive(Clone, Debug)]
+struct Traj {
+    joint_names: Vec<String>,
+    points: Vec<Point>,
+}
+
+impl From<&JointTrajectoryMsg> for Traj {
+    fn from(m: &JointTrajectoryMsg) -> Self {
+        Traj {
+            joint_names: m.joint_names.clone(),
+            points: m
+                .points
+                .iter()
+                .map(|p| Point {
+                    t: p.time_from_start.secs(),
+                    positions: p.positions.clone(),
+                    velocities: p.velocities.clone(),
+                })
+                .collect(),
+        }
+    }
+}
+
+/// Commands a fake arm received.
+#[derive(Default)]
+struct Seen {
+    trajectories: Vec<Traj>,
+    /// Finger positions of each gripper command.
+    gripper: Vec<Vec<f64>>,
+}
+
+/// A fake arm: what it received, and a switch that makes it stuck.
+trait FakeArm {
+    fn seen(&self) -> std::sync::MutexGuard<'_, Seen>;
+    /// Ignore trajectories from now on (a stuck arm), except a stop.
+    fn freeze(&self);
+}
+
+/// The fake arm on RustDDS, in this process.
+struct RustFake {
     seen: Arc<Mutex<Seen>>,
-    /// Ignore trajectories (a stuck arm).
     freeze: Arc<AtomicBool>,
     quit: Arc<AtomicBool>,
     thread: Option<std::thread::JoinHandle<()>>,
 }
 
-impl Drop for Fake {
+impl FakeArm for RustFake {
+    fn seen(&self) -> std::sync::MutexGuard<'_, Seen> {
+        self.seen.lock().unwrap()
+    }
+    fn freeze(&self) {
+        self.freeze.store(true, Ordering::SeqCst);
+    }
+}
+
+impl Drop for RustFake {
     fn drop(&mut self) {
         self.quit.store(true, Ordering::SeqCst);
         if let Some(t) = self.thread.take() {
@@ -83,9 +140,9 @@ impl Motion {
     }
 }
 
-/// Starts the fake arm node on `domain` with topics under `ns`.
-fn start_fake(domain: u16, ns: &str, model: &RobotModel) -> Fake {
-    let ctx = Context::with_options(ContextOptions::new().domain_id(domain)).unwrap();
+/// Starts the RustDDS fake arm node on `domain`, localhost-only, with topics under `ns`.
+fn start_rust_fake(domain: u16, ns: &str, model: &RobotModel) -> RustFake {
+    let ctx = participant(domain, &DiscoveryRange::localhost()).unwrap();
     let mut node = ctx
         .new_node(NodeName::new("/", "fake_arm").unwrap(), NodeOptions::new())
         .unwrap();
@@ -159,11 +216,11 @@ fn start_fake(domain: u16, ns: &str, model: &RobotModel) -> Fake {
                                 .collect(),
                         };
                     }
-                    seen.lock().unwrap().trajectories.push(m);
+                    seen.lock().unwrap().trajectories.push(Traj::from(&m));
                 }
                 while let Ok(Some((m, _))) = grip.take() {
                     finger_goal = [m.data[0], m.data[1]];
-                    seen.lock().unwrap().gripper.push(m);
+                    seen.lock().unwrap().gripper.push(m.data.clone());
                 }
                 // Fingers at 0.1 m/s each, stopped by the object when closing past it.
                 let step = 0.1 * (now - last_tick);
@@ -236,7 +293,7 @@ fn start_fake(domain: u16, ns: &str, model: &RobotModel) -> Fake {
             }
         })
     };
-    Fake {
+    RustFake {
         seen,
         freeze,
         quit,
@@ -252,6 +309,7 @@ velocity_scale = 0.5
 max_joint_step = 1.0
 [topics]
 domain_id = {domain}
+interfaces = ["lo"]
 node_name = "ssgrasp_loopback"
 joint_states = "{ns}/joint_states"
 trajectory = "{ns}/arm_controller/joint_trajectory"
@@ -268,15 +326,12 @@ fn close(a: &[f32], b: &[f32], tol: f32) -> bool {
     a.iter().zip(b).all(|(x, y)| (x - y).abs() <= tol)
 }
 
-#[test]
-fn live_adapter_drives_a_fake_arm_on_loopback() {
-    let pid = std::process::id();
-    let domain = (100 + pid % 100) as u16;
-    let ns = format!("/loop{pid}");
-    let model = RobotModel::default_arm();
-    let fake = start_fake(domain, &ns, &model);
+/// Drives `fake` (on `domain`, topics under `ns`) through the adapter and checks what it
+/// received: joint states, a joint move, a capture, a refusal, pose and linear moves, the
+/// gripper, and the stop of a move that times out.
+fn drive(fake: &dyn FakeArm, domain: u16, ns: &str, model: &RobotModel) {
     let config =
-        RobotConfig::from_toml_str(&robot_file(domain, &ns), Path::new("loopback.toml")).unwrap();
+        RobotConfig::from_toml_str(&robot_file(domain, ns), Path::new("loopback.toml")).unwrap();
     let t_connect = Instant::now();
     let mut robot = config.open(None).unwrap_or_else(|e| panic!("connect: {e}"));
     eprintln!("connected in {:.2} s", t_connect.elapsed().as_secs_f64());
@@ -301,7 +356,7 @@ fn live_adapter_drives_a_fake_arm_on_loopback() {
     let s = robot.joint_state().unwrap();
     assert!(close(&s.positions, &target, 0.002), "{:?}", s.positions);
     {
-        let seen = fake.seen.lock().unwrap();
+        let seen = fake.seen();
         assert_eq!(seen.trajectories.len(), 1);
         let m = &seen.trajectories[0];
         assert_eq!(m.joint_names, model.arm_joint_names());
@@ -313,11 +368,7 @@ fn live_adapter_drives_a_fake_arm_on_loopback() {
             1e-6
         ));
         let min = limits.min_duration(&home, &target).0 as f64;
-        assert!(
-            p.time_from_start.secs() >= min - 1e-6,
-            "{:?} < {min}",
-            p.time_from_start
-        );
+        assert!(p.t >= min - 1e-6, "{} < {min}", p.t);
         assert!(p.velocities.iter().all(|v| *v == 0.0));
     }
 
@@ -339,7 +390,7 @@ fn live_adapter_drives_a_fake_arm_on_loopback() {
         Err(Error::Limit { joint, .. }) => assert_eq!(joint, limits.joint_names[1]),
         other => panic!("{other:?}"),
     }
-    assert_eq!(fake.seen.lock().unwrap().trajectories.len(), 1);
+    assert_eq!(fake.seen().trajectories.len(), 1);
 
     // Pose and linear moves.
     let tcp = robot.tcp_pose().unwrap();
@@ -352,15 +403,12 @@ fn live_adapter_drives_a_fake_arm_on_loopback() {
     let got = robot.tcp_pose().unwrap();
     assert!((got.translation.vector - side.translation.vector).norm() < 0.002);
     {
-        let seen = fake.seen.lock().unwrap();
+        let seen = fake.seen();
         let line = seen.trajectories.last().unwrap();
         assert!(line.points.len() >= 4, "{} waypoints", line.points.len());
-        assert!(line
-            .points
-            .windows(2)
-            .all(|w| w[1].time_from_start.secs() > w[0].time_from_start.secs()));
+        assert!(line.points.windows(2).all(|w| w[1].t > w[0].t));
         // 2 cm at 0.05 m/s: at least 0.4 s.
-        assert!(line.points.last().unwrap().time_from_start.secs() >= 0.4 - 1e-6);
+        assert!(line.points.last().unwrap().t >= 0.4 - 1e-6);
     }
 
     // Gripper: positions for the width; closing stalls on the object.
@@ -369,12 +417,11 @@ fn live_adapter_drives_a_fake_arm_on_loopback() {
     let w = robot.close_gripper(20.0).unwrap();
     assert!((w - OBJECT_WIDTH).abs() < 0.002, "stalled at {w}");
     {
-        let seen = fake.seen.lock().unwrap();
+        let seen = fake.seen();
         let open = model.finger_positions_for_width(0.06);
         assert_eq!(seen.gripper.len(), 2);
         assert!(close(
             &seen.gripper[0]
-                .data
                 .iter()
                 .map(|&v| v as f32)
                 .collect::<Vec<_>>(),
@@ -386,11 +433,11 @@ fn live_adapter_drives_a_fake_arm_on_loopback() {
         robot.close_gripper(500.0),
         Err(Error::Limit { .. })
     ));
-    assert_eq!(fake.seen.lock().unwrap().gripper.len(), 2);
+    assert_eq!(fake.seen().gripper.len(), 2);
 
     // A stuck arm: the move times out and the adapter stops it (an empty trajectory).
-    fake.freeze.store(true, Ordering::SeqCst);
-    let n = fake.seen.lock().unwrap().trajectories.len();
+    fake.freeze();
+    let n = fake.seen().trajectories.len();
     let q = robot.joint_state().unwrap().positions;
     let mut t2 = [0.0; DOF];
     t2.copy_from_slice(&q);
@@ -400,10 +447,10 @@ fn live_adapter_drives_a_fake_arm_on_loopback() {
     assert!(e.to_string().contains(&limits.joint_names[6]), "{e}");
     // The stop message is in flight: wait for it to arrive (at most 2 s).
     let t = Instant::now();
-    while fake.seen.lock().unwrap().trajectories.len() < n + 2 && t.elapsed().as_secs() < 2 {
+    while fake.seen().trajectories.len() < n + 2 && t.elapsed().as_secs() < 2 {
         std::thread::sleep(Duration::from_millis(10));
     }
-    let seen = fake.seen.lock().unwrap();
+    let seen = fake.seen();
     assert_eq!(seen.trajectories.len(), n + 2);
     assert!(seen.trajectories[n + 1].points.is_empty());
     let stats = robot.stats();
@@ -415,9 +462,284 @@ fn live_adapter_drives_a_fake_arm_on_loopback() {
 }
 
 #[test]
+fn live_adapter_drives_a_rustdds_fake_arm_on_loopback() {
+    let pid = std::process::id();
+    let domain = (100 + pid % 40) as u16;
+    let ns = format!("/loop{pid}");
+    let model = RobotModel::default_arm();
+    let fake = start_rust_fake(domain, &ns, &model);
+    drive(&fake, domain, &ns, &model);
+}
+
+/// The fake arm on Cyclone DDS, a Python process.
+struct CycloneFake {
+    seen: Arc<Mutex<Seen>>,
+    child: Child,
+    stdin: Mutex<ChildStdin>,
+    _config: tempdir::Dir,
+}
+
+/// A folder removed on drop.
+mod tempdir {
+    pub struct Dir(pub std::path::PathBuf);
+    impl Drop for Dir {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+impl FakeArm for CycloneFake {
+    fn seen(&self) -> std::sync::MutexGuard<'_, Seen> {
+        self.seen.lock().unwrap()
+    }
+    fn freeze(&self) {
+        let mut i = self.stdin.lock().unwrap();
+        writeln!(i, "freeze").unwrap();
+        i.flush().unwrap();
+    }
+}
+
+impl Drop for CycloneFake {
+    fn drop(&mut self) {
+        if let Ok(mut i) = self.stdin.lock() {
+            let _ = writeln!(i, "quit");
+            let _ = i.flush();
+        }
+        let t = Instant::now();
+        while t.elapsed() < Duration::from_secs(5) {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Cyclone DDS pinned to the loopback interface: no multicast, unicast discovery of 127.0.0.1.
+const CYCLONE_LOOPBACK: &str = r#"<CycloneDDS><Domain Id="any">
+  <General><Interfaces><NetworkInterface name="lo"/></Interfaces>
+    <AllowMulticast>false</AllowMulticast></General>
+  <Discovery><ParticipantIndex>auto</ParticipantIndex>
+    <Peers><Peer Address="127.0.0.1"/></Peers></Discovery>
+</Domain></CycloneDDS>"#;
+
+/// Whether `python3` can import cyclonedds; its absence fails when the environment requires it.
+fn cyclonedds_available() -> bool {
+    let ok = Command::new("python3")
+        .args(["-c", "import cyclonedds.domain"])
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if !ok {
+        assert!(
+            std::env::var("SSGRASP_REQUIRE_CYCLONEDDS").as_deref() != Ok("1"),
+            "SSGRASP_REQUIRE_CYCLONEDDS=1 but `python3 -c 'import cyclonedds'` fails \
+             (pip install cyclonedds)"
+        );
+    }
+    ok
+}
+
+/// Starts `tests/peers/cyclone_fake_arm.py` on `domain` with topics under `ns`; waits for it
+/// to be ready.
+fn start_cyclone_fake(domain: u16, ns: &str, model: &RobotModel) -> CycloneFake {
+    let dir = std::env::temp_dir().join(format!("ssgrasp_cyclone_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let dir = tempdir::Dir(dir);
+    let xml = dir.0.join("cyclonedds.xml");
+    std::fs::write(&xml, CYCLONE_LOOPBACK).unwrap();
+    let f = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
+    let config = serde_json::json!({
+        "domain": domain,
+        "ns": ns,
+        "arm_names": model.arm_joint_names(),
+        "finger_names": model.finger_joints().iter().map(|j| j.name.clone()).collect::<Vec<_>>(),
+        "home": f(&model.home()),
+        "open": f(&model.open_finger_positions()),
+        "stall": f(&model.finger_positions_for_width(OBJECT_WIDTH)),
+        "width": W,
+        "height": H,
+    });
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/peers/cyclone_fake_arm.py");
+    let mut child = Command::new("python3")
+        .arg(&script)
+        .arg(config.to_string())
+        .env("CYCLONEDDS_URI", format!("file://{}", xml.display()))
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("{}: {e}", script.display()));
+    let stdin = child.stdin.take().unwrap();
+    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
+    match lines.next() {
+        Some(Ok(l)) if l == "\"ready\"" => {}
+        other => panic!("{}: not ready: {other:?}", script.display()),
+    }
+    let seen = Arc::new(Mutex::new(Seen::default()));
+    {
+        let seen = seen.clone();
+        std::thread::spawn(move || {
+            for line in lines.map_while(|l| l.ok()) {
+                let v: serde_json::Value = serde_json::from_str(&line)
+                    .unwrap_or_else(|e| panic!("fake arm printed {line:?}: {e}"));
+                let floats = |v: &serde_json::Value| -> Vec<f64> {
+                    v.as_array()
+                        .unwrap()
+                        .iter()
+                        .map(|x| x.as_f64().unwrap())
+                        .collect()
+                };
+                let mut s = seen.lock().unwrap();
+                if let Some(t) = v.get("traj") {
+                    s.trajectories.push(Traj {
+                        joint_names: t["joint_names"]
+                            .as_array()
+                            .unwrap()
+                            .iter()
+                            .map(|n| n.as_str().unwrap().to_string())
+                            .collect(),
+                        points: t["points"]
+                            .as_array()
+                            .unwrap()
+                            .iter()
+                            .map(|p| Point {
+                                t: p["t"].as_f64().unwrap(),
+                                positions: floats(&p["positions"]),
+                                velocities: floats(&p["velocities"]),
+                            })
+                            .collect(),
+                    });
+                } else if let Some(g) = v.get("grip") {
+                    s.gripper.push(floats(g));
+                }
+            }
+        });
+    }
+    CycloneFake {
+        seen,
+        child,
+        stdin: Mutex::new(stdin),
+        _config: dir,
+    }
+}
+
+#[test]
+fn live_adapter_drives_a_cyclone_dds_fake_arm_on_loopback() {
+    if !cyclonedds_available() {
+        eprintln!(
+            "SKIPPED: the Python package cyclonedds is not installed (pip install cyclonedds)"
+        );
+        return;
+    }
+    let pid = std::process::id();
+    let domain = (140 + pid % 40) as u16;
+    let ns = format!("/cyclone{pid}");
+    let model = RobotModel::default_arm();
+    let fake = start_cyclone_fake(domain, &ns, &model);
+    drive(&fake, domain, &ns, &model);
+}
+
+/// This machine's IPv4 addresses other than loopback.
+fn lan_addresses() -> Vec<Ipv4Addr> {
+    let lan: Vec<Ipv4Addr> = local_interfaces()
+        .into_iter()
+        .filter_map(|i| match i.ip {
+            IpAddr::V4(ip) if !ip.is_loopback() => Some(ip),
+            _ => None,
+        })
+        .collect();
+    assert!(
+        !lan.is_empty(),
+        "this check needs a non-loopback IPv4 interface to listen on: {:?}",
+        local_interfaces()
+    );
+    lan
+}
+
+/// DDS discovery multicast: group and the well-known port of `domain`.
+fn spdp_group(domain: u16) -> SocketAddr {
+    SocketAddr::from(([239, 255, 0, 1], 7400 + 250 * domain))
+}
+
+/// Datagrams to the SPDP group of `domain` received over `secs` seconds through this
+/// machine's interfaces other than loopback: the senders' addresses.
+fn spdp_heard_off_loopback(domain: u16, secs: f64) -> Vec<SocketAddr> {
+    use socket2::{Domain, Protocol, Socket, Type};
+    let group = spdp_group(domain);
+    let s = Socket::new(Domain::IPV4, Type::DGRAM, Some(Protocol::UDP)).unwrap();
+    s.set_reuse_address(true).unwrap();
+    s.set_reuse_port(true).unwrap();
+    s.bind(&SocketAddr::from(([0, 0, 0, 0], group.port())).into())
+        .unwrap();
+    let u: UdpSocket = s.into();
+    let IpAddr::V4(g) = group.ip() else {
+        unreachable!()
+    };
+    for ip in &lan_addresses() {
+        u.join_multicast_v4(&g, ip).unwrap();
+    }
+    u.set_read_timeout(Some(Duration::from_millis(100)))
+        .unwrap();
+    let (mut heard, mut buf) = (vec![], vec![0u8; 65536]);
+    let t = Instant::now();
+    while t.elapsed().as_secs_f64() < secs {
+        if let Ok((_, from)) = u.recv_from(&mut buf) {
+            heard.push(from);
+        }
+    }
+    heard
+}
+
+/// Sends a datagram to the SPDP group of `domain` through a LAN interface every 0.2 s for
+/// `secs` seconds, with TTL 0: delivered to this machine's listeners, never put on the wire.
+fn probe_off_loopback(domain: u16, secs: f64) -> std::thread::JoinHandle<()> {
+    let ip = lan_addresses()[0];
+    std::thread::spawn(move || {
+        let u = UdpSocket::bind(SocketAddr::from((ip, 0))).unwrap();
+        u.set_multicast_ttl_v4(0).unwrap();
+        u.set_multicast_loop_v4(true).unwrap();
+        let t = Instant::now();
+        while t.elapsed().as_secs_f64() < secs {
+            let _ = u.send_to(b"probe", spdp_group(domain));
+            std::thread::sleep(Duration::from_millis(200));
+        }
+    })
+}
+
+#[test]
+fn a_localhost_only_participant_sends_nothing_through_other_interfaces() {
+    let pid = std::process::id();
+    let domain = 180 + (pid % 40) as u16;
+    // The listener hears what is sent to the group through a LAN interface (a local probe that
+    // never leaves this machine stands in for a participant on every interface).
+    let probe = probe_off_loopback(domain, 1.5);
+    let heard = spdp_heard_off_loopback(domain, 2.0);
+    probe.join().unwrap();
+    assert!(
+        !heard.is_empty() && heard.iter().all(|a| !a.ip().is_loopback()),
+        "the listener did not hear the probe: {heard:?}"
+    );
+    // A localhost-only participant, as the adapter makes it for `interfaces = ["lo"]`.
+    let range = ssgrasp::hardware::discovery::discovery_range(
+        &["lo".into()],
+        |_| None,
+        &local_interfaces(),
+    )
+    .unwrap();
+    assert_eq!(range, DiscoveryRange::localhost());
+    let local = participant(domain, &range).unwrap();
+    let heard = spdp_heard_off_loopback(domain, 6.0);
+    drop(local);
+    assert!(heard.is_empty(), "heard off loopback: {heard:?}");
+}
+
+#[test]
 fn connect_names_what_is_missing() {
     let pid = std::process::id();
-    let domain = (100 + (pid + 50) % 100) as u16;
+    let domain = (220 + pid % 10) as u16;
     let mut text = robot_file(domain, &format!("/nobody{pid}"));
     text = text.replace("connect_timeout_s = 30.0", "connect_timeout_s = 1.0");
     let config = RobotConfig::from_toml_str(&text, Path::new("nobody.toml")).unwrap();

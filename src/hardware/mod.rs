@@ -94,6 +94,7 @@ macro_rules! forward_robot {
 forward_robot!(Box<R>, &mut R);
 
 pub mod checks;
+pub mod discovery;
 pub mod limits;
 pub mod moves;
 pub mod replay;

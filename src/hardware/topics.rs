@@ -8,6 +8,9 @@ use serde::{Deserialize, Serialize};
 pub struct Topics {
     /// DDS domain (default: `ROS_DOMAIN_ID`, else 0).
     pub domain_id: Option<u16>,
+    /// Network interfaces (names such as `lo`, or addresses) DDS may use; empty: as
+    /// `ROS_LOCALHOST_ONLY` / `ROS_AUTOMATIC_DISCOVERY_RANGE` say, else all.
+    pub interfaces: Vec<String>,
     /// `sensor_msgs/msg/JointState` of the arm.
     pub joint_states: String,
     /// `trajectory_msgs/msg/JointTrajectory` command topic of the arm's
@@ -42,6 +45,7 @@ impl Default for Topics {
     fn default() -> Self {
         Topics {
             domain_id: None,
+            interfaces: vec![],
             joint_states: "/joint_states".into(),
             trajectory: "/arm_controller/joint_trajectory".into(),
             gripper_command: "/gripper_controller/commands".into(),
