@@ -1,6 +1,8 @@
 //! Classifier speed: inference of a batch of 256 crops × 1024 points and one training step of
 //! batch 32, for PointNet at the paper's width (the NumPy/OpenBLAS peer,
-//! `shared/peers/bench_pointnet_numpy.py`, runs the same forward) and the CPU preset.
+//! `shared/peers/bench_pointnet_numpy.py`, runs the same forward; ONNX Runtime's,
+//! `bench_pointnet_ort.py`, too) and the CPU preset. PointNet runs on the planner's array kernel,
+//! and on burn's tensors (`…_burn`) for comparison.
 //!
 //! `cargo bench --bench learn` (all), `cargo bench --bench learn -- infer` (inference only).
 
@@ -50,6 +52,10 @@ fn infer(c: &mut Criterion) {
             b.iter(|| all.score_samples(&data).unwrap())
         });
         if arch == Arch::PointNet {
+            let on_burn = Classifier::new(&spec, &net).with_kernel(false);
+            g.bench_function(format!("{arch}_{preset}/all_threads_burn"), |b| {
+                b.iter(|| on_burn.score_samples(&data).unwrap())
+            });
             g.bench_function(format!("{arch}_{preset}/1_thread"), |b| {
                 b.iter(|| one.score_samples(&data).unwrap())
             });

@@ -5,6 +5,7 @@ use std::path::Path;
 use burn::module::Module;
 use burn::prelude::*;
 
+use super::kernel::PointNetKernel;
 use super::model::{featurize, ModelSpec, Net};
 use super::pointnet::FoldedPointNet;
 use super::samples::Samples;
@@ -13,10 +14,10 @@ use crate::{Error, Result};
 /// The network in its fastest inference form.
 #[derive(Clone, Debug)]
 enum Engine {
-    /// PointNet with batch norm folded in.
-    Folded(FoldedPointNet),
+    /// PointNet with batch norm folded in, on burn and on plain arrays.
+    Folded(Box<FoldedPointNet>, Box<PointNetKernel>),
     /// Any network in validation mode.
-    Net(Net),
+    Net(Box<Net>),
 }
 
 /// Logits of crops by crop index.
@@ -30,6 +31,7 @@ pub struct Classifier {
     threads: usize,
     batch: usize,
     dedup: bool,
+    kernel: bool,
 }
 
 impl Classifier {
@@ -37,9 +39,13 @@ impl Classifier {
     pub fn new(spec: &ModelSpec, net: &Net) -> Self {
         let net = net.valid();
         let engine = match &net {
-            Net::PointNet(p) => Engine::Folded(p.folded()),
+            Net::PointNet(p) => {
+                let f = p.folded();
+                let k = f.kernel();
+                Engine::Folded(Box::new(f), Box::new(k))
+            }
             #[allow(unreachable_patterns)]
-            _ => Engine::Net(net),
+            _ => Engine::Net(Box::new(net)),
         };
         Classifier {
             spec: spec.clone(),
@@ -47,6 +53,7 @@ impl Classifier {
             threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
             batch: 16,
             dedup: true,
+            kernel: true,
         }
     }
 
@@ -85,6 +92,13 @@ impl Classifier {
         self
     }
 
+    /// Whether PointNet runs on the array kernel (default) or on burn's tensors (the same
+    /// network; for comparison).
+    pub fn with_kernel(mut self, kernel: bool) -> Self {
+        self.kernel = kernel;
+        self
+    }
+
     /// Logits `[bad, good]` per crop; `points` holds the crops back to back
     /// (`spec().num_points` each, grasp frame, metres).
     pub fn logits(
@@ -118,7 +132,7 @@ impl Classifier {
         // crop (repeats from up-sampling change no per-point feature and no max), crops of
         // similar distinct counts batched together and padded by repeating a point.
         let jobs: Vec<Vec<usize>> = match (&self.engine, self.dedup) {
-            (Engine::Folded(_), true) => {
+            (Engine::Folded(..), true) => {
                 let mut order: Vec<(usize, usize)> = (0..crops)
                     .map(|i| (distinct(&points[i * n..(i + 1) * n]).len(), i))
                     .collect();
@@ -177,7 +191,20 @@ impl Classifier {
     ) -> Result<Vec<[f32; 2]>> {
         let n = self.spec.num_points;
         let logits = match &self.engine {
-            Engine::Folded(f) => {
+            Engine::Folded(_, k) if self.kernel => {
+                let s = self.spec.input_scale;
+                let crops: Vec<Vec<[f32; 3]>> = ids
+                    .iter()
+                    .map(|&i| {
+                        let c = &points[i * n..(i + 1) * n];
+                        let c = if self.dedup { distinct(c) } else { c.to_vec() };
+                        c.iter().map(|p| p.map(|v| v * s)).collect()
+                    })
+                    .collect();
+                let refs: Vec<&[[f32; 3]]> = crops.iter().map(Vec::as_slice).collect();
+                return Ok(k.logits(&refs));
+            }
+            Engine::Folded(f, _) => {
                 let crops: Vec<Vec<[f32; 3]>> = ids
                     .iter()
                     .map(|&i| {

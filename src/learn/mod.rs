@@ -9,6 +9,7 @@ pub mod file;
 pub mod gpd;
 pub mod infer;
 pub mod job;
+pub mod kernel;
 pub mod layers;
 pub mod metrics;
 pub mod model;

@@ -10,6 +10,7 @@ use burn::nn::{Dropout, DropoutConfig, Linear};
 use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use super::kernel::{PointMlpKernel, PointNetKernel};
 use super::layers::{linear, DenseBn, Folded};
 use crate::rng::Rng;
 
@@ -290,6 +291,13 @@ impl FoldedPointMlp {
     }
 }
 
+impl FoldedPointMlp {
+    /// The same network on plain arrays.
+    fn kernel(&self) -> PointMlpKernel {
+        PointMlpKernel::new(&self.point, &self.fc, &self.out)
+    }
+}
+
 /// [`PointNet`] for inference, batch norm folded into the weights.
 #[derive(Clone, Debug)]
 pub struct FoldedPointNet {
@@ -309,5 +317,13 @@ impl FoldedPointNet {
             None => x,
         };
         self.main.forward(x)
+    }
+
+    /// The same network on plain arrays (the planner's fast path).
+    pub fn kernel(&self) -> PointNetKernel {
+        PointNetKernel {
+            tnet: self.tnet.as_ref().map(FoldedPointMlp::kernel),
+            main: self.main.kernel(),
+        }
     }
 }

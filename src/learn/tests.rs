@@ -119,6 +119,43 @@ fn folded_inference_matches_the_network_with_and_without_repeats() {
 }
 
 #[test]
+fn array_kernel_matches_the_folded_network_on_burn() {
+    let dev = cpu();
+    for tnet in [false, true] {
+        let mut cfg = PointNetConfig::cpu();
+        cfg.tnet = tnet;
+        // 300 points: two full tiles of the kernel and a partial one.
+        let spec = ModelSpec {
+            num_points: 300,
+            ..ModelSpec::pointnet(cfg)
+        };
+        let ad = dev.clone().autodiff();
+        let net = Net::new(&spec, 11, &ad);
+        let s = upsampled(&synthetic::grasp_crops(7, 300, 2, 9), 170);
+        for _ in 0..3 {
+            let _ = net.forward(featurize(&spec, &s.points, None, &ad).unwrap());
+        }
+        let net = net.valid();
+        for dedup in [false, true] {
+            let on_burn = Classifier::new(&spec, &net)
+                .with_kernel(false)
+                .with_dedup(dedup);
+            let kernel = Classifier::new(&spec, &net).with_dedup(dedup).with_batch(2);
+            let a = on_burn.logits(&s.points, None).unwrap();
+            let b = kernel.logits(&s.points, None).unwrap();
+            for (x, y) in a.iter().flatten().zip(b.iter().flatten()) {
+                assert!(
+                    (x - y).abs() <= 1e-4 * (1.0 + x.abs()),
+                    "tnet {tnet} dedup {dedup}: {x} vs {y}"
+                );
+            }
+            // Not all the same: the comparison sees the input.
+            assert!(a.iter().any(|l| (l[0] - a[0][0]).abs() > 1e-3), "{a:?}");
+        }
+    }
+}
+
+#[test]
 fn baselines_forward_save_load_and_learn() {
     let dev = cpu();
     let s = synthetic::grasp_crops(24, NUM_POINTS, 4, 8);
