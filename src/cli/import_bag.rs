@@ -1,4 +1,5 @@
-//! `ssgrasp import-bag`: turn a recorded ROS 2 session (MCAP bag) into a capture directory.
+//! `ssgrasp import-bag`: turn a recorded ROS 2 session (an MCAP or SQLite .db3 bag) into a
+//! capture directory.
 
 use crate::robot_file::RobotConfig;
 use crate::ros::bag::{import_bag, ImportOptions, MatchMode, PoseSource};
@@ -8,7 +9,8 @@ use std::path::PathBuf;
 /// Arguments of `ssgrasp import-bag`.
 #[derive(Debug, Args)]
 pub struct ImportBagArgs {
-    /// The bag: an .mcap file or a rosbag2 directory holding .mcap files.
+    /// The bag: a rosbag2 directory (metadata.yaml with .mcap or .db3 files, compressed or not),
+    /// or one .mcap or .db3 file.
     pub bag: PathBuf,
     /// Output capture directory (depth PNG16 + camera.json + import_report.json).
     #[arg(long)]
@@ -59,10 +61,16 @@ pub fn run(a: &ImportBagArgs) -> anyhow::Result<()> {
         camera_frame: a.camera_frame.clone(),
     };
     let r = import_bag(&a.bag, &a.out, &model, &opts, a.overwrite)?;
+    let compressed = if r.compression.is_empty() {
+        String::new()
+    } else {
+        format!(", {}", r.compression)
+    };
     println!(
-        "{}: {} depth images on {} → {} frames in {} (poses from {}, {} interpolated, {} nearest); \
-         {} unmatched within {} ms and discarded, {} rejected",
+        "{} ({}{compressed}): {} depth images on {} → {} frames in {} (poses from {}, {} \
+         interpolated, {} nearest); {} unmatched within {} ms and discarded, {} rejected",
         a.bag.display(),
+        r.storage,
         r.images,
         r.depth_topic,
         r.frames,

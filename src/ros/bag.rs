@@ -1,5 +1,5 @@
-//! Recorded sessions, the paper's offline workflow: read a ROS 2 bag (MCAP storage) with depth
-//! images (`sensor_msgs/msg/Image`, 16UC1 millimetres or 32FC1 metres), the camera's
+//! Recorded sessions, the paper's offline workflow: read a ROS 2 bag (MCAP storage, Jazzy's
+//! default, or SQLite `.db3`, Humble's; see [`super::rosbag2`]) with depth images (`sensor_msgs/msg/Image`, 16UC1 millimetres or 32FC1 metres), the camera's
 //! `sensor_msgs/msg/CameraInfo` and the arm's `sensor_msgs/msg/JointState` and/or
 //! `tf2_msgs/msg/TFMessage`, match every depth image to the arm's state by timestamp and turn the
 //! session into a capture directory (depth PNG16 + `camera.json`) that `ssgrasp reconstruct`
@@ -17,9 +17,12 @@
 //!   robot model or an override; or, from TF, the chain of transforms from the world frame (the
 //!   URDF's root link) to the image's `frame_id`, static transforms from `/tf_static`.
 //!
-//! The reading is in [`super::session`], with [`super::tf_buffer`] and [`super::time_match`].
+//! The reading is in [`super::session`], with [`super::tf_buffer`] and [`super::time_match`];
+//! both storages are read into the same records ([`super::mcap::McapFile`]) first, so they are
+//! matched and reported alike.
 
-pub use super::session::{bag_files, read_session, Session};
+pub use super::rosbag2::bag_files;
+pub use super::session::{read_session, Session};
 
 use crate::camera::CaptureWriter;
 use crate::error::{Error, Result};
@@ -134,6 +137,11 @@ pub struct Dropped {
 pub struct ImportReport {
     /// The bag's files.
     pub files: Vec<String>,
+    /// Their storage: `mcap` or `sqlite3` (rosbag2's .db3).
+    pub storage: String,
+    /// rosbag2's compression of whole files or of each message (`zstd file`, `zstd message`;
+    /// empty: none; MCAP's own chunk compression is in `chunks`).
+    pub compression: String,
     /// Depth topic used.
     pub depth_topic: String,
     /// Camera info topic used.

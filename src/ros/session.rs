@@ -3,8 +3,11 @@
 //! docs of [`super::bag`]).
 
 use super::bag::{Dropped, ImportOptions, ImportReport, MatchMode, PoseSource};
-use super::mcap::{read_mcap, McapFile};
+#[cfg(test)]
+use super::mcap::read_mcap;
+use super::mcap::McapFile;
 use super::msgs::{self as ros_msgs, CameraInfo, Image, JointStateMsg};
+use super::rosbag2::read_bag;
 use super::tf_buffer::{is_static_topic, TfBuffer};
 use super::time_match::{
     match_joints, nearest_offset_ms, secs, sort_stamped, stamp, Matched, Stamped,
@@ -24,34 +27,6 @@ pub struct Session {
     pub frames: Vec<DepthFrame>,
     /// What happened.
     pub report: ImportReport,
-}
-
-/// The bag's files: the `.mcap` file itself, or every `.mcap` in a rosbag2 directory (sorted).
-pub fn bag_files(path: &Path) -> Result<Vec<PathBuf>> {
-    if !path.is_dir() {
-        return Ok(vec![path.to_path_buf()]);
-    }
-    let mut files: Vec<PathBuf> = std::fs::read_dir(path)
-        .map_err(|e| Error::io(path, e))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
-        .collect();
-    files.sort();
-    if files.is_empty() {
-        let db3 = std::fs::read_dir(path)
-            .map_err(|e| Error::io(path, e))?
-            .any(|e| e.is_ok_and(|e| e.path().extension().is_some_and(|x| x == "db3")));
-        let hint = if db3 {
-            " (it holds a SQLite .db3 bag: convert it with `ros2 bag convert` to the mcap storage)"
-        } else {
-            ""
-        };
-        return Err(Error::invalid(
-            "bag",
-            format!("{}: no .mcap file in this directory{hint}", path.display()),
-        ));
-    }
-    Ok(files)
 }
 
 /// An error in the bag at `path`.
@@ -130,9 +105,9 @@ struct Topics {
     tf: Vec<String>,
 }
 
-/// Reads the bag at `path` (a `.mcap` file or a rosbag2 directory) and matches its depth
-/// images to the arm's state (the rules are in the docs of [`super::bag`]); `model` gives FK,
-/// joint names and the world frame.
+/// Reads the bag at `path` (a `.mcap` or `.db3` file or a rosbag2 directory, see
+/// [`super::rosbag2`]) and matches its depth images to the arm's state (the rules are in the
+/// docs of [`super::bag`]); `model` gives FK, joint names and the world frame.
 pub fn read_session(path: &Path, model: &RobotModel, opts: &ImportOptions) -> Result<Session> {
     if !(opts.tolerance_s.is_finite() && opts.tolerance_s >= 0.0) {
         return Err(Error::invalid(
@@ -140,9 +115,11 @@ pub fn read_session(path: &Path, model: &RobotModel, opts: &ImportOptions) -> Re
             format!("{} s must be ≥ 0", opts.tolerance_s),
         ));
     }
-    let paths = bag_files(path)?;
-    let files: Vec<McapFile> = paths.iter().map(read_mcap).collect::<Result<_>>()?;
-    session_of(path, &paths, &files, model, opts)
+    let bag = read_bag(path)?;
+    let mut s = session_of(path, &bag.paths, &bag.files, model, opts)?;
+    s.report.storage = bag.storage;
+    s.report.compression = bag.compression;
+    Ok(s)
 }
 
 /// [`read_session`] over the bag's files `files` (read from `paths`).

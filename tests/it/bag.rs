@@ -443,9 +443,19 @@ fn rosbag2_directories_and_truncated_recordings() {
         s.frames.len()
     );
     assert!(s.report.warnings.iter().any(|w| w.contains("footer")));
-    // Not a bag at all.
+    // Not a bag at all: neither storage's magic.
+    std::fs::write(&cut, b"rosbag2 was here").unwrap();
+    let e = read_session(&cut, &model, &opts).unwrap_err().to_string();
+    assert!(
+        e.contains("session_0.mcap") && e.contains("not an MCAP file"),
+        "{e}"
+    );
+    // A SQLite header cut short (the SQLite storage is read: tests/it/bag_db3.rs).
     std::fs::write(&cut, b"SQLite format 3\0").unwrap();
     let e = read_session(&cut, &model, &opts).unwrap_err().to_string();
-    assert!(e.contains("ros2 bag convert"), "{e}");
+    assert!(
+        e.contains("session_0.mcap") && e.contains("truncated SQLite"),
+        "{e}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }

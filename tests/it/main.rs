@@ -2,6 +2,7 @@
 //! rerun once rather than once per file.
 
 mod bag;
+mod bag_db3;
 mod camera;
 mod cell;
 mod collect;
