@@ -133,3 +133,41 @@ fn truth_labels_label_on_the_true_surfaces() {
     );
     let _ = std::fs::remove_dir_all(&t);
 }
+
+#[test]
+fn shard_auto_takes_its_index_from_the_cluster_environment() {
+    // A Kubernetes Indexed Job's pod 1 of 2 collects shard 1/2; without a cluster's variables
+    // `auto` is refused before anything is written.
+    let d = tmp("auto");
+    let mut a = args(&d);
+    a[2] = "60".into();
+    a.extend(["--shard".into(), "auto/2".into()]);
+    let st = ssgrasp()
+        .args(&a)
+        .env_remove("SLURM_ARRAY_TASK_ID")
+        .env("JOB_COMPLETION_INDEX", "1")
+        .output()
+        .unwrap();
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let m = ssgrasp::dataset::Manifest::load(&d).unwrap();
+    assert_eq!(m.config["collect"]["shard"], serde_json::json!([1, 2]));
+    assert_eq!(m.counts.train.total() + m.counts.test.total(), 30);
+    std::fs::remove_dir_all(&d).unwrap();
+    let st = ssgrasp()
+        .args(&a)
+        .env_remove("SLURM_ARRAY_TASK_ID")
+        .env_remove("JOB_COMPLETION_INDEX")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&st.stderr);
+    assert_eq!(st.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("SLURM_ARRAY_TASK_ID") && err.contains("JOB_COMPLETION_INDEX"),
+        "{err}"
+    );
+    assert!(!d.exists(), "a refused run wrote {}", d.display());
+}
