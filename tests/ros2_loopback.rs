@@ -13,8 +13,8 @@ use ros2_client::{
     MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile, Subscription,
 };
 use ssgrasp::error::Error;
-use ssgrasp::hardware::discovery::DiscoveryRange;
-use ssgrasp::hardware::ros2::{local_interfaces, now_s, participant};
+use ssgrasp::hardware::discovery::{local_interfaces, participant, DiscoveryRange};
+use ssgrasp::hardware::ros2::now_s;
 use ssgrasp::hardware::Robot;
 use ssgrasp::math::Iso3;
 use ssgrasp::robot::{RobotModel, DOF};
@@ -352,7 +352,12 @@ fn drive(fake: &dyn FakeArm, domain: u16, ns: &str, model: &RobotModel) {
     let mut target = home;
     target[0] += 0.2;
     target[3] -= 0.1;
-    robot.move_joints(&target, 5.0).unwrap();
+    robot.move_joints(&target, 5.0).unwrap_or_else(|e| {
+        panic!(
+            "{e}; the fake received {} trajectories",
+            fake.seen().trajectories.len()
+        )
+    });
     let s = robot.joint_state().unwrap();
     assert!(close(&s.positions, &target, 0.002), "{:?}", s.positions);
     {
@@ -395,11 +400,21 @@ fn drive(fake: &dyn FakeArm, domain: u16, ns: &str, model: &RobotModel) {
     // Pose and linear moves.
     let tcp = robot.tcp_pose().unwrap();
     let down = Iso3::translation(0.0, 0.0, -0.03) * tcp;
-    robot.move_pose(&down, 5.0).unwrap();
+    robot.move_pose(&down, 5.0).unwrap_or_else(|e| {
+        panic!(
+            "{e}; the fake received {} trajectories",
+            fake.seen().trajectories.len()
+        )
+    });
     let got = robot.tcp_pose().unwrap();
     assert!((got.translation.vector - down.translation.vector).norm() < 0.002);
     let side = Iso3::translation(0.02, 0.0, 0.0) * got;
-    robot.move_linear(&side, 0.05, 5.0).unwrap();
+    robot.move_linear(&side, 0.05, 5.0).unwrap_or_else(|e| {
+        panic!(
+            "{e}; the fake received {} trajectories",
+            fake.seen().trajectories.len()
+        )
+    });
     let got = robot.tcp_pose().unwrap();
     assert!((got.translation.vector - side.translation.vector).norm() < 0.002);
     {

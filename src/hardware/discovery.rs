@@ -98,6 +98,38 @@ pub fn discovery_range(
     }
 }
 
+/// This machine's network interfaces (IPv4 and IPv6 addresses).
+#[cfg(feature = "ros2")]
+pub fn local_interfaces() -> Vec<Interface> {
+    netdev::get_interfaces()
+        .into_iter()
+        .flat_map(|i| {
+            let v4 = i.ipv4.iter().map(|n| IpAddr::V4(n.addr()));
+            let v6 = i.ipv6.iter().map(|n| IpAddr::V6(n.addr()));
+            let ips: Vec<IpAddr> = v4.chain(v6).collect();
+            ips.into_iter().map(move |ip| Interface {
+                name: i.name.clone(),
+                ip,
+            })
+        })
+        .collect()
+}
+
+/// A ROS 2 context on `domain` whose DDS participant stays within `range`: multicast joins and
+/// sends, and the locators it advertises, only on those addresses. With loopback only, peers
+/// on this machine are found by unicast discovery to 127.0.0.1. (RustDDS still binds its
+/// sockets to the wildcard address.)
+#[cfg(feature = "ros2")]
+pub fn participant(domain: u16, range: &DiscoveryRange) -> Result<ros2_client::Context> {
+    let mut b = ros2_client::dds::rustdds::DomainParticipantBuilder::new(domain);
+    if let DiscoveryRange::Only(ips) = range {
+        b = b.with_only_networks(ips.clone()).same_host_loopback(true);
+    }
+    let what = format!("joining DDS domain {domain}");
+    let dp = b.build().map_err(|e| super::ros2::ros_err(&what, e))?;
+    ros2_client::Context::from_domain_participant(dp).map_err(|e| super::ros2::ros_err(&what, e))
+}
+
 fn names(local: &[Interface]) -> String {
     let v: Vec<String> = local
         .iter()

@@ -22,7 +22,7 @@
 //! second thread. Run behind [`super::safety::Safe`] (see
 //! [`crate::robot_file::RobotConfig::open`]), which checks every command first.
 
-use super::discovery::{discovery_range, DiscoveryRange, Interface};
+use super::discovery::{discovery_range, local_interfaces, participant};
 use super::safety::SafetyLimits;
 use super::topics::Topics;
 use super::watchdog::StopHook;
@@ -35,13 +35,10 @@ use crate::ros::msgs::{
     CameraInfo, Float64MultiArray, Header, Image, JointStateMsg, JointTrajectoryMsg, Time,
     TrajectoryPoint,
 };
-use ros2_client::dds::rustdds::DomainParticipantBuilder;
 use ros2_client::{
-    Context, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile,
-    Subscription,
+    MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile, Subscription,
 };
 use std::collections::VecDeque;
-use std::net::IpAddr;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -92,37 +89,7 @@ impl Shared {
     }
 }
 
-/// This machine's network interfaces (IPv4 and IPv6 addresses).
-pub fn local_interfaces() -> Vec<Interface> {
-    netdev::get_interfaces()
-        .into_iter()
-        .flat_map(|i| {
-            let v4 = i.ipv4.iter().map(|n| IpAddr::V4(n.addr()));
-            let v6 = i.ipv6.iter().map(|n| IpAddr::V6(n.addr()));
-            let ips: Vec<IpAddr> = v4.chain(v6).collect();
-            ips.into_iter().map(move |ip| Interface {
-                name: i.name.clone(),
-                ip,
-            })
-        })
-        .collect()
-}
-
-/// A ROS 2 context on `domain` whose DDS participant stays within `range`: multicast joins and
-/// sends, and the locators it advertises, only on those addresses. With loopback only, peers
-/// on this machine are found by unicast discovery to 127.0.0.1. (RustDDS still binds its
-/// sockets to the wildcard address.)
-pub fn participant(domain: u16, range: &DiscoveryRange) -> Result<Context> {
-    let mut b = DomainParticipantBuilder::new(domain);
-    if let DiscoveryRange::Only(ips) = range {
-        b = b.with_only_networks(ips.clone()).same_host_loopback(true);
-    }
-    let what = format!("joining DDS domain {domain}");
-    let dp = b.build().map_err(|e| ros_err(&what, e))?;
-    Context::from_domain_participant(dp).map_err(|e| ros_err(&what, e))
-}
-
-fn ros_err(what: &str, e: impl std::fmt::Debug) -> Error {
+pub(crate) fn ros_err(what: &str, e: impl std::fmt::Debug) -> Error {
     Error::Hardware(format!("ROS 2 {what}: {e:?}"))
 }
 
