@@ -13,29 +13,9 @@ const END64_LOCATOR: u32 = 0x0706_4b50;
 /// 1980-01-01 00:00 in MS-DOS date format (the earliest ZIP date): a fixed timestamp.
 const DOS_DATE: u16 = (1 << 5) | 1;
 
-/// CRC-32 (IEEE 802.3, as ZIP uses).
+/// CRC-32 (IEEE 802.3, as ZIP uses): `crc32fast` (SIMD).
 pub fn crc32(data: &[u8]) -> u32 {
-    static TABLE: std::sync::OnceLock<[u32; 256]> = std::sync::OnceLock::new();
-    let t = TABLE.get_or_init(|| {
-        let mut t = [0u32; 256];
-        for (i, e) in t.iter_mut().enumerate() {
-            let mut c = i as u32;
-            for _ in 0..8 {
-                c = if c & 1 != 0 {
-                    0xEDB8_8320 ^ (c >> 1)
-                } else {
-                    c >> 1
-                };
-            }
-            *e = c;
-        }
-        t
-    });
-    let mut c = !0u32;
-    for &b in data {
-        c = t[((c ^ b as u32) & 0xff) as usize] ^ (c >> 8);
-    }
-    !c
+    crc32fast::hash(data)
 }
 
 fn u16le(out: &mut Vec<u8>, v: u16) {

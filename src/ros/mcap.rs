@@ -1,12 +1,14 @@
 //! A small reader of MCAP files (the default storage of ROS 2 bags): a linear scan of the
 //! records after the magic, into chunks, collecting schemas, channels and messages. Chunk
-//! compression `""` (none), `lz4` (LZ4 frames, decoded here) and `zstd` (ruzstd, the default of
+//! compression `""` (none), `lz4` (LZ4 frames, `lz4_flex`) and `zstd` (ruzstd, the default of
 //! `ros2 bag record --storage mcap`) are read; any other is an error naming it. Chunk CRCs are checked when the writer set them. Summary, index,
 //! attachment and metadata records are skipped. A file that ends without a footer (an
 //! interrupted recording) is read up to its last complete record and flagged as truncated.
 //!
-//! Hand-written rather than the `mcap` crate: that comes in only with the optional `rerun`
-//! feature, and a `--no-default-features` build must import bags too.
+//! Hand-written rather than the `mcap` crate (issue 19): with the features that read compressed
+//! chunks it brings the C `lz4-sys` and `zstd-sys` into the `--no-default-features` build, and
+//! without them it cannot read lz4 or zstd bags. Its speed edge was mostly its CRC; this reader
+//! uses the same `crc32fast` and `lz4_flex`.
 
 use crate::error::{Error, Result};
 use std::collections::BTreeMap;
@@ -371,25 +373,10 @@ fn read_chunk(body: &[u8], ctx: Ctx, out: &mut McapFile) -> Result<()> {
     Ok(())
 }
 
-/// CRC-32 (IEEE, as zlib and MCAP use).
+/// CRC-32 (IEEE, as zlib and MCAP use): `crc32fast` (SIMD, ~10× the table CRC this was;
+/// issue 19).
 pub fn crc32(data: &[u8]) -> u32 {
-    static TABLE: std::sync::OnceLock<[u32; 256]> = std::sync::OnceLock::new();
-    let table = TABLE.get_or_init(|| {
-        std::array::from_fn(|i| {
-            let mut c = i as u32;
-            for _ in 0..8 {
-                c = if c & 1 != 0 {
-                    0xEDB8_8320 ^ (c >> 1)
-                } else {
-                    c >> 1
-                };
-            }
-            c
-        })
-    });
-    !data.iter().fold(!0u32, |c, &b| {
-        table[((c ^ b as u32) & 0xff) as usize] ^ (c >> 8)
-    })
+    crc32fast::hash(data)
 }
 
 #[cfg(test)]
@@ -509,8 +496,9 @@ mod tests {
         c
     }
 
-    /// An LZ4 frame header: magic, FLG (version 1), BD, HC.
-    const FRAME_LZ4: [u8; 7] = [0x04, 0x22, 0x4D, 0x18, 0x40, 0x40, 0x00];
+    /// An LZ4 frame header: magic, FLG (version 1), BD, HC (the descriptor's checksum, which
+    /// `lz4_flex` checks).
+    const FRAME_LZ4: [u8; 7] = [0x04, 0x22, 0x4D, 0x18, 0x40, 0x40, 0xC0];
 
     /// A small valid MCAP: header, schema and channel in a chunk, messages in plain (with and
     /// without CRC), lz4 and zstd chunks and outside them, data end, footer; with its size fields.
