@@ -1,8 +1,9 @@
-//! The hand-written parsers of bag input beside the crates that parse the same formats, on the
-//! same bytes in one run (issue 19): MCAP (ours, `ssgrasp::ros::mcap::parse_mcap`, vs the `mcap`
-//! crate's `MessageStream`, which decompresses with the C `lz4` and `zstd` libraries) and LZ4
-//! frames (ours, `ssgrasp::ros::lz4::decompress_frame`, vs `lz4_flex::frame::FrameDecoder`).
-//! Both crates are dev-dependencies only, at the versions `rerun` already brings in.
+//! Our bag readers beside the crates that parse the same formats, on the same bytes in one run
+//! (issue 19): MCAP (ours, `ssgrasp::ros::mcap::parse_mcap`, vs the `mcap` crate's
+//! `MessageStream`, which decompresses with the C `lz4` and `zstd` libraries) and LZ4 frames
+//! (ours, `ssgrasp::ros::lz4::decompress_frame`, now a bounded wrapper of `lz4_flex`, vs
+//! `lz4_flex::frame::FrameDecoder` alone). `mcap` is a dev-dependency only, at the version
+//! `rerun` already brings in.
 //!
 //! Inputs: the committed session fixtures (tests/fixtures/session*.mcap, written by the Python
 //! `mcap` package) and a synthetic ~50 MB bag written here with the `mcap` crate's writer: 80
@@ -205,6 +206,11 @@ fn bench_lz4(c: &mut Criterion) {
             ssgrasp::ros::lz4::decompress_frame(&frame, raw.len()).unwrap(),
             raw
         );
+        let mut theirs = Vec::new();
+        lz4_flex::frame::FrameDecoder::new(&frame[..])
+            .read_to_end(&mut theirs)
+            .unwrap();
+        assert_eq!(theirs, raw);
         group.bench_with_input(BenchmarkId::new("ours", name), &frame, |bch, f| {
             bch.iter(|| ssgrasp::ros::lz4::decompress_frame(f, raw.len()).unwrap())
         });
@@ -221,8 +227,8 @@ fn bench_lz4(c: &mut Criterion) {
     group.finish();
 }
 
-/// Our CRC-32 alone (the chunk check both MCAP readers do; the crate uses `crc32fast`), on the
-/// synthetic images, to see its share of an uncompressed or lz4 bag's time.
+/// The CRC-32 of MCAP chunks alone (`ros::mcap::crc32`, over `crc32fast` as the crate's), on
+/// the synthetic images, to see its share of an uncompressed or lz4 bag's time.
 fn bench_crc(c: &mut Criterion) {
     let raw: Vec<u8> = images().into_iter().take(8).flatten().collect();
     let mut group = c.benchmark_group("crc32");

@@ -120,7 +120,8 @@ pub struct Ros2Robot {
 
 impl Ros2Robot {
     /// Joins the DDS domain, creates the node, its publishers and subscriptions, and waits up to
-    /// `topics.connect_timeout_s` for the first full joint state and camera info.
+    /// `topics.connect_timeout_s` for the first positions of every arm and finger joint and
+    /// the camera info.
     pub fn connect(topics: &Topics, model: RobotModel, limits: &SafetyLimits) -> Result<Self> {
         let domain = match topics.domain_id {
             Some(d) => d,
@@ -261,7 +262,8 @@ impl Ros2Robot {
         };
         let deadline = Instant::now() + Duration::from_secs_f64(topics.connect_timeout_s.max(0.0));
         let info = robot.wait_for(deadline, |s| {
-            (s.info.is_some() && s.arm.iter().all(Option::is_some)).then(|| s.info.unwrap())
+            let joints = s.arm.iter().chain(&s.fingers).all(Option::is_some);
+            (s.info.is_some() && joints).then(|| s.info.unwrap())
         });
         match info {
             Some(i) => robot.intrinsics = i,
@@ -269,7 +271,7 @@ impl Ros2Robot {
                 let s = robot.shared.lock();
                 let missing: Vec<&str> = [
                     (
-                        s.arm.iter().any(Option::is_none),
+                        s.arm.iter().chain(&s.fingers).any(Option::is_none),
                         topics.joint_states.as_str(),
                     ),
                     (s.info.is_none(), topics.camera_info.as_str()),
@@ -277,17 +279,23 @@ impl Ros2Robot {
                 .into_iter()
                 .filter_map(|(m, t)| m.then_some(t))
                 .collect();
-                let seen: Vec<&String> = robot
-                    .arm_names
+                let fingers: Vec<String> = robot
+                    .model
+                    .finger_joints()
                     .iter()
-                    .zip(&s.arm)
+                    .map(|j| j.name.clone())
+                    .collect();
+                let all: Vec<&String> = robot.arm_names.iter().chain(&fingers).collect();
+                let seen: Vec<&&String> = all
+                    .iter()
+                    .zip(s.arm.iter().chain(&s.fingers))
                     .filter_map(|(n, v)| v.map(|_| n))
                     .collect();
                 return Err(Error::Timeout(format!(
                     "ROS 2 domain {domain}: nothing complete on {missing:?} within {} s \
-                     ({} joint state messages, arm joints seen {seen:?} of {:?}); is the robot \
+                     ({} joint state messages, joints seen {seen:?} of {all:?}); is the robot \
                      driver running with the same ROS_DOMAIN_ID and topic names?",
-                    topics.connect_timeout_s, s.joint_msgs, robot.arm_names
+                    topics.connect_timeout_s, s.joint_msgs
                 )));
             }
         }

@@ -29,7 +29,7 @@ pub struct Topics {
     pub node_name: String,
     /// A move has arrived when every arm joint is within this many radians of its target.
     pub joint_tolerance: f32,
-    /// Seconds to wait at start for the first joint state and camera info.
+    /// Seconds to wait at start for every arm and finger joint and the camera info.
     pub connect_timeout_s: f64,
     /// Depth image (`sensor_msgs/msg/Image`, 16UC1 or 32FC1, registered to the optical frame).
     pub depth: String,
