@@ -9,6 +9,7 @@
 //! `cargo test --release --features ros2 --test ros2_loopback` (the Cyclone test needs
 //! `pip install cyclonedds`; with `SSGRASP_REQUIRE_CYCLONEDDS=1`, as in CI, its absence fails).
 
+use ros2_client::qos::History;
 use ros2_client::{
     MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile, Subscription,
 };
@@ -113,7 +114,9 @@ fn topic(node: &Node, name: &str, pkg: &str, ty: &str) -> ros2_client::dds::rust
     node.create_topic(
         &Name::parse(name).unwrap(),
         MessageTypeName::new(pkg, ty),
-        &QosProfile::publisher_default(),
+        // A depth of 1 would let the second of two back-to-back messages (arm, then fingers)
+        // replace the first before RustDDS sends it.
+        &QosProfile::publisher_default().history(History::KeepLast { depth: 64 }),
     )
     .unwrap()
 }

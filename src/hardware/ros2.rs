@@ -35,6 +35,7 @@ use crate::ros::msgs::{
     CameraInfo, Float64MultiArray, Header, Image, JointStateMsg, JointTrajectoryMsg, Time,
     TrajectoryPoint,
 };
+use ros2_client::qos::History;
 use ros2_client::{
     MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile, Subscription,
 };
@@ -146,6 +147,9 @@ impl Ros2Robot {
             .map_err(|e| ros_err("creating the node", e))?;
         let reliable = QosProfile::publisher_default();
         let sensor = QosProfile::subscription_default().reliability_best_effort();
+        // Arm and gripper may publish joint states back to back: keep every message between
+        // two reads, not only the last (the default depth of 1 loses the arm's).
+        let joints = sensor.clone().history(History::KeepLast { depth: 64 });
         let mk = |node: &Node, field: &str, name: &str, pkg: &str, ty: &str, qos: &QosProfile| {
             node.create_topic(
                 &topic_name(field, name)?,
@@ -176,7 +180,7 @@ impl Ros2Robot {
             &topics.joint_states,
             "sensor_msgs",
             "JointState",
-            &sensor,
+            &joints,
         )?;
         let t_depth = mk(
             &node,
