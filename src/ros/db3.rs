@@ -363,58 +363,13 @@ fn read_messages(
     Ok(())
 }
 
-/// Decodes the zstd frames of `data` (skippable frames skipped), failing past `limit` bytes
-/// of output. Nothing is reserved up front: the output grows with what is decoded.
+/// Decodes the zstd frames of `data`, which must start with a zstd frame, failing past
+/// `limit` bytes of output.
 pub fn zstd_decompress(data: &[u8], limit: usize) -> std::result::Result<Vec<u8>, String> {
-    use ruzstd::decoding::errors::{FrameDecoderError, ReadFrameHeaderError};
-    use ruzstd::decoding::{BlockDecodingStrategy, FrameDecoder};
-    use std::io::Read;
     if !data.starts_with(&ZSTD_MAGIC) {
         return Err("not zstd: it does not start with a zstd frame's magic".into());
     }
-    let mut dec = FrameDecoder::new();
-    let mut input = data;
-    let mut out = Vec::new();
-    let mut buf = vec![0u8; 1 << 16];
-    while !input.is_empty() {
-        match dec.init(&mut input) {
-            Ok(()) => {}
-            Err(FrameDecoderError::ReadFrameHeaderError(ReadFrameHeaderError::SkipFrame {
-                length,
-                ..
-            })) => {
-                input = input
-                    .get(length as usize..)
-                    .ok_or("a skippable frame runs past the end")?;
-                continue;
-            }
-            Err(e) => return Err(e.to_string()),
-        }
-        loop {
-            let before = input.len();
-            dec.decode_blocks(&mut input, BlockDecodingStrategy::UptoBytes(1 << 20))
-                .map_err(|e| e.to_string())?;
-            let mut produced = false;
-            loop {
-                let n = dec.read(&mut buf).map_err(|e| e.to_string())?;
-                if n == 0 {
-                    break;
-                }
-                produced = true;
-                if out.len() + n > limit {
-                    return Err(format!("decodes to more than {limit} bytes"));
-                }
-                out.extend_from_slice(&buf[..n]);
-            }
-            if dec.is_finished() {
-                break;
-            }
-            if input.len() == before && !produced {
-                return Err("the data ends inside a zstd frame (truncated)".into());
-            }
-        }
-    }
-    Ok(out)
+    super::zstd::decompress(data, limit)
 }
 
 #[cfg(test)]

@@ -271,56 +271,6 @@ fn read_record(op: u8, body: &[u8], ctx: Ctx, out: &mut McapFile) -> Result<()> 
     Ok(())
 }
 
-/// Decodes the zstd frames of a chunk holding `size` bytes uncompressed. `size` comes from the
-/// file, so nothing is reserved for it: the output grows with what is decoded and stops past
-/// `size`, and the decoder's window is held to the size (above an 8 MiB floor for writers that
-/// declare a window larger than their data).
-fn zstd_decompress(data: &[u8], size: usize) -> std::result::Result<Vec<u8>, String> {
-    use ruzstd::decoding::errors::{FrameDecoderError, ReadFrameHeaderError};
-    use ruzstd::decoding::{BlockDecodingStrategy, FrameDecoder, DEFAULT_MAX_WINDOW_SIZE};
-    use std::io::Read;
-    let mut dec = FrameDecoder::new();
-    dec.set_max_window_size(DEFAULT_MAX_WINDOW_SIZE.min((size as u64).max(8 << 20)));
-    let mut input = data;
-    let mut out = Vec::new();
-    let mut buf = vec![0u8; 1 << 16];
-    while !input.is_empty() {
-        match dec.init(&mut input) {
-            Ok(()) => {}
-            Err(FrameDecoderError::ReadFrameHeaderError(ReadFrameHeaderError::SkipFrame {
-                length,
-                ..
-            })) => {
-                input = input
-                    .get(length as usize..)
-                    .ok_or("a skippable frame runs past the chunk")?;
-                continue;
-            }
-            Err(e) => return Err(e.to_string()),
-        }
-        loop {
-            dec.decode_blocks(&mut input, BlockDecodingStrategy::UptoBytes(1 << 20))
-                .map_err(|e| e.to_string())?;
-            loop {
-                let n = dec.read(&mut buf).map_err(|e| e.to_string())?;
-                if n == 0 {
-                    break;
-                }
-                if out.len() + n > size {
-                    return Err(format!(
-                        "decodes to more than the {size} bytes its header announces"
-                    ));
-                }
-                out.extend_from_slice(&buf[..n]);
-            }
-            if dec.is_finished() {
-                break;
-            }
-        }
-    }
-    Ok(out)
-}
-
 /// A chunk: decompress, check the CRC, read the records inside.
 fn read_chunk(body: &[u8], ctx: Ctx, out: &mut McapFile) -> Result<()> {
     let mut r = Reader::new(body, ctx);
@@ -336,7 +286,8 @@ fn read_chunk(body: &[u8], ctx: Ctx, out: &mut McapFile) -> Result<()> {
         "" => data.to_vec(),
         "lz4" => super::lz4::decompress_frame(data, size)
             .map_err(|m| ctx.err(format!("lz4 chunk: {m}")))?,
-        "zstd" => zstd_decompress(data, size).map_err(|m| ctx.err(format!("zstd chunk: {m}")))?,
+        "zstd" => super::zstd::decompress(data, size)
+            .map_err(|m| ctx.err(format!("zstd chunk: {m}")))?,
         other => {
             return Err(ctx.err(format!(
                 "chunk compression `{other}` is not supported by this build (supported: none, lz4, zstd); \

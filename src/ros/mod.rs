@@ -12,3 +12,4 @@ pub mod rosbag2;
 pub mod session;
 pub mod tf_buffer;
 pub mod time_match;
+pub mod zstd;

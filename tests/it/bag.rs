@@ -21,7 +21,8 @@ use std::path::{Path, PathBuf};
 
 use ssgrasp::cli::import_bag;
 
-fn fixtures() -> PathBuf {
+/// The committed fixtures folder.
+pub(super) fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures")
 }
 
@@ -31,7 +32,8 @@ fn tmp(name: &str) -> PathBuf {
     d
 }
 
-fn pose_error(a: &Iso3, b: &Iso3) -> (f32, f32) {
+/// Translation (m) and rotation (rad) between two poses.
+pub(super) fn pose_error(a: &Iso3, b: &Iso3) -> (f32, f32) {
     (
         (a.translation.vector - b.translation.vector).norm(),
         a.rotation.angle_to(&b.rotation),

@@ -12,16 +12,13 @@
 //! - `messy_db3/`: messy.mcap's messages in its storage order, split over two zstd files whose
 //!   topics tables number the topics differently.
 
+use super::bag::{fixtures, pose_error};
 use ssgrasp::camera::Captures;
-use ssgrasp::math::{iso_from_rows, Iso3};
+use ssgrasp::math::iso_from_rows;
 use ssgrasp::robot::RobotModel;
 use ssgrasp::ros::bag::{import_bag, read_session, ImportOptions, ImportReport, PoseSource};
 use std::path::{Path, PathBuf};
 use std::process::Command;
-
-fn fixtures() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures")
-}
 
 /// A fresh temporary path, unique to the call (the tests run in parallel).
 fn tmp(name: &str) -> PathBuf {
@@ -30,13 +27,6 @@ fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("ssgrasp-db3-{}-{n}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     d
-}
-
-fn pose_error(a: &Iso3, b: &Iso3) -> (f32, f32) {
-    (
-        (a.translation.vector - b.translation.vector).norm(),
-        a.rotation.angle_to(&b.rotation),
-    )
 }
 
 /// `r` with what differs between storages of one recording (file names, storage, compression)
