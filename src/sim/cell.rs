@@ -87,7 +87,10 @@ impl Cell {
         config: SimRobotConfig,
     ) -> Result<Cell> {
         let arranged = arrange(&spec, lib, seed)?;
-        let mut world = World::new(params);
+        let mut world = World::new(PhysicsParams {
+            finger_torsion: config.finger_torsion,
+            ..params
+        });
         let t = &spec.table;
         world.add_table(t.top_z, t.center, t.size, t.thickness, t.friction);
         let start = world.time;

@@ -70,3 +70,78 @@ impl World {
         }
     }
 }
+
+/// How a finger touches an object: force-carrying contact points, their force and how far
+/// apart they lie on the finger (the size of the contact patch).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct FingerContact {
+    /// Contact points that carried force over the last step.
+    pub points: usize,
+    /// Total normal force (N).
+    pub force: f32,
+    /// Largest distance between two of those points (m).
+    pub spread: f32,
+}
+
+impl World {
+    /// The force-carrying contact of the colliders `finger` with collider `object`.
+    pub fn finger_contact(
+        &self,
+        finger: &[ColliderHandle],
+        object: ColliderHandle,
+    ) -> FingerContact {
+        let mut pts: Vec<crate::math::Pt3> = vec![];
+        let mut force = 0.0;
+        for &f in finger {
+            let Some(pair) = self.phys.narrow_phase.contact_pair(f, object) else {
+                continue;
+            };
+            let finger_first = pair.collider1 == f;
+            let pose = crate::math::from_pose(self.phys.colliders[f].position());
+            for m in pair.manifolds() {
+                for p in &m.points {
+                    if p.data.impulse <= 0.0 {
+                        continue;
+                    }
+                    force += p.data.impulse / self.params.dt;
+                    let local = if finger_first { p.local_p1 } else { p.local_p2 };
+                    pts.push(pose * crate::math::Pt3::from(crate::math::from_gvec(local)));
+                }
+            }
+        }
+        let mut spread: f32 = 0.0;
+        for (i, a) in pts.iter().enumerate() {
+            for b in &pts[i + 1..] {
+                spread = spread.max((a - b).norm());
+            }
+        }
+        FingerContact {
+            points: pts.len(),
+            force,
+            spread,
+        }
+    }
+
+    /// Mass (kg) and world centre of mass of object `id`.
+    pub fn object_mass(&self, id: u32) -> Option<(f32, crate::math::Vec3)> {
+        let o = self.objects.iter().find(|o| o.id == id)?;
+        let b = &self.phys.bodies[o.body];
+        Some((b.mass(), crate::math::from_gvec(b.center_of_mass())))
+    }
+}
+
+impl crate::sim::sim_robot::SimRobot {
+    /// Each finger's contact with object `id` (−y finger first), and the object's mass and
+    /// world centre of mass.
+    pub fn grip_contacts(&self, id: u32) -> Option<([FingerContact; 2], f32, crate::math::Vec3)> {
+        let arm = self.world.arm.as_ref()?;
+        let obj = self.world.objects.iter().find(|o| o.id == id)?.collider;
+        let n = arm.link_colliders.len();
+        let (m, com) = self.world.object_mass(id)?;
+        Some((
+            [n - 2, n - 1].map(|i| self.world.finger_contact(&arm.link_colliders[i], obj)),
+            m,
+            com,
+        ))
+    }
+}

@@ -7,5 +7,6 @@ pub mod fixed;
 pub mod record;
 pub mod robot_config;
 pub mod sim_robot;
+pub mod soft_finger;
 pub mod truth;
 pub mod world;

@@ -7,6 +7,8 @@ use serde::{Deserialize, Serialize};
 
 /// Loosest joint tolerance of a simulated move's arrival (rad).
 pub const MAX_JOINT_TOLERANCE: f32 = 0.05;
+/// Largest finger-pad torsion coefficient (m): a patch radius of centimetres.
+pub const MAX_FINGER_TORSION: f32 = 0.02;
 /// Loosest tcp tolerance of a simulated move's arrival (m).
 pub const MAX_TCP_TOLERANCE: f32 = 0.002;
 
@@ -39,6 +41,10 @@ pub struct SimRobotConfig {
     pub hand_eye_error: [f32; 6],
     /// Whether the fingers are visible to the depth camera.
     pub fingers_in_view: bool,
+    /// Torsional friction of the finger pads (m): the torque a pad holds about its contact
+    /// normal is this times its normal force (soft-finger contact; 0: rapier's point contacts
+    /// only, about which a gripped object turns freely).
+    pub finger_torsion: f32,
     /// Seed of the camera noise.
     pub seed: u64,
     /// The simulated arm (default: the embedded arm); set from a robot file's URDF, never from
@@ -89,6 +95,12 @@ impl SimRobotConfig {
                 "{section}.open_force = {f} N must lie in (0, {effort}] N (the fingers' URDF effort)"
             ));
         }
+        let t = self.finger_torsion;
+        if !(t.is_finite() && (0.0..=MAX_FINGER_TORSION).contains(&t)) {
+            return Err(format!(
+                "{section}.finger_torsion = {t} m must lie in [0, {MAX_FINGER_TORSION}] m"
+            ));
+        }
         if !(self.max_range.is_finite() && self.max_range > 0.0) {
             return Err(format!(
                 "{section}.max_range = {} m must be a positive number",
@@ -118,6 +130,7 @@ impl Default for SimRobotConfig {
             noise: NoiseModel::default(),
             hand_eye_error: [0.0; 6],
             fingers_in_view: true,
+            finger_torsion: crate::sim::soft_finger::FINGER_TORSION,
             seed: 0,
             arm: None,
         }

@@ -36,6 +36,9 @@ pub struct PhysicsParams {
     /// Typical object size (m); rapier scales its allowed penetration (0.5 %) and contact
     /// prediction distance (2 %) by it.
     pub length_unit: f32,
+    /// Torsional friction of the finger pads (m): the largest torque about the contact normal
+    /// is this times the normal force (soft-finger contact, see [`super::soft_finger`]); 0: none.
+    pub finger_torsion: f32,
 }
 
 impl Default for PhysicsParams {
@@ -54,6 +57,7 @@ impl Default for PhysicsParams {
             finger_velocity_gain: 2000.0,
             rolling_damping: 20.0,
             length_unit: 0.1,
+            finger_torsion: super::soft_finger::FINGER_TORSION,
         }
     }
 }
@@ -139,6 +143,8 @@ pub struct World {
     pub arm: Option<ArmHandles>,
     /// Simulated time in seconds.
     pub time: f64,
+    /// The finger pads' torsion joints.
+    pub(super) pads: super::soft_finger::SoftPads,
 }
 
 /// Collision group of the robot's colliders.
@@ -169,6 +175,7 @@ impl World {
             objects: Vec::new(),
             arm: None,
             time: 0.0,
+            pads: Default::default(),
         }
     }
 
@@ -531,6 +538,7 @@ impl World {
 
     /// Advances the simulation by one time step.
     pub fn step(&mut self) {
+        self.update_pads();
         self.phys.step();
         if self.params.rolling_damping > 0.0 {
             let k = 1.0 / (1.0 + self.params.rolling_damping * self.params.dt);

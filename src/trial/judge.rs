@@ -107,6 +107,8 @@ pub fn judge_attempt(
     let start_poses = robot.inner().object_poses();
     // The target's height and the tcp's when the fingers closed.
     let mut z_closed: Option<(f32, f32)> = None;
+    // The target's pose in the tcp frame when the fingers closed.
+    let mut in_hand: Option<crate::math::Iso3> = None;
     let need_rise = LIFT_FRACTION * approach.lift;
     let moved = |r: &SimRobot, since: &[(u32, crate::math::Iso3)]| -> Vec<(u32, f32)> {
         r.object_poses()
@@ -194,6 +196,10 @@ pub fn judge_attempt(
                     z_closed = r
                         .object_pose(t)
                         .map(|p| (p.translation.vector.z, tcp.translation.vector.z));
+                    in_hand = r.object_pose(t).map(|p| tcp.inverse() * p);
+                    if let Some(g) = grip_note(r, t, tcp) {
+                        notes.push(g);
+                    }
                 }
                 let (f, why) = match target {
                     // Closing on nothing after knocking objects on the way in is the
@@ -243,6 +249,9 @@ pub fn judge_attempt(
                 let on_table = r.rests_on_table(t);
                 let held = held_by_both.contains(&t);
                 if phase == Phase::Lifted {
+                    if let (Some(h0), Ok(tcp), Some(p)) = (in_hand, &tcp, r.object_pose(t)) {
+                        notes.push(turn_note(&h0, &(tcp.inverse() * p)));
+                    }
                     let hand = tcp
                         .as_ref()
                         .map_or(f32::NAN, |p| p.translation.vector.z - tcp0);
@@ -332,4 +341,40 @@ fn per_finger(r: &SimRobot) -> [Vec<u32>; 2] {
 fn both_fingers(r: &SimRobot) -> Vec<u32> {
     let [a, b] = r.objects_held_by_each_finger();
     a.into_iter().filter(|id| b.contains(id)).collect()
+}
+
+/// The grip on `t` as it closed: each finger's force-carrying contact points, their force and
+/// spread, the target's mass and its centre of mass in the tcp frame (x approach, y closing).
+fn grip_note(r: &SimRobot, t: u32, tcp: &crate::math::Iso3) -> Option<String> {
+    let (fingers, mass, com) = r.grip_contacts(t)?;
+    let c = tcp.inverse() * crate::math::Pt3::from(com);
+    let f = fingers.map(|f| format!("{} pts {:.1} N {:.0} mm", f.points, f.force, f.spread * 1e3));
+    Some(format!(
+        "grip: finger 0 {} / finger 1 {}, mass {mass:.3} kg, centre of mass in the tcp frame \
+         ({:.0}, {:.0}, {:.0}) mm",
+        f[0],
+        f[1],
+        c.x * 1e3,
+        c.y * 1e3,
+        c.z * 1e3
+    ))
+}
+
+/// How the target moved in the hand between two of its poses in the tcp frame: the angle it
+/// turned, about which tcp axis, and how far its origin slid.
+fn turn_note(before: &crate::math::Iso3, after: &crate::math::Iso3) -> String {
+    let d = after.rotation * before.rotation.inverse();
+    let angle = d.angle();
+    let axis = d
+        .axis()
+        .map_or(crate::math::Vec3::zeros(), |a| a.into_inner());
+    let slid = (after.translation.vector - before.translation.vector).norm();
+    format!(
+        "in the hand: turned {:.0} deg about ({:.2}, {:.2}, {:.2}), slid {:.0} mm",
+        angle.to_degrees(),
+        axis.x,
+        axis.y,
+        axis.z,
+        slid * 1e3
+    )
 }
