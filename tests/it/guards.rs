@@ -194,13 +194,13 @@ fn classifier_accuracy_on_a_fixed_dataset_stays_at_its_figure() {
     let auc = f(&e["metrics"]["roc_auc"]);
     let n = e["metrics"]["n"].as_u64().unwrap();
     eprintln!("guard: classifier accuracy {accuracy:.4} ROC-AUC {auc:.4} on {n} crops");
-    assert_eq!(n, 232, "the fixed dataset's held-out crops");
+    assert_eq!(n, 237, "the fixed dataset's held-out crops");
     // README: 93.3 % (CPU preset, 20,110 samples); measured here (the cell behind the safety
-    // layer, the arm's hold with integral action) 85.8 % (199 of 232), ROC-AUC 0.877 (80.1 %
-    // of 231 and 0.887 before the integral action moved the pushes); margins 3 points (7 crops)
-    // and 0.03.
-    assert!(accuracy >= 0.828, "classifier accuracy {accuracy}");
-    assert!(auc >= 0.847, "classifier ROC-AUC {auc}");
+    // layer, the arm's hold with integral action, the soft-finger pads, which move the pushes)
+    // 89.5 % (212 of 237), ROC-AUC 0.936 (85.8 % of 232 and 0.877 with point contacts only);
+    // margins 3 points (7 crops) and 0.03.
+    assert!(accuracy >= 0.865, "classifier accuracy {accuracy}");
+    assert!(auc >= 0.906, "classifier ROC-AUC {auc}");
     let _ = std::fs::remove_dir_all(&d);
     let _ = std::fs::remove_dir_all(&m);
 }
@@ -232,10 +232,11 @@ fn seeded_single_target_trial_keeps_its_success_count() {
     );
     eprintln!("guard: single-target baseline {k} / {n}");
     assert_eq!(n, 18);
-    // Measured here with the strict judge behind the safety layer (ba24959): 14 / 18 (4
-    // slipped; 16 / 18 under the old judge); margin 1 attempt.
+    // Measured here with the soft-finger pads (cell.finger_torsion 0.003): 15 / 18 (2 slipped,
+    // 1 dropped); 14 / 18 with point contacts only (ba24959, the strict judge behind the safety
+    // layer), 16 / 18 under the old judge; margin 1 attempt.
     assert!(
-        k >= 13,
+        k >= 14,
         "single-target successes {k} / {n}: {}",
         r["failures"]
     );
@@ -259,14 +260,13 @@ fn seeded_clutter_trial_keeps_its_success_rate() {
     );
     eprintln!("guard: clutter baseline {k} / {n}");
     // README: the baseline's clutter SR 54.8 % over 20 rounds × seeds 1–4 (strict judge, behind
-    // the safety layer); measured here 11 / 20 (5 slipped, 2 touched another, 1 collision, 1
-    // dropped) since the arm's position hold has integral action (12 / 16 before; over 20
-    // rounds seeds 1 and 2 it gives 69.2 % and 54.9 % against the README's 64.6 % and 50.8 %, so
-    // the two rounds here moved by chance), one round cleared and one at the 10-attempt limit
-    // (both cleared before); margin 1 attempt.
+    // the safety layer); measured here 12 / 13 (1 collision), both rounds cleared, with the
+    // soft-finger pads (cell.finger_torsion 0.003); 11 / 20 with point contacts only (5
+    // slipped, 2 touched another, 1 collision, 1 dropped; one round at the 10-attempt limit),
+    // since the arm's position hold has integral action; margin 1 attempt.
     let sr = k as f64 / n as f64;
     assert!(
-        k >= 10 && sr >= 10.0 / 20.0,
+        k >= 11 && sr >= 11.0 / 14.0,
         "clutter successes {k} / {n}: {}",
         r["failures"]
     );
