@@ -2,7 +2,8 @@
 //! five objects sampled every 2 mm with exact normals, ~100k points, like a TSDF cloud):
 //!
 //! - `candidates`: GPD-style candidate sampling, per surface point sampled (each gives up to
-//!   8 hands; the candidates per second are printed once);
+//!   8 hands; the candidates per second are printed once, on one thread and on all), and the
+//!   planner's batch of 150 surface points on all cores;
 //! - `label`: force-closure labelling of one candidate (finger closing on the cloud + μ
 //!   ladder), the goal being ≥ 20,000 grasps/s;
 //! - `crop`: one closing-region crop of a 640×480-like single view, resampled to 1024 points.
@@ -67,18 +68,27 @@ fn bench(c: &mut Criterion) {
     let sampler = CandidateSampler::new(&cloud, g, CandidateConfig::default(), Some(0.0)).unwrap();
     let (op, on) = (&p[..objects], &n[..objects]);
 
-    // Candidates per second, once, for the record.
-    let t = std::time::Instant::now();
-    let (cands, stats) = sampler.sample(op, on, 2000, &mut Rng::new(1));
-    let dt = t.elapsed().as_secs_f64();
-    eprintln!(
-        "grasp bench: {} points; {} surface points → {} candidates in {dt:.3} s: {:.0} candidates/s, {:.0} samples/s",
-        p.len(),
-        stats.samples,
-        cands.len(),
-        cands.len() as f64 / dt,
-        stats.samples as f64 / dt
-    );
+    // Candidates per second, once, for the record: on one thread and on all cores.
+    let mut cands = Vec::new();
+    for threads in [1, 0] {
+        let sampler = match threads {
+            0 => sampler.clone(),
+            n => sampler.clone().with_threads(n),
+        };
+        let t = std::time::Instant::now();
+        let (cs, stats) = sampler.sample(op, on, 2000, &mut Rng::new(1));
+        let dt = t.elapsed().as_secs_f64();
+        eprintln!(
+            "grasp bench ({}): {} points; {} surface points → {} candidates in {dt:.3} s: {:.0} candidates/s, {:.0} samples/s",
+            if threads == 1 { "1 thread" } else { "all threads" },
+            p.len(),
+            stats.samples,
+            cs.len(),
+            cs.len() as f64 / dt,
+            stats.samples as f64 / dt
+        );
+        cands = cs;
+    }
 
     let mut group = c.benchmark_group("grasp");
     group.throughput(Throughput::Elements(1));
@@ -93,6 +103,17 @@ fn bench(c: &mut Criterion) {
             black_box(out.len())
         })
     });
+
+    // The planner's batch: 150 surface points on all cores.
+    let mut seed = 0;
+    group.throughput(Throughput::Elements(150));
+    group.bench_function("candidates (150 surface points, all threads)", |b| {
+        b.iter(|| {
+            seed += 1;
+            black_box(sampler.sample(op, on, 150, &mut Rng::new(seed)).0.len())
+        })
+    });
+    group.throughput(Throughput::Elements(1));
 
     let lab = Labeller::default();
     let mut k = 0;

@@ -14,11 +14,13 @@
 
 use crate::error::{Error, Result};
 use crate::grasp::cloud::Cloud;
+use crate::grasp::scan::{blocking, count_in, Rel};
 use crate::math::{any_orthogonal, Iso3, Pt3, Vec3};
 use crate::rng::Rng;
 use crate::robot::gripper::{GraspBox, GripperGeometry};
 use nalgebra::{Matrix3, Rotation3, SymmetricEigen, UnitQuaternion};
 use serde::{Deserialize, Serialize};
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Settings of the candidate sampler (GPD's defaults where it has one).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -139,6 +141,7 @@ pub struct CandidateSampler<'a> {
     gripper: GripperGeometry,
     cfg: CandidateConfig,
     table_z: Option<f32>,
+    threads: usize,
 }
 
 /// Lowest world z offset of the boxes' corners under rotation columns x, y, z.
@@ -207,7 +210,15 @@ impl<'a> CandidateSampler<'a> {
             gripper,
             cfg,
             table_z,
+            threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
         })
+    }
+
+    /// Threads [`CandidateSampler::sample`] runs on (default: the available cores); the
+    /// candidates do not depend on it.
+    pub fn with_threads(mut self, threads: usize) -> Self {
+        self.threads = threads.max(1);
+        self
     }
 
     /// The settings.
@@ -304,7 +315,7 @@ impl<'a> CandidateSampler<'a> {
             .table_z
             .map_or(f32::NEG_INFINITY, |z| z + cfg.table_clearance);
         // Neighbourhood in (u, v, w) = (d·n, d·b, d·a), d = q − p.
-        let mut nb: Vec<[f32; 3]> = Vec::with_capacity(1024);
+        let mut nb = Rel::default();
         self.cloud.visit_aabb(&(p - ext), &(p + ext), |_, q| {
             if q.z < floor {
                 return;
@@ -319,7 +330,7 @@ impl<'a> CandidateSampler<'a> {
                 nb.push([u, v, wz]);
             }
         });
-        let mut rel: Vec<[f32; 3]> = Vec::with_capacity(nb.len());
+        let mut rel = Rel::default();
         let mut feasible: Vec<Option<(f32, u32)>> = vec![None; lat];
         let nrot = cfg.rotations;
         for k in 0..nrot {
@@ -329,14 +340,7 @@ impl<'a> CandidateSampler<'a> {
             let x = -(fr.normal * cp + fr.binormal * sp);
             let y = a.cross(&x);
             // Only points that some placement and depth can put inside the hand.
-            rel.clear();
-            rel.extend(
-                nb.iter()
-                    .map(|&[u, v, wz]| [-(cp * u + sp * v), -cp * v + sp * u, wz])
-                    .filter(|q| {
-                        q[0] >= x_band.0 && q[0] <= x_band.1 && q[1] >= y_band.0 && q[1] <= y_band.1
-                    }),
-            );
+            rel.turn_from(&nb, cp, sp, x_band, y_band);
             let low = lowest_corner(&boxes, &x, &y, &a);
             for (j, &t) in ts.iter().enumerate() {
                 stats.hands += 1;
@@ -360,7 +364,7 @@ impl<'a> CandidateSampler<'a> {
                 if s > hi_lim + 1e-6 {
                     break;
                 }
-                let between = count_between(&rel, &region, s, ts[j]);
+                let between = count_in(&rel, &region, s, ts[j]);
                 if between < cfg.min_points_between as u32 {
                     continue;
                 }
@@ -392,7 +396,7 @@ impl<'a> CandidateSampler<'a> {
     #[allow(clippy::too_many_arguments)]
     fn deepest(
         &self,
-        rel: &[[f32; 3]],
+        rel: &Rel,
         boxes: &[GraspBox; 3],
         region: &GraspBox,
         p: &Pt3,
@@ -418,33 +422,19 @@ impl<'a> CandidateSampler<'a> {
         if lo_lim > hi_lim {
             return None;
         }
-        // Points: a point at (x, y, z) (relative) is inside box B at depth s when
-        // B.min.x ≤ x + s ≤ B.max.x and (y + t, z) lies in B's y-z face.
-        let mut block = f32::NEG_INFINITY;
-        for &[qx, qy, qz] in rel {
-            let yy = qy + t;
-            for b in boxes {
-                if yy >= b.min.y && yy <= b.max.y && qz >= b.min.z && qz <= b.max.z {
-                    let (lo, hi) = (b.min.x - qx, b.max.x - qx);
-                    if hi_lim >= lo && hi_lim <= hi {
-                        return None;
-                    }
-                    if hi < hi_lim && hi > block {
-                        block = hi;
-                    }
-                }
-            }
-        }
+        // The deepest depth up to hi_lim that no point blocks.
+        let block = blocking(rel, boxes, t, hi_lim)?;
         let s = lo_lim.max(block + 1e-4);
         if s > hi_lim {
             return None;
         }
-        let between = count_between(rel, region, s, t);
+        let between = count_in(rel, region, s, t);
         (between >= self.cfg.min_points_between as u32).then_some((s, between))
     }
 
     /// `count` candidates' worth of sampling: surface points drawn (with replacement) from
-    /// `points`/`normals` by `rng`, candidates built around each.
+    /// `points`/`normals` by `rng`, candidates built around each, in the order drawn (the same
+    /// on any number of threads).
     pub fn sample(
         &self,
         points: &[Pt3],
@@ -457,9 +447,39 @@ impl<'a> CandidateSampler<'a> {
         if points.is_empty() || normals.len() != points.len() {
             return (out, stats);
         }
-        for _ in 0..count {
-            let i = rng.below(points.len());
-            self.candidates_at(&points[i], &normals[i], &mut out, &mut stats);
+        let picks: Vec<usize> = (0..count).map(|_| rng.below(points.len())).collect();
+        // Samples claimed a few at a time, so a slow (or descheduled) thread holds up little.
+        const CLAIM: usize = 4;
+        let next = AtomicUsize::new(0);
+        let work = || {
+            let mut done: Vec<(usize, Vec<Candidate>, CandidateStats)> = Vec::new();
+            loop {
+                let k = next.fetch_add(CLAIM, Ordering::Relaxed);
+                if k >= picks.len() {
+                    return done;
+                }
+                for (j, &i) in picks.iter().enumerate().skip(k).take(CLAIM) {
+                    let (mut c, mut st) = (Vec::new(), CandidateStats::default());
+                    self.candidates_at(&points[i], &normals[i], &mut c, &mut st);
+                    done.push((j, c, st));
+                }
+            }
+        };
+        let threads = self.threads.min(picks.len().div_ceil(CLAIM));
+        let mut parts: Vec<(usize, Vec<Candidate>, CandidateStats)> = if threads <= 1 {
+            work()
+        } else {
+            std::thread::scope(|s| {
+                let hs: Vec<_> = (0..threads).map(|_| s.spawn(work)).collect();
+                hs.into_iter()
+                    .flat_map(|h| h.join().expect("candidate thread panicked"))
+                    .collect()
+            })
+        };
+        parts.sort_unstable_by_key(|p| p.0);
+        for (_, c, st) in parts {
+            out.extend(c);
+            stats.add(&st);
         }
         (out, stats)
     }
@@ -485,17 +505,39 @@ fn longest_run<T>(v: &[Option<T>]) -> Option<(usize, usize)> {
     best
 }
 
-/// Points (relative coordinates) inside the closing region at depth s, placement t.
-fn count_between(rel: &[[f32; 3]], region: &GraspBox, s: f32, t: f32) -> u32 {
-    rel.iter()
-        .filter(|&&[qx, qy, qz]| {
-            let (gx, gy) = (qx + s, qy + t);
-            gx >= region.min.x
-                && gx <= region.max.x
-                && gy >= region.min.y
-                && gy <= region.max.y
-                && qz >= region.min.z
-                && qz <= region.max.z
-        })
-        .count() as u32
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grasp::surface::{sample_box, sample_cylinder};
+
+    #[test]
+    fn the_candidates_do_not_depend_on_the_thread_count() {
+        let (mut p, mut n) = sample_box(
+            &Iso3::translation(0.0, 0.0, 0.03),
+            &Vec3::new(0.02, 0.03, 0.03),
+            0.003,
+        );
+        let (cp, cn) = sample_cylinder(&Iso3::translation(0.08, 0.02, 0.04), 0.02, 0.04, 0.003);
+        p.extend(cp);
+        n.extend(cn);
+        let cloud = Cloud::new(&p, &n).unwrap();
+        let g = GripperGeometry::default();
+        let sampler = CandidateSampler::new(&cloud, g, CandidateConfig::default(), Some(0.0))
+            .unwrap()
+            .with_threads(1);
+        let mut rng = Rng::new(7);
+        let (one, stats) = sampler.sample(&p, &n, 60, &mut rng);
+        assert!(one.len() > 30, "{stats:?}");
+        assert_eq!(stats.samples, 60);
+        let after = rng.next_u64();
+        for threads in [2, 3, 8] {
+            let mut rng = Rng::new(7);
+            let got = sampler
+                .clone()
+                .with_threads(threads)
+                .sample(&p, &n, 60, &mut rng);
+            assert_eq!(got, (one.clone(), stats), "{threads} threads");
+            assert_eq!(rng.next_u64(), after, "the same draws on {threads} threads");
+        }
+    }
 }

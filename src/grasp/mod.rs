@@ -11,6 +11,7 @@ pub mod contacts;
 pub mod crop;
 pub mod pipeline;
 pub mod quality;
+pub mod scan;
 pub mod surface;
 pub mod views;
 

@@ -79,7 +79,8 @@ impl Classifier {
         self
     }
 
-    /// Crops per forward pass inside a worker (default 16).
+    /// Most crops per forward pass inside a worker (default 16; fewer when there are too few
+    /// crops for four passes per thread).
     pub fn with_batch(mut self, batch: usize) -> Self {
         self.batch = batch.max(1);
         self
@@ -131,6 +132,9 @@ impl Classifier {
         // Work items: (crop ids, their points). PointNet scores the distinct points of each
         // crop (repeats from up-sampling change no per-point feature and no max), crops of
         // similar distinct counts batched together and padded by repeating a point.
+        // At least a few jobs per thread, so that a thread the OS sets aside (another process
+        // busy on the cores) holds up little at the end.
+        let batch = self.batch.min(crops.div_ceil(4 * self.threads)).max(1);
         let jobs: Vec<Vec<usize>> = match (&self.engine, self.dedup) {
             (Engine::Folded(..), true) => {
                 let mut order: Vec<(usize, usize)> = (0..crops)
@@ -138,13 +142,13 @@ impl Classifier {
                     .collect();
                 order.sort_unstable_by(|a, b| b.cmp(a));
                 order
-                    .chunks(self.batch)
+                    .chunks(batch)
                     .map(|c| c.iter().map(|&(_, i)| i).collect())
                     .collect()
             }
             _ => (0..crops)
                 .collect::<Vec<_>>()
-                .chunks(self.batch)
+                .chunks(batch)
                 .map(<[usize]>::to_vec)
                 .collect(),
         };

@@ -24,6 +24,10 @@ pub struct PlannerConfig {
     pub samples: usize,
     /// Most candidates scored (a random subset beyond that).
     pub max_candidates: usize,
+    /// Of those, the most a trained classifier scores: the best by the geometric baseline's
+    /// force-closure score on the view's own contacts (a cheap pre-filter); the others score
+    /// 0. 0 lets the classifier score them all.
+    pub scored_candidates: usize,
     /// Candidate sampler settings (the labeller's, with an odd count of hand rotations).
     pub candidates: CandidateConfig,
     /// Reject approaches pointing upward more than this (z component of the approach axis).
@@ -78,6 +82,10 @@ impl Default for PlannerConfig {
             ransac_threshold: 0.004,
             samples: 150,
             max_candidates: 256,
+            // Clutter SR over 20-round trials (built-in arm): 60.9/67.5 % scoring all 256,
+            // 62.7/68.6 % with 128, 69.9/67.7 % with 64 on seeds 1-2; seeds 3-4 at 64 held
+            // out: 74.8/62.4 % against 74.2/66.0 % (docs/experiments.md, fewer crops scored).
+            scored_candidates: 64,
             // An odd count of hand rotations includes φ = 0, the approach straight along the
             // surface normal: on a flat object's top face, that is the vertical grasp with both
             // fingertips at the same height. With the sampler's 8 (±11.25° at best), one finger

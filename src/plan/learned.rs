@@ -1,10 +1,11 @@
 //! The learned planner: the single-view pipeline scored by a trained grasp-quality classifier on
-//! closing-region crops made by the same code as the training crops.
+//! closing-region crops made by the same code as the training crops, after a cheap geometric
+//! pre-filter (the baseline's force-closure score) has picked the candidates worth scoring.
 
 use crate::error::{Error, Result};
 use crate::grasp::crop::{crop, CropConfig};
 use crate::grasp::views::ViewPoints;
-use crate::grasp::{Candidate, Cloud};
+use crate::grasp::{Candidate, Cloud, Labeller};
 use crate::learn::infer::Classifier;
 use crate::plan::GraspPlanner;
 use crate::plan::{GeometricScorer, PlannerConfig, Scorer, SingleViewPlanner};
@@ -13,7 +14,7 @@ use crate::robot::{Approach, GripperGeometry};
 use std::path::Path;
 
 /// Scores candidates by the classifier's P(good) on their single-view crops; a candidate with
-/// too few points in its closing region scores 0.
+/// too few points in its closing region, or left out by the pre-filter, scores 0.
 pub struct ClassifierScorer {
     /// The trained model.
     pub classifier: Classifier,
@@ -21,6 +22,19 @@ pub struct ClassifierScorer {
     pub crop: CropConfig,
     /// Name for tables (the model file's stem).
     pub name: String,
+    /// Most candidates the classifier scores, the best by `prefilter`'s score (0: all).
+    pub scored: usize,
+    /// The pre-filter: the geometric baseline (force closure on the view's own contacts).
+    pub prefilter: GeometricScorer,
+}
+
+/// Indices of the `k` highest keys, in index order (ties to the lower index).
+pub fn best(key: &[f32], k: usize) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..key.len()).collect();
+    order.sort_by(|&a, &b| key[b].total_cmp(&key[a]));
+    order.truncate(k);
+    order.sort_unstable();
+    order
 }
 
 impl Scorer for ClassifierScorer {
@@ -29,17 +43,27 @@ impl Scorer for ClassifierScorer {
     }
     fn score(
         &mut self,
-        _cloud: &Cloud,
+        cloud: &Cloud,
         view: &ViewPoints,
         candidates: &[Candidate],
         gripper: &GripperGeometry,
         rng: &mut Rng,
     ) -> Result<Vec<f32>> {
+        // The pre-filter's choice, or every candidate.
+        let chosen = if self.scored == 0 || candidates.len() <= self.scored {
+            (0..candidates.len()).collect()
+        } else {
+            let key = self
+                .prefilter
+                .score(cloud, view, candidates, gripper, rng)?;
+            best(&key, self.scored)
+        };
         // Every point of the view, as the labeller crops training samples.
         let crops = Cloud::new(&view.points, &[])?;
         let mut points = vec![];
         let mut which = vec![];
-        for (i, c) in candidates.iter().enumerate() {
+        for i in chosen {
+            let c = &candidates[i];
             if let Some(cr) = crop(&crops, &c.pose, gripper, &self.crop, rng) {
                 points.extend_from_slice(&cr.points);
                 which.push(i);
@@ -69,6 +93,7 @@ pub fn planner(
         points: classifier.spec().num_points,
         ..CropConfig::default()
     };
+    let cfg_scored = cfg.scored_candidates;
     let name = model
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
@@ -81,6 +106,13 @@ pub fn planner(
             classifier,
             crop,
             name,
+            scored: cfg_scored,
+            prefilter: GeometricScorer {
+                labeller: Labeller {
+                    gripper,
+                    ..Labeller::default()
+                },
+            },
         },
     )))
 }
@@ -132,4 +164,22 @@ pub fn planner_named(
         ));
     }
     planner(path, cfg, approach, gripper)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::best;
+
+    #[test]
+    fn the_pre_filter_keeps_the_highest_keys_in_candidate_order() {
+        let key = [0.5, 0.9, 0.5, 0.1, 0.9, 0.0];
+        assert_eq!(
+            best(&key, 3),
+            vec![0, 1, 4],
+            "ties go to the earlier candidate"
+        );
+        assert_eq!(best(&key, 2), vec![1, 4]);
+        assert_eq!(best(&key, 10), vec![0, 1, 2, 3, 4, 5]);
+        assert!(best(&key, 0).is_empty());
+    }
 }

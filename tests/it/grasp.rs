@@ -295,7 +295,9 @@ fn throughput() {
     }
     let cloud = Cloud::new(&p, &n).unwrap();
     let g = GripperGeometry::default();
-    let sampler = CandidateSampler::new(&cloud, g, CandidateConfig::default(), Some(0.0)).unwrap();
+    let sampler = CandidateSampler::new(&cloud, g, CandidateConfig::default(), Some(0.0))
+        .unwrap()
+        .with_threads(1);
     let t = cpu_seconds(&wall);
     let (cands, stats) = sampler.sample(&p[..objects], &n[..objects], 3000, &mut Rng::new(1));
     let dt = cpu_seconds(&wall) - t;
