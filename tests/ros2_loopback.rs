@@ -18,7 +18,7 @@ use ssgrasp::hardware::discovery::{local_interfaces, participant, DiscoveryRange
 use ssgrasp::hardware::ros2::now_s;
 use ssgrasp::hardware::Robot;
 use ssgrasp::math::Iso3;
-use ssgrasp::robot::{RobotModel, DOF};
+use ssgrasp::robot::RobotModel;
 use ssgrasp::robot_file::RobotConfig;
 use ssgrasp::ros::msgs::{
     CameraInfo, Float64MultiArray, Header, Image, JointStateMsg, JointTrajectoryMsg, Time,
@@ -30,6 +30,9 @@ use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+
+/// The built-in arm's joint count.
+const DOF: usize = 7;
 
 /// Width at which the fake gripper's fingers stall on an object (m).
 const OBJECT_WIDTH: f32 = 0.03;

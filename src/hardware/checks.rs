@@ -8,7 +8,7 @@ use super::limits::{SafetyLimits, WorkspaceBox};
 use super::JointState;
 use crate::error::{Error, Result};
 use crate::math::{line_poses, Iso3, Vec3};
-use crate::robot::{ArmQ, IkOptions, RobotModel, DOF};
+use crate::robot::{ArmQ, IkOptions, RobotModel};
 
 /// Depth of the halving in the workspace path check (pieces down to 1/4096 of the path).
 const PATH_DEPTH: u32 = 12;
@@ -70,12 +70,13 @@ pub fn check_timeout(l: &SafetyLimits, timeout: f64, what: &str) -> Result<()> {
     Ok(())
 }
 
-/// Refuses a joint target without exactly one value per arm joint.
-pub fn check_joint_count(target: &[f32]) -> Result<()> {
-    if target.len() != DOF {
+/// Refuses a joint target without exactly one value per arm joint of `l`.
+pub fn check_joint_count(l: &SafetyLimits, target: &[f32]) -> Result<()> {
+    let n = l.joint_names.len();
+    if target.len() != n {
         return Err(limit(
             "joint target",
-            format!("{} values for {DOF} arm joints", target.len()),
+            format!("{} values for {n} arm joints", target.len()),
         ));
     }
     Ok(())
@@ -119,8 +120,8 @@ pub fn check_joint_step(l: &SafetyLimits, i: usize, from: f32, to: f32) -> Resul
 /// Checks a joint target against the measured joints `from`: one value per arm joint, then
 /// joint by joint its position limits and its step (the first joint at fault is named).
 pub fn check_joint_targets(l: &SafetyLimits, from: &[f32], target: &[f32]) -> Result<()> {
-    check_joint_count(target)?;
-    for i in 0..DOF {
+    check_joint_count(l, target)?;
+    for i in 0..target.len() {
         check_joint_target(l, i, target[i])?;
         check_joint_step(l, i, from[i], target[i])?;
     }
@@ -159,9 +160,10 @@ pub fn check_joint_path(
     from: &[f32],
     to: &[f32],
 ) -> Result<()> {
-    let q_at = |s: f32| -> ArmQ { std::array::from_fn(|i| from[i] + (to[i] - from[i]) * s) };
+    let n = lever.len();
+    let q_at = |s: f32| -> ArmQ { ArmQ::from_fn(n, |i| from[i] + (to[i] - from[i]) * s) };
     let bound = |s0: f32, s1: f32| -> f32 {
-        (0..DOF)
+        (0..n)
             .map(|i| lever[i] * ((to[i] - from[i]) * (s1 - s0)).abs())
             .sum()
     };
@@ -260,7 +262,7 @@ pub fn check_line_waypoint(
     dt: f32,
     speed: f32,
 ) -> Result<()> {
-    for i in 0..DOF {
+    for i in 0..next.len() {
         let name = &l.joint_names[i];
         if next[i] < l.lower[i] || next[i] > l.upper[i] {
             return Err(limit(
@@ -322,7 +324,15 @@ pub fn check_linear_move(
         restarts: 0,
         ..ik.clone()
     };
-    let mut q: ArmQ = std::array::from_fn(|i| from[i]);
+    let mut q = ArmQ::from_slice(from)
+        .filter(|q| q.len() == model.dof())
+        .ok_or_else(|| {
+            Error::Hardware(format!(
+                "{} measured joints for {} arm joints",
+                from.len(),
+                model.dof()
+            ))
+        })?;
     let mut path = Vec::with_capacity(steps);
     for (s, pose) in line {
         let next = model.ik(&pose, &q, &local).map_err(|e| {
@@ -396,9 +406,10 @@ pub fn check_wait(l: &SafetyLimits, seconds: f64) -> Result<()> {
 /// Refuses a joint state reading of the wrong size, with a non-finite position, or naming
 /// joints other than the arm's (no names is accepted).
 pub fn check_joint_state(l: &SafetyLimits, s: &JointState) -> Result<()> {
-    if s.positions.len() != DOF {
+    let n = l.joint_names.len();
+    if s.positions.len() != n {
         return Err(Error::Hardware(format!(
-            "joint state has {} positions for {DOF} arm joints",
+            "joint state has {} positions for {n} arm joints",
             s.positions.len()
         )));
     }
@@ -454,11 +465,11 @@ mod tests {
     /// Hand-made limits: every joint in [-1, 1] rad, 1 rad/s, 2 rad/s², steps of 0.5 rad.
     fn limits() -> SafetyLimits {
         SafetyLimits {
-            joint_names: (1..=DOF).map(|i| format!("joint{i}")).collect(),
-            lower: [-1.0; DOF],
-            upper: [1.0; DOF],
-            velocity: [1.0; DOF],
-            acceleration: [2.0; DOF],
+            joint_names: (1..=7).map(|i| format!("joint{i}")).collect(),
+            lower: [-1.0; 7].into(),
+            upper: [1.0; 7].into(),
+            velocity: [1.0; 7].into(),
+            acceleration: [2.0; 7].into(),
             max_joint_step: 0.5,
             workspace: WorkspaceBox {
                 min: [-1.0, -1.0, 0.0],
@@ -487,7 +498,7 @@ mod tests {
     #[test]
     fn joint_targets_name_the_first_joint_at_fault() {
         let l = limits();
-        let zero = [0.0; DOF];
+        let zero = ArmQ::zeros(7);
         assert!(check_joint_targets(&l, &zero, &zero).is_ok());
         assert_eq!(
             joint_of(check_joint_targets(&l, &zero, &[0.0; 3])),
@@ -509,7 +520,7 @@ mod tests {
     #[test]
     fn move_duration_follows_the_velocity_and_acceleration_limits() {
         let l = limits();
-        let zero = [0.0; DOF];
+        let zero = ArmQ::zeros(7);
         let mut t = zero;
         // 0.4 rad never reaches 1 rad/s at 2 rad/s²: 2·√(0.4 / 2) ≈ 0.894 s.
         t[1] = 0.4;
@@ -572,7 +583,7 @@ mod tests {
         let l = limits();
         let mut s = JointState {
             names: vec![],
-            positions: vec![0.0; DOF],
+            positions: vec![0.0; 7],
             timestamp: 0.0,
         };
         assert!(check_joint_state(&l, &s).is_ok());
@@ -583,7 +594,7 @@ mod tests {
         s.names.clear();
         s.positions[2] = f32::NAN;
         assert!(matches!(check_joint_state(&l, &s), Err(Error::Hardware(_))));
-        s.positions = vec![0.0; DOF - 1];
+        s.positions = vec![0.0; 6];
         assert!(matches!(check_joint_state(&l, &s), Err(Error::Hardware(_))));
         assert!(check_width_reading(0.05).is_ok());
         assert!(matches!(

@@ -4,7 +4,7 @@
 
 use crate::error::{Error, Result};
 use crate::math::Vec3;
-use crate::robot::{ArmQ, RobotModel, DOF};
+use crate::robot::{ArmQ, RobotModel};
 use serde::{Deserialize, Serialize};
 
 /// An axis-aligned box in the world frame (metres).
@@ -214,7 +214,7 @@ pub fn tcp_lever_bounds(model: &RobotModel) -> ArmQ {
     }
     path.reverse();
     let arm: Vec<&str> = model.arm_joints().map(|j| j.name.as_str()).collect();
-    std::array::from_fn(|i| {
+    ArmQ::from_fn(arm.len(), |i| {
         let after = path
             .iter()
             .position(|&j| joints[j].name == arm[i])
@@ -260,7 +260,8 @@ impl SafetyConfig {
         if !(m.is_finite() && m >= 0.0) {
             return Err(bad("position_margin", format!("{m} must be ≥ 0")));
         }
-        let (mut lower, mut upper) = ([0.0; DOF], [0.0; DOF]);
+        let n = arm.len();
+        let (mut lower, mut upper) = (ArmQ::zeros(n), ArmQ::zeros(n));
         for (i, j) in arm.iter().enumerate() {
             lower[i] = j.limits.lower + m;
             upper[i] = j.limits.upper - m;
@@ -280,11 +281,8 @@ impl SafetyConfig {
         }
         let per_joint = |field: &str, v: &Option<Vec<f32>>| -> Result<Option<ArmQ>> {
             let Some(v) = v else { return Ok(None) };
-            if v.len() != DOF {
-                return Err(bad(
-                    field,
-                    format!("{} values for {DOF} arm joints", v.len()),
-                ));
+            if v.len() != n {
+                return Err(bad(field, format!("{} values for {n} arm joints", v.len())));
             }
             for (i, &x) in v.iter().enumerate() {
                 if !(x.is_finite() && x > 0.0) {
@@ -294,11 +292,11 @@ impl SafetyConfig {
                     ));
                 }
             }
-            Ok(Some(std::array::from_fn(|i| v[i])))
+            Ok(Some(ArmQ::from_fn(n, |i| v[i])))
         };
-        let urdf_v: ArmQ = std::array::from_fn(|i| arm[i].limits.velocity);
+        let urdf_v = ArmQ::from_fn(n, |i| arm[i].limits.velocity);
         let base_v = per_joint("max_velocity", &self.max_velocity)?.unwrap_or(urdf_v);
-        for i in 0..DOF {
+        for i in 0..n {
             if base_v[i] > urdf_v[i] * (1.0 + 1e-6) {
                 return Err(bad(
                     &format!("max_velocity[{i}]"),
@@ -309,7 +307,7 @@ impl SafetyConfig {
                 ));
             }
         }
-        let velocity: ArmQ = std::array::from_fn(|i| base_v[i] * s);
+        let velocity = ArmQ::from_fn(n, |i| base_v[i] * s);
         let d = SafetyConfig::default();
         positive("acceleration_time", self.acceleration_time as f64)?;
         at_least(
@@ -318,10 +316,9 @@ impl SafetyConfig {
             d.acceleration_time,
             "s",
         )?;
-        let acceleration = per_joint("max_acceleration", &self.max_acceleration)?.unwrap_or(
-            std::array::from_fn(|i| velocity[i] / self.acceleration_time),
-        );
-        for i in 0..DOF {
+        let acceleration = per_joint("max_acceleration", &self.max_acceleration)?
+            .unwrap_or(ArmQ::from_fn(n, |i| velocity[i] / self.acceleration_time));
+        for i in 0..n {
             at_most(
                 &format!("max_acceleration[{i}]"),
                 acceleration[i],
@@ -442,7 +439,7 @@ impl SafetyLimits {
     /// Shortest time (s) a rest-to-rest joint move from `from` to `to` needs within the
     /// velocity and acceleration limits, with the joint that needs it.
     pub fn min_duration(&self, from: &[f32], to: &[f32]) -> (f32, usize) {
-        (0..DOF.min(from.len()).min(to.len()))
+        (0..self.velocity.len().min(from.len()).min(to.len()))
             .map(|i| {
                 (
                     min_move_duration(to[i] - from[i], self.velocity[i], self.acceleration[i]),
@@ -508,7 +505,7 @@ mod tests {
         let e = c.resolve(&model).unwrap_err().to_string();
         assert!(e.contains("safety.velocity_scale"), "{e}");
         let c = SafetyConfig {
-            max_velocity: Some(vec![1.0; DOF - 1]),
+            max_velocity: Some(vec![1.0; 6]),
             ..SafetyConfig::default()
         };
         let e = c.resolve(&model).unwrap_err().to_string();

@@ -4,6 +4,7 @@
 use crate::camera::{DepthFrame, Intrinsics};
 use crate::error::Result;
 use crate::math::Iso3;
+use crate::robot::ArmQ;
 
 /// Arm joint positions at one instant.
 #[derive(Clone, Debug, PartialEq)]
@@ -46,6 +47,12 @@ pub trait Robot {
     fn stop(&mut self) -> Result<()> {
         Ok(())
     }
+    /// The joint speed limits (rad/s, one per arm joint) this robot refuses a straight line's
+    /// waypoints beyond, where it has them (a safety layer does); `None` (the default): the
+    /// robot times its lines itself.
+    fn line_joint_speeds(&self) -> Option<ArmQ> {
+        None
+    }
 }
 
 /// Forwards every call (with `stop`) to the robot behind the box or reference.
@@ -87,6 +94,9 @@ macro_rules! forward_robot {
             }
             fn stop(&mut self) -> Result<()> {
                 (**self).stop()
+            }
+            fn line_joint_speeds(&self) -> Option<ArmQ> {
+                (**self).line_joint_speeds()
             }
         }
     )*};

@@ -30,7 +30,7 @@ use super::{JointState, Robot};
 use crate::camera::{DepthFrame, Intrinsics};
 use crate::error::{Error, Result};
 use crate::math::{line_poses, Iso3};
-use crate::robot::{ArmQ, IkOptions, RobotModel, DOF};
+use crate::robot::{ArmQ, IkOptions, RobotModel};
 use crate::ros::msgs::{
     CameraInfo, Float64MultiArray, Header, Image, JointStateMsg, JointTrajectoryMsg, Time,
     TrajectoryPoint,
@@ -66,7 +66,8 @@ struct Frame {
 
 #[derive(Default)]
 struct State {
-    arm: [Option<f32>; DOF],
+    /// The latest position of each arm joint (one per arm joint of the model).
+    arm: Vec<Option<f32>>,
     fingers: [Option<f32>; 2],
     /// (stamp, arm joints) of each JointState that carried all arm joints (after merging).
     history: VecDeque<(f64, ArmQ)>,
@@ -214,7 +215,10 @@ impl Ros2Robot {
             .create_subscription::<CameraInfo>(&t_info, None)
             .map_err(|e| ros_err("camera info subscription", e))?;
         let shared = Arc::new(Shared {
-            state: Mutex::new(State::default()),
+            state: Mutex::new(State {
+                arm: vec![None; model.dof()],
+                ..State::default()
+            }),
             changed: Condvar::new(),
             quit: AtomicBool::new(false),
         });
@@ -375,7 +379,7 @@ impl Ros2Robot {
         }
         let _ = self.stop();
         let q = self.current().unwrap_or(*target);
-        let off: Vec<String> = (0..DOF)
+        let off: Vec<String> = (0..target.len())
             .filter(|&i| (q[i] - target[i]).abs() > tol)
             .map(|i| {
                 format!(
@@ -459,7 +463,7 @@ impl Drop for Ros2Robot {
 }
 
 fn arm_q(s: &State) -> Option<ArmQ> {
-    let mut q = [0.0; DOF];
+    let mut q = ArmQ::zeros(s.arm.len());
     for (v, a) in q.iter_mut().zip(&s.arm) {
         *v = (*a)?;
     }
@@ -550,19 +554,20 @@ impl Robot for Ros2Robot {
     }
 
     fn move_joints(&mut self, target: &[f32], timeout: f64) -> Result<()> {
-        if target.len() != DOF {
+        let n = self.arm_names.len();
+        if target.len() != n {
             return Err(Error::invalid(
                 "joint target",
-                format!("{} values for {DOF} joints", target.len()),
+                format!("{} values for {n} joints", target.len()),
             ));
         }
-        let target: ArmQ = std::array::from_fn(|i| target[i]);
+        let target = ArmQ::from_fn(n, |i| target[i]);
         let from = self.current()?;
         let t = self.move_time(&from, &target, timeout);
         let after = self.shared.lock().joint_msgs;
         self.publish_trajectory(vec![TrajectoryPoint {
             positions: target.iter().map(|&v| v as f64).collect(),
-            velocities: vec![0.0; DOF],
+            velocities: vec![0.0; n],
             time_from_start: Time::from_secs(t),
             ..Default::default()
         }])?;
@@ -607,7 +612,7 @@ impl Robot for Ros2Robot {
             });
         }
         if let Some(last) = points.last_mut() {
-            last.velocities = vec![0.0; DOF];
+            last.velocities = vec![0.0; q.len()];
         }
         let after = self.shared.lock().joint_msgs;
         self.publish_trajectory(points)?;

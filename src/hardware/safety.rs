@@ -211,7 +211,7 @@ impl<R: Robot> Safe<R> {
     /// Reads and validates the measured arm joints.
     fn measured(&mut self) -> Result<ArmQ> {
         let s = self.joint_state()?;
-        Ok(std::array::from_fn(|i| s.positions[i]))
+        Ok(ArmQ::from_fn(s.positions.len(), |i| s.positions[i]))
     }
 
     /// Checks a joint move from `from` to `target` within `timeout` (nothing is sent).
@@ -371,5 +371,10 @@ impl<R: Robot> Robot for Safe<R> {
     /// Always passed on, even when the layer is stopped.
     fn stop(&mut self) -> Result<()> {
         self.guarded("stop", self.limits.watchdog_s, |r| r.stop())
+    }
+
+    /// The velocity limits [`checks::check_line_waypoint`] holds a line's waypoints to.
+    fn line_joint_speeds(&self) -> Option<ArmQ> {
+        Some(self.limits.velocity)
     }
 }

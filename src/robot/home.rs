@@ -11,7 +11,7 @@ use crate::math::{frame_from_xy, Iso3, Vec3};
 pub const HOME_TCP_POSITION: [f32; 3] = [0.465, 0.0, 0.4];
 
 /// A nominal home for the default arm (elbow up, q1 = q3 = q5 = q7 = 0), refined by IK.
-pub(super) const NOMINAL_HOME: ArmQ = [0.0, 0.446, 0.0, -1.737, 0.0, 0.959, 0.0];
+pub(super) const NOMINAL_HOME: [f32; 7] = [0.0, 0.446, 0.0, -1.737, 0.0, 0.959, 0.0];
 
 /// The home tcp pose: at [`HOME_TCP_POSITION`], approach straight down (−z), closing axis +y.
 pub fn home_tcp_pose() -> Iso3 {

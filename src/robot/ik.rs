@@ -1,11 +1,13 @@
-//! Inverse kinematics of the 7-DOF chain within joint limits: Levenberg–Marquardt damped least
-//! squares with a null-space pull towards mid-range, an active set for joints held at a limit,
-//! and seeded random restarts. The answer is definite: a solution within tolerance and limits,
-//! or `Error::Unreachable` with the best residual reached.
+//! Inverse kinematics of the 6- or 7-DOF chain within joint limits: Levenberg–Marquardt damped
+//! least squares on the 6-D pose error, an active set for joints held at a limit, and seeded
+//! random restarts within the limits; a 7-DOF arm's redundancy pulls its joints towards
+//! mid-range in the Jacobian's null space (a 6-DOF arm has no null space: no pull). The answer
+//! is definite: a solution within tolerance and limits, or `Error::Unreachable` with the best
+//! residual reached.
 
 use nalgebra::{SMatrix, Vector6};
 
-use super::chain::{pose_error, to64, Iso64};
+use super::chain::{pose_error, to64, Iso64, Q64};
 use super::kinematics::arm_q64;
 use super::model::*;
 use crate::error::{Error, Result};
@@ -25,7 +27,7 @@ pub struct IkOptions {
     pub restarts: usize,
     /// Seed of the random restarts (same seed and inputs give the same answer).
     pub seed: u64,
-    /// Gain of the null-space pull towards mid-range (0 turns it off).
+    /// Gain of the null-space pull towards mid-range (0 turns it off; a 6-DOF arm has none).
     pub null_space_gain: f32,
 }
 
@@ -60,7 +62,7 @@ pub struct IkSolution {
 
 /// Result of one attempt.
 struct Attempt {
-    q: [f64; DOF],
+    q: Q64,
     pos_err: f64,
     rot_err: f64,
     iterations: usize,
@@ -103,7 +105,8 @@ impl RobotModel {
         seed: &[f32],
         opts: &IkOptions,
     ) -> Result<IkSolution> {
-        let q0 = arm_q64(seed)?;
+        let n = self.dof();
+        let q0 = arm_q64(seed, n)?;
         if !(opts.position_tolerance > 0.0 && opts.rotation_tolerance > 0.0) {
             return Err(Error::invalid("IK options", "tolerances must be positive"));
         }
@@ -156,6 +159,9 @@ impl RobotModel {
                 q0
             } else {
                 std::array::from_fn(|i| {
+                    if i >= n {
+                        return 0.0;
+                    }
                     let m = 0.05 * (hi[i] - lo[i]);
                     lo[i] + m + (hi[i] - lo[i] - 2.0 * m) * rng.f64()
                 })
@@ -164,7 +170,7 @@ impl RobotModel {
             iterations += a.iterations;
             if a.pos_err <= pt && a.rot_err <= rt {
                 return Ok(IkSolution {
-                    q: a.q.map(|v| v as f32),
+                    q: ArmQ::from_fn(n, |i| a.q[i] as f32),
                     position_error: a.pos_err as f32,
                     rotation_error: a.rot_err as f32,
                     attempts: attempt + 1,
@@ -188,13 +194,7 @@ impl RobotModel {
     }
 
     /// One damped least-squares descent from `start`, clamped to the limits.
-    fn ik_attempt(
-        &self,
-        target: &Iso64,
-        tool: &Iso64,
-        start: [f64; DOF],
-        opts: &IkOptions,
-    ) -> Attempt {
+    fn ik_attempt(&self, target: &Iso64, tool: &Iso64, start: Q64, opts: &IkOptions) -> Attempt {
         let c = &self.chain;
         let (pt, rt) = (
             opts.position_tolerance as f64,
@@ -209,11 +209,17 @@ impl RobotModel {
             let (p, r) = errs(e);
             p <= 0.05 * pt && r <= 0.05 * rt
         };
-        let mid: [f64; DOF] = std::array::from_fn(|i| 0.5 * (c.lower[i] + c.upper[i]));
-        let half_range: [f64; DOF] = std::array::from_fn(|i| 0.5 * (c.upper[i] - c.lower[i]));
-        let k_null = opts.null_space_gain as f64;
+        let mid: Q64 = std::array::from_fn(|i| 0.5 * (c.lower[i] + c.upper[i]));
+        let half_range: Q64 = std::array::from_fn(|i| 0.5 * (c.upper[i] - c.lower[i]));
+        let k_null = if c.n < MAX_DOF {
+            0.0
+        } else {
+            opts.null_space_gain as f64
+        };
+        // The chain's joints; entries past a 6-DOF chain's sixth stay out of every step.
+        let joints: [bool; MAX_DOF] = std::array::from_fn(|i| i < c.n);
 
-        let mut q: [f64; DOF] = std::array::from_fn(|i| start[i].clamp(c.lower[i], c.upper[i]));
+        let mut q: Q64 = std::array::from_fn(|i| start[i].clamp(c.lower[i], c.upper[i]));
         let mut fk = c.fk(&q, tool);
         let mut e = pose_error(target, &fk.tool);
         let mut ew = weigh(&e);
@@ -225,13 +231,13 @@ impl RobotModel {
             it += 1;
             let mut j = fk.jacobian();
             for r in 3..6 {
-                for col in 0..DOF {
+                for col in 0..MAX_DOF {
                     j[(r, col)] *= rho;
                 }
             }
             let lambda = mu * (cost + 1e-6);
-            let mut free = [true; DOF];
-            let mut dq = [0.0; DOF];
+            let mut free = joints;
+            let mut dq = [0.0; MAX_DOF];
             for _pass in 0..3 {
                 let mut jf = j;
                 for (col, f) in free.iter().enumerate() {
@@ -243,7 +249,7 @@ impl RobotModel {
                 let Some(chol) = a.cholesky() else { break };
                 let mut step = jf.transpose() * chol.solve(&ew);
                 if k_null > 0.0 {
-                    let z = SMatrix::<f64, DOF, 1>::from_fn(|i, _| {
+                    let z = SMatrix::<f64, MAX_DOF, 1>::from_fn(|i, _| {
                         if free[i] {
                             k_null * (mid[i] - q[i]) / half_range[i]
                         } else {
@@ -253,7 +259,7 @@ impl RobotModel {
                     step += z - jf.transpose() * chol.solve(&(jf * z));
                 }
                 let mut changed = false;
-                for i in 0..DOF {
+                for i in 0..MAX_DOF {
                     dq[i] = if free[i] { step[i] } else { 0.0 };
                     let pushing_out =
                         (q[i] <= c.lower[i] && dq[i] < 0.0) || (q[i] >= c.upper[i] && dq[i] > 0.0);
@@ -270,8 +276,7 @@ impl RobotModel {
             if largest > 0.4 {
                 dq.iter_mut().for_each(|v| *v *= 0.4 / largest);
             }
-            let q_new: [f64; DOF] =
-                std::array::from_fn(|i| (q[i] + dq[i]).clamp(c.lower[i], c.upper[i]));
+            let q_new: Q64 = std::array::from_fn(|i| (q[i] + dq[i]).clamp(c.lower[i], c.upper[i]));
             let fk_new = c.fk(&q_new, tool);
             let e_new = pose_error(target, &fk_new.tool);
             let ew_new = weigh(&e_new);

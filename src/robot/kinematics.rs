@@ -2,23 +2,25 @@
 
 use nalgebra::SMatrix;
 
-use super::chain::{to32, to64};
+use super::chain::{to32, to64, Q64};
 use super::model::*;
 use crate::error::{Error, Result};
 use crate::math::Iso3;
 
 /// Geometric Jacobian of a frame: rows 0–2 linear velocity of its origin, rows 3–5 angular
-/// velocity, both in the world frame; one column per arm joint.
-pub type Jacobian = SMatrix<f32, 6, DOF>;
+/// velocity, both in the world frame; one column per arm joint (for a 6-DOF arm the seventh
+/// column is zero).
+pub type Jacobian = SMatrix<f32, 6, MAX_DOF>;
 
-/// Checks an arm configuration's length and values and widens it to f64.
-pub(super) fn arm_q64(q: &[f32]) -> Result<[f64; DOF]> {
-    if q.len() != DOF && q.len() != DOF + 2 {
+/// Checks an arm configuration's length (`n` arm joints, or `n + 2` with the fingers) and
+/// values and widens it to f64 (zeros past `n`).
+pub(super) fn arm_q64(q: &[f32], n: usize) -> Result<Q64> {
+    if q.len() != n && q.len() != n + 2 {
         return Err(Error::invalid(
             "joint positions",
             format!(
-                "expected {DOF} arm joints (or {} with the fingers), got {}",
-                DOF + 2,
+                "expected {n} arm joints (or {} with the fingers), got {}",
+                n + 2,
                 q.len()
             ),
         ));
@@ -29,13 +31,16 @@ pub(super) fn arm_q64(q: &[f32]) -> Result<[f64; DOF]> {
             format!("value {i} is {}", q[i]),
         ));
     }
-    Ok(std::array::from_fn(|i| q[i] as f64))
+    Ok(std::array::from_fn(
+        |i| if i < n { q[i] as f64 } else { 0.0 },
+    ))
 }
 
 impl RobotModel {
-    /// `T_world_hand` (the flange frame) for arm joints `q` (7 values; 9 accepted, fingers ignored).
+    /// `T_world_hand` (the flange frame) for arm joints `q` (one per arm joint; with the two
+    /// fingers' values after them accepted, fingers ignored).
     pub fn hand_pose(&self, q: &[f32]) -> Result<Iso3> {
-        let q = arm_q64(q)?;
+        let q = arm_q64(q, self.dof())?;
         Ok(to32(&(self.chain.fk_link7(&q) * self.chain.t_link7_hand)))
     }
 
@@ -56,23 +61,24 @@ impl RobotModel {
 
     /// Geometric Jacobian of any frame fixed to the hand, given as `T_hand_frame`.
     pub fn frame_jacobian(&self, q: &[f32], t_hand_frame: &Iso3) -> Result<Jacobian> {
-        let q = arm_q64(q)?;
+        let q = arm_q64(q, self.dof())?;
         let tool = self.chain.t_link7_hand * to64(t_hand_frame);
         Ok(self.chain.fk(&q, &tool).jacobian().cast::<f32>())
     }
 
-    /// Every joint's position for `q`: arm joints from `q[..7]`, fingers from `q[7..9]` when
+    /// Every joint's position for `q`: arm joints from `q[..n]`, fingers from `q[n..n + 2]` when
     /// given, else fully open (the right finger follows its `<mimic>`); fixed joints 0.
     pub fn joint_positions(&self, q: &[f32]) -> Result<Vec<f32>> {
-        arm_q64(q)?;
+        let n = self.dof();
+        arm_q64(q, n)?;
         let mut pos = vec![0.0; self.joints.len()];
         for (k, &j) in self.arm.iter().enumerate() {
             pos[j] = q[k];
         }
         let [l, r] = self.fingers;
-        if q.len() == DOF + 2 {
-            pos[l] = q[DOF];
-            pos[r] = q[DOF + 1];
+        if q.len() == n + 2 {
+            pos[l] = q[n];
+            pos[r] = q[n + 1];
         } else {
             [pos[l], pos[r]] = self.open_finger_positions();
         }

@@ -287,9 +287,9 @@ fn build(
         .copied()
         .filter(|&j| joints[j].kind == JointKind::Revolute)
         .collect();
-    if arm.len() != DOF {
+    if !(MIN_DOF..=MAX_DOF).contains(&arm.len()) {
         return Err(format!(
-            "the arm chain from `{}` to `{hand_link}` has {} revolute joints ({}), expected {DOF}",
+            "the arm chain from `{}` to `{hand_link}` has {} revolute joints ({}), expected {MIN_DOF} or {MAX_DOF}",
             links[0].name,
             arm.len(),
             arm.iter()
@@ -300,7 +300,7 @@ fn build(
     }
 
     // Fold fixed joints: pre[i] = fixed joints before arm joint i, times its origin.
-    let mut pre = [Iso3::identity(); DOF];
+    let mut pre = [Iso3::identity(); MAX_DOF];
     let mut acc = Iso3::identity();
     let mut k = 0;
     for &j in &path {
@@ -424,11 +424,22 @@ fn build(
         }
     }
 
+    let n = arm.len();
+    let per_joint = |f: &dyn Fn(&Joint) -> f64| -> [f64; MAX_DOF] {
+        std::array::from_fn(|i| if i < n { f(&joints[arm[i]]) } else { 0.0 })
+    };
     let chain = Chain {
+        n,
         pre: pre.map(|p| to64(&p)),
-        axis: std::array::from_fn(|i| joints[arm[i]].axis.cast::<f64>()),
-        lower: std::array::from_fn(|i| joints[arm[i]].limits.lower as f64),
-        upper: std::array::from_fn(|i| joints[arm[i]].limits.upper as f64),
+        axis: std::array::from_fn(|i| {
+            if i < n {
+                joints[arm[i]].axis.cast::<f64>()
+            } else {
+                nalgebra::Vector3::z()
+            }
+        }),
+        lower: per_joint(&|j| j.limits.lower as f64),
+        upper: per_joint(&|j| j.limits.upper as f64),
         t_link7_hand: to64(&t_link7_hand),
     };
     let mut model = RobotModel {
@@ -443,7 +454,7 @@ fn build(
         t_hand_tcp: Iso3::identity(),
         t_hand_cam,
         chain,
-        home: [0.0; DOF],
+        home: ArmQ::zeros(n),
         gripper: crate::robot::GripperGeometry::default(),
     };
     for f in model.finger_joints() {
@@ -494,9 +505,15 @@ fn build(
         // The default arm's gripper is the default geometry, exactly.
         model.gripper = default;
     }
-    let seed = match spec.home_seed {
-        Some(s) => s,
-        None if *spec == ModelSpec::default() => super::home::NOMINAL_HOME,
+    let seed = match &spec.home_seed {
+        Some(s) if s.len() != n => {
+            return Err(format!(
+                "model.home_seed: {} values for the arm's {n} joints",
+                s.len()
+            ));
+        }
+        Some(s) => ArmQ::from_slice(s).expect("at most MAX_DOF values"),
+        None if *spec == ModelSpec::default() => ArmQ::from(super::home::NOMINAL_HOME),
         None => model.mid_range(),
     };
     model.home = super::home::solve_home(&model, &seed).ok_or_else(|| {

@@ -5,11 +5,7 @@ use super::chain::Chain;
 use crate::math::{Iso3, Vec3};
 use nalgebra::Matrix3;
 
-/// Number of arm joints.
-pub const DOF: usize = 7;
-
-/// Arm joint positions in radians, in chain order (joint1 first).
-pub type ArmQ = [f32; DOF];
+pub use super::arm_q::{ArmQ, MAX_DOF, MIN_DOF};
 
 /// Kind of a joint as the model keeps it (URDF continuous joints are revolute with a ±2π range;
 /// floating and planar ones are rejected).
@@ -234,13 +230,17 @@ impl RobotModel {
     pub fn root_link(&self) -> &str {
         &self.links[0].name
     }
-    /// The 7 revolute arm joints in chain order, from the base to the hand.
+    /// The revolute arm joints (6 or 7) in chain order, from the base to the hand.
     pub fn arm_joints(&self) -> impl ExactSizeIterator<Item = &Joint> + '_ {
         self.arm.iter().map(|&i| &self.joints[i])
     }
     /// The arm joints' names in chain order.
     pub fn arm_joint_names(&self) -> Vec<String> {
         self.arm_joints().map(|j| j.name.clone()).collect()
+    }
+    /// Number of arm joints (6 or 7).
+    pub fn dof(&self) -> usize {
+        self.arm.len()
     }
     /// The hand (flange) link's name.
     pub fn hand_link(&self) -> &str {
@@ -260,7 +260,7 @@ impl RobotModel {
     }
     /// The link carrying the hand (the child of the last arm joint, `link7`).
     pub fn last_arm_link(&self) -> &str {
-        &self.joints[self.arm[DOF - 1]].child
+        &self.joints[self.arm[self.arm.len() - 1]].child
     }
     /// `T_link7_hand`: the hand (flange) frame in the last arm link's frame (fixed joints folded).
     pub fn t_link7_hand(&self) -> Iso3 {
@@ -282,19 +282,20 @@ impl RobotModel {
     }
     /// Lower position limits of the arm joints.
     pub fn lower(&self) -> ArmQ {
-        std::array::from_fn(|i| self.joints[self.arm[i]].limits.lower)
+        ArmQ::from_fn(self.dof(), |i| self.joints[self.arm[i]].limits.lower)
     }
     /// Upper position limits of the arm joints.
     pub fn upper(&self) -> ArmQ {
-        std::array::from_fn(|i| self.joints[self.arm[i]].limits.upper)
+        ArmQ::from_fn(self.dof(), |i| self.joints[self.arm[i]].limits.upper)
     }
     /// Middle of each arm joint's range.
     pub fn mid_range(&self) -> ArmQ {
-        std::array::from_fn(|i| self.joints[self.arm[i]].limits.mid())
+        ArmQ::from_fn(self.dof(), |i| self.joints[self.arm[i]].limits.mid())
     }
-    /// Whether `q` (7 arm joints) lies within the position limits (`tol` radians of slack).
+    /// Whether `q` (one value per arm joint) lies within the position limits (`tol` radians of
+    /// slack).
     pub fn within_limits(&self, q: &[f32], tol: f32) -> bool {
-        q.len() == DOF
+        q.len() == self.dof()
             && self.arm_joints().zip(q).all(|(j, &v)| {
                 v.is_finite() && v >= j.limits.lower - tol && v <= j.limits.upper + tol
             })
@@ -302,7 +303,7 @@ impl RobotModel {
     /// `q` clamped into the position limits.
     pub fn clamp(&self, q: &ArmQ) -> ArmQ {
         let (lo, hi) = (self.lower(), self.upper());
-        std::array::from_fn(|i| q[i].clamp(lo[i], hi[i]))
+        ArmQ::from_fn(self.dof(), |i| q[i].clamp(lo[i], hi[i]))
     }
     /// Largest opening between the inner finger faces in metres (fingers at their upper limits).
     pub fn max_opening(&self) -> f32 {

@@ -34,9 +34,10 @@ pub struct ModelSpec {
     /// `DIR` itself is named `NAME`. The URDF's folder is searched last.
     #[serde(default)]
     pub package_paths: Vec<PathBuf>,
-    /// A seed for the home pose's IK (default: the middle of each joint's range).
+    /// A seed for the home pose's IK, one value per arm joint (default: the middle of each
+    /// joint's range).
     #[serde(default)]
-    pub home_seed: Option<[f32; 7]>,
+    pub home_seed: Option<Vec<f32>>,
     /// The gripper the user expects (metres); the URDF's measured gripper must agree with each
     /// value given, within 1 mm.
     #[serde(default)]

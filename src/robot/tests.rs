@@ -44,7 +44,7 @@ fn assert_axes(t: &Iso3, x: [f32; 3], y: [f32; 3], what: &str) {
 }
 
 fn q_with(i: usize, v: f32) -> ArmQ {
-    let mut q = [0.0; DOF];
+    let mut q = ArmQ::zeros(7);
     q[i] = v;
     q
 }
@@ -102,7 +102,7 @@ fn loads_default_and_file() {
 #[test]
 fn fk_zero_configuration() {
     let m = model();
-    let q = [0.0; DOF];
+    let q = [0.0; 7];
     let flange = SHOULDER + UPPER_ARM + FOREARM + WRIST_FLANGE;
     let hand = m.hand_pose(&q).unwrap();
     assert_pos(&hand, [0.0, 0.0, flange], "hand");
@@ -221,7 +221,7 @@ fn jacobian_matches_finite_differences() {
     let j = m.tcp_jacobian(&q).unwrap();
     let t0 = m.tcp_pose(&q).unwrap();
     let h = 1e-3f32;
-    for i in 0..DOF {
+    for i in 0..7 {
         let mut qp = q;
         qp[i] += h;
         let t1 = m.tcp_pose(&qp).unwrap();
@@ -275,7 +275,7 @@ fn ik_round_trip_random_poses() {
     let (mut solved, mut attempts, mut worst) = (0, 0, std::time::Duration::ZERO);
     let start = std::time::Instant::now();
     for k in 0..n {
-        let q: ArmQ = std::array::from_fn(|i| rng.range(lo[i], hi[i]));
+        let q = ArmQ::from_fn(lo.len(), |i| rng.range(lo[i], hi[i]));
         let target = m.tcp_pose(&q).unwrap();
         let t = std::time::Instant::now();
         let r = m.ik_solution(
@@ -331,9 +331,7 @@ fn ik_from_nearby_seed_stays_near() {
     assert_eq!(q, m.ik(&target, &home, &IkOptions::default()).unwrap());
     // Camera IK round trip.
     let cam = m.camera_pose(&home).unwrap();
-    let qc = m
-        .ik_camera(&cam, &[0.0; DOF], &IkOptions::default())
-        .unwrap();
+    let qc = m.ik_camera(&cam, &[0.0; 7], &IkOptions::default()).unwrap();
     assert!(
         (m.camera_pose(&qc).unwrap().translation.vector - cam.translation.vector).norm() < 1e-3
     );
@@ -392,11 +390,25 @@ fn malformed_urdf_errors() {
         "<joint name=\"joint3\" type=\"prismatic\">",
     ));
     assert!(e.contains("joint3") && e.contains("prismatic"), "{e}");
-    let e = load_err(&edited(
+    // Six revolute joints make a 6-DOF arm; five are refused.
+    let six = edited(
         "<joint name=\"joint3\" type=\"revolute\">",
         "<joint name=\"joint3\" type=\"fixed\">",
-    ));
-    assert!(e.contains("6 revolute joints"), "{e}");
+    );
+    assert_eq!(
+        RobotModel::from_urdf_str(&six, "six.urdf").unwrap().dof(),
+        6
+    );
+    let five = six.replacen(
+        "<joint name=\"joint5\" type=\"revolute\">",
+        "<joint name=\"joint5\" type=\"fixed\">",
+        1,
+    );
+    let e = load_err(&five);
+    assert!(
+        e.contains("5 revolute joints") && e.contains("expected 6 or 7"),
+        "{e}"
+    );
     // A continuous joint is a revolute one over ±2π.
     let m = RobotModel::from_urdf_str(
         &edited(
@@ -496,14 +508,14 @@ fn ik_stress() {
     let (lo, hi) = (m.lower(), m.upper());
     for (label, seed) in [
         ("home", m.home()),
-        ("zero", [0.0; DOF]),
+        ("zero", ArmQ::zeros(7)),
         ("mid", m.mid_range()),
     ] {
         let n = 20000;
         let (mut solved, mut attempts, mut worst) = (0usize, 0usize, std::time::Duration::ZERO);
         let start = std::time::Instant::now();
         for k in 0..n {
-            let q: ArmQ = std::array::from_fn(|i| rng.range(lo[i], hi[i]));
+            let q = ArmQ::from_fn(lo.len(), |i| rng.range(lo[i], hi[i]));
             let target = m.tcp_pose(&q).unwrap();
             let t = std::time::Instant::now();
             let r = m.ik_solution(

@@ -15,7 +15,7 @@ use super::time_match::{
 use crate::camera::{DepthFrame, Intrinsics};
 use crate::error::{Error, Result};
 use crate::math::Iso3;
-use crate::robot::{RobotModel, DOF};
+use crate::robot::{ArmQ, RobotModel};
 use std::path::{Path, PathBuf};
 
 /// A recorded session turned into depth frames with camera poses.
@@ -327,9 +327,9 @@ fn read_intrinsics(
 
 /// The arm's joint positions in a joint state, in the model's order, or why it has none (an
 /// arm joint it does not name, or one without a finite position).
-fn arm_positions(js: &JointStateMsg, names: &[String]) -> std::result::Result<[f32; DOF], String> {
-    let mut q = [0.0; DOF];
-    for (k, n) in names.iter().enumerate().take(DOF) {
+fn arm_positions(js: &JointStateMsg, names: &[String]) -> std::result::Result<ArmQ, String> {
+    let mut q = ArmQ::zeros(names.len());
+    for (k, n) in names.iter().enumerate() {
         let i = js
             .name
             .iter()
@@ -357,12 +357,12 @@ fn read_joint_states(
     topic: Option<&str>,
     model: &RobotModel,
     report: &mut ImportReport,
-) -> (Vec<Stamped<[f32; DOF]>>, Option<String>) {
+) -> (Vec<Stamped<ArmQ>>, Option<String>) {
     let Some(topic) = topic else {
         return (vec![], None);
     };
     let names = model.arm_joint_names();
-    let mut states: Vec<Stamped<[f32; DOF]>> = vec![];
+    let mut states: Vec<Stamped<ArmQ>> = vec![];
     let mut first_skip = None;
     for (log, data) in messages(files, topic) {
         let q = JointStateMsg::decode(data)
@@ -517,7 +517,7 @@ struct Matcher<'a> {
     model: &'a RobotModel,
     opts: &'a ImportOptions,
     intrinsics: Intrinsics,
-    states: &'a [Stamped<[f32; DOF]>],
+    states: &'a [Stamped<ArmQ>],
     tf: &'a TfBuffer,
     source: PoseSource,
     t_hand_cam: Iso3,
@@ -528,7 +528,7 @@ struct Matcher<'a> {
 /// The camera pose found for an image.
 struct Posed {
     t_world_cam: Iso3,
-    joints: Option<[f32; DOF]>,
+    joints: Option<ArmQ>,
     interpolated: bool,
 }
 
@@ -538,7 +538,7 @@ impl<'a> Matcher<'a> {
         model: &'a RobotModel,
         opts: &'a ImportOptions,
         intrinsics: Intrinsics,
-        states: &'a [Stamped<[f32; DOF]>],
+        states: &'a [Stamped<ArmQ>],
         tf: &'a TfBuffer,
         source: PoseSource,
     ) -> Self {

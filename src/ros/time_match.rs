@@ -2,7 +2,7 @@
 //! around it (the nearest within a tolerance, or interpolated between two within it).
 
 use super::bag::MatchMode;
-use crate::robot::DOF;
+use crate::robot::ArmQ;
 
 /// One decoded message with its time.
 pub(super) struct Stamped<T> {
@@ -90,10 +90,10 @@ pub(super) fn match_time<T>(
 }
 
 /// Joint positions at a match in a series of joint states (linear in time between two).
-pub(super) fn joints_at(states: &[Stamped<[f32; DOF]>], m: Matched) -> [f32; DOF] {
+pub(super) fn joints_at(states: &[Stamped<ArmQ>], m: Matched) -> ArmQ {
     match m {
         Matched::Nearest(i) => states[i].msg,
-        Matched::Between(a, b, w) => std::array::from_fn(|k| {
+        Matched::Between(a, b, w) => ArmQ::from_fn(states[a].msg.len(), |k| {
             let (qa, qb) = (states[a].msg[k] as f64, states[b].msg[k] as f64);
             (qa + (qb - qa) * w) as f32
         }),
@@ -103,11 +103,11 @@ pub(super) fn joints_at(states: &[Stamped<[f32; DOF]>], m: Matched) -> [f32; DOF
 /// Joint positions at time `t` and how they were matched, or how far the nearest state is
 /// (as [`match_time`]).
 pub(super) fn match_joints(
-    states: &[Stamped<[f32; DOF]>],
+    states: &[Stamped<ArmQ>],
     t: i64,
     tol_ns: i64,
     mode: MatchMode,
-) -> Result<([f32; DOF], Matched), Option<f64>> {
+) -> Result<(ArmQ, Matched), Option<f64>> {
     match_time(states, t, tol_ns, mode).map(|m| (joints_at(states, m), m))
 }
 
@@ -160,19 +160,19 @@ mod tests {
         let states = vec![
             Stamped {
                 t_ns: 0,
-                msg: [0.0f32; DOF],
+                msg: ArmQ::zeros(7),
             },
             Stamped {
                 t_ns: 100,
-                msg: [1.0f32; DOF],
+                msg: [1.0f32; 7].into(),
             },
         ];
         let (q, m) = match_joints(&states, 25, 100, MatchMode::Interpolate).unwrap();
         assert_eq!(m, Matched::Between(0, 1, 0.25));
-        assert_eq!(q, [0.25f32; DOF]);
+        assert_eq!(q, [0.25f32; 7]);
         let (q, m) = match_joints(&states, 25, 100, MatchMode::Nearest).unwrap();
         assert_eq!(m, Matched::Nearest(0));
-        assert_eq!(q, [0.0f32; DOF]);
+        assert_eq!(q, [0.0f32; 7]);
         assert_eq!(
             match_joints(&states, 300, 100, MatchMode::Interpolate),
             Err(Some(200.0 * 1e-6))

@@ -18,8 +18,9 @@ pub struct ArmBuild {
     pub link_bodies: Vec<(usize, Iso3)>,
 }
 
-/// Builds the bodies and joints of the model: the 7 arm joints in chain order, then the left and
-/// right finger (so body 8 carries the hand, bodies 9 and 10 the fingers).
+/// Builds the bodies and joints of the model: the arm joints (6 or 7) in chain order, then the
+/// left and right finger (so for a 7-DOF arm body 8 carries the hand, bodies 9 and 10 the
+/// fingers).
 pub fn arm_build(model: &RobotModel) -> Result<ArmBuild> {
     let links = model.links();
     let joints = model.joints();
@@ -152,11 +153,12 @@ pub fn arm_build(model: &RobotModel) -> Result<ArmBuild> {
             bodies[b].shapes.push((t_b_l * p.origin, shape));
         }
     }
-    if out_joints.len() != crate::robot::DOF + 2 {
+    let dof = model.dof();
+    if out_joints.len() != dof + 2 {
         return Err(Error::invalid(
             "robot model",
             format!(
-                "expected 7 arm joints and 2 finger joints, found {} moving joints",
+                "expected {dof} arm joints and 2 finger joints, found {} moving joints",
                 out_joints.len()
             ),
         ));

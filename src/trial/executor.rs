@@ -2,7 +2,7 @@
 //! approach, close with the grip force, lift, hold. Knows nothing about simulation.
 
 use crate::error::{Error, Result};
-use crate::hardware::moves::{linear_in_steps, move_in_steps};
+use crate::hardware::moves::{linear_in_steps, move_in_steps, timed_line};
 use crate::hardware::Robot;
 use crate::math::Iso3;
 use crate::robot::{Approach, GripperGeometry, RobotModel};
@@ -99,7 +99,9 @@ pub fn execute<R: Robot + ?Sized>(
         None => move_in_steps(robot, model, &pre, cfg.timeout)?,
     }
     observe(Phase::PreGrasp, robot)?;
-    robot.move_linear(&grasp.pose, cfg.speed, cfg.timeout)?;
+    // The approach and the lift go slower where a joint would exceed the robot's speed limit
+    // at their nominal speed (one line otherwise).
+    timed_line(robot, model, &grasp.pose, cfg.speed, cfg.timeout, None)?;
     let off = (robot.tcp_pose()?.translation.vector - grasp.pose.translation.vector).norm();
     if off.is_nan() || off > cfg.reach_tolerance {
         return Err(Error::Hardware(format!(
@@ -113,7 +115,7 @@ pub fn execute<R: Robot + ?Sized>(
     observe(Phase::Closed, robot)?;
     let mut up = robot.tcp_pose()?;
     up.translation.vector.z += approach.lift;
-    robot.move_linear(&up, cfg.lift_speed, cfg.timeout)?;
+    timed_line(robot, model, &up, cfg.lift_speed, cfg.timeout, None)?;
     observe(Phase::Lifted, robot)?;
     let slices = (cfg.hold / 0.1).round().max(1.0) as usize;
     for _ in 0..slices {

@@ -9,13 +9,16 @@ use ssgrasp::hardware::safety::{Safe, SafetyConfig, SafetyLimits};
 use ssgrasp::hardware::{JointState, Robot};
 use ssgrasp::math::{frame_from_xy, Iso3, Vec3};
 use ssgrasp::rng::Rng;
-use ssgrasp::robot::{ArmQ, IkOptions, RobotModel, DOF};
+use ssgrasp::robot::{ArmQ, IkOptions, RobotModel};
 use ssgrasp::sim::cell::behind_safety;
 use ssgrasp::sim::sim_robot::{SimRobot, SimRobotConfig, SimTruth};
 use ssgrasp::sim::world::{PhysicsParams, World};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
+
+/// The built-in arm's joint count.
+const DOF: usize = 7;
 
 /// Shortest rest-to-rest time within v and a, written out again here (not the layer's code).
 fn t_min(d: f32, v: f32, a: f32) -> f32 {

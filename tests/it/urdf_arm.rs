@@ -338,16 +338,32 @@ fn bad_urdfs_are_errors_naming_the_file_and_the_element() {
         tcp.contains("tcp_offset") && tcp.contains("0.0600"),
         "{tcp}"
     );
-    // Seven arm joints are expected; a 6-joint chain says so.
-    let six = urdf_error(
-        "six",
-        "<joint name=\"j7\" type=\"revolute\">",
-        "<joint name=\"j7\" type=\"fixed\">",
-        "",
-    );
+    // With j7 fixed the chain is a 6-DOF arm; with j6 fixed too, 5 joints are refused (naming
+    // the count; `six_dof` tests a 6-DOF arm of its own).
+    let dir = tmp("five");
+    let urdf = write_arm(&dir);
+    let text = std::fs::read_to_string(&urdf).unwrap();
+    let fixed = |t: &str, j: &str| {
+        t.replacen(
+            &format!("<joint name=\"{j}\" type=\"revolute\">"),
+            &format!("<joint name=\"{j}\" type=\"fixed\">"),
+            1,
+        )
+    };
+    let six = fixed(&text, "j7");
+    std::fs::write(&urdf, &six).unwrap();
+    let m = RobotConfig::load(robot_file(&dir, "")).and_then(|c| c.model());
+    assert_eq!(m.map(|m| m.dof()).ok(), Some(6));
+    std::fs::write(&urdf, fixed(&six, "j6")).unwrap();
+    let five = RobotConfig::load(robot_file(&dir, ""))
+        .and_then(|c| c.model())
+        .unwrap_err()
+        .to_string();
     assert!(
-        six.contains("6 revolute joints") && six.contains("expected 7"),
-        "{six}"
+        five.contains("arm.urdf")
+            && five.contains("5 revolute joints")
+            && five.contains("expected 6 or 7"),
+        "{five}"
     );
 }
 
