@@ -17,6 +17,15 @@ pub struct JointState {
     pub timestamp: f64,
 }
 
+/// The speed limits a robot holds a straight line's waypoints to.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LineLimits {
+    /// Joint speed limits (rad/s, one per arm joint).
+    pub joint_speeds: ArmQ,
+    /// Largest tcp angular speed (rad/s): a turning line's waypoints are this far apart in time.
+    pub tcp_angular_speed: f32,
+}
+
 /// What the loops need from a robot cell (arm, parallel gripper, wrist depth camera).
 pub trait Robot {
     /// Current arm joint positions.
@@ -47,10 +56,9 @@ pub trait Robot {
     fn stop(&mut self) -> Result<()> {
         Ok(())
     }
-    /// The joint speed limits (rad/s, one per arm joint) this robot refuses a straight line's
-    /// waypoints beyond, where it has them (a safety layer does); `None` (the default): the
-    /// robot times its lines itself.
-    fn line_joint_speeds(&self) -> Option<ArmQ> {
+    /// The limits this robot refuses a straight line's waypoints beyond, where it has them (a
+    /// safety layer does); `None` (the default): the robot times its lines itself.
+    fn line_limits(&self) -> Option<LineLimits> {
         None
     }
 }
@@ -95,8 +103,8 @@ macro_rules! forward_robot {
             fn stop(&mut self) -> Result<()> {
                 (**self).stop()
             }
-            fn line_joint_speeds(&self) -> Option<ArmQ> {
-                (**self).line_joint_speeds()
+            fn line_limits(&self) -> Option<LineLimits> {
+                (**self).line_limits()
             }
         }
     )*};

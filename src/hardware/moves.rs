@@ -3,7 +3,7 @@
 
 use super::checks::{LINE_STEP_M, LINE_STEP_RAD};
 use super::safety::Safe;
-use super::Robot;
+use super::{LineLimits, Robot};
 use crate::error::{Error, Result};
 use crate::math::{line_poses, Iso3};
 use crate::robot::{IkOptions, RobotModel};
@@ -91,8 +91,8 @@ pub struct LinePiece {
 
 /// Plans a straight tcp line from joints `q0` to `target` at most at `speed` as pieces the
 /// safety layer accepts: IK along the line as the layer solves it (from `q0`, every 5 mm /
-/// 0.05 rad, no restarts); where a waypoint would move a joint faster than `joint_speeds`
-/// (when given), the stretch around it goes slower, in levels of [`SPEED_LEVEL`], aiming at
+/// 0.05 rad, no restarts, waypoints as far apart in time as the layer takes them); where a
+/// waypoint would move a joint faster than `limits` allow (when given), the stretch around it goes slower, in levels of [`SPEED_LEVEL`], aiming at
 /// [`SLOWED_MARGIN`] of the limit; with `max_step`, a piece also ends before a joint moves more
 /// than that from the piece's start; a slowed piece lasts at most half of `timeout`. A line no
 /// joint limits is one piece at `speed` (but for `max_step` cuts). Refuses a line that would
@@ -102,7 +102,7 @@ pub fn plan_line(
     q0: &[f32],
     target: &Iso3,
     speed: f32,
-    joint_speeds: Option<&[f32]>,
+    limits: Option<&LineLimits>,
     max_step: Option<f32>,
     timeout: f64,
 ) -> Result<Vec<LinePiece>> {
@@ -113,9 +113,13 @@ pub fn plan_line(
     };
     let line = line_poses(&start, target, LINE_STEP_M, LINE_STEP_RAD);
     let dist = (target.translation.vector - start.translation.vector).norm();
-    // The safety layer's waypoint interval at `speed` (its angular term only slows it).
-    let seg = dist / line.len() as f32;
-    let dt = seg / speed;
+    let ang = start.rotation.angle_to(&target.rotation);
+    // The safety layer's waypoint interval at `speed` (as `check_linear_move` takes it).
+    let steps = line.len() as f32;
+    let seg = dist / steps;
+    let joint_speeds = limits.map(|l| &l.joint_speeds[..]);
+    let turn = limits.map_or(0.0, |l| ang / steps / l.tcp_angular_speed);
+    let dt = (dist / steps / speed).max(turn);
     // Each waypoint's joints and its worst joint speed over its limit at `speed`.
     let mut q = q0.to_vec();
     let mut path = Vec::with_capacity(line.len());
@@ -126,7 +130,7 @@ pub fn plan_line(
                 s * 100.0
             ))
         })?;
-        let worst = joint_speeds.map_or((0.0f32, 0), |v| {
+        let worst = joint_speeds.map_or((0.0f32, 0), |v: &[f32]| {
             (0..next.len())
                 .map(|i| ((next[i] - q[i]).abs() / dt / v[i], i))
                 .fold((0.0f32, 0), |a, b| if b.0 > a.0 { b } else { a })
@@ -147,7 +151,8 @@ pub fn plan_line(
         // The level this waypoint needs: 0 where it keeps within the margin at `speed`.
         let mut m = 0;
         if worst > margin {
-            let allowed = speed * margin / worst;
+            // The tcp speed that spaces the waypoints `worst / margin` times as far in time.
+            let allowed = seg / (dt * worst / margin);
             if allowed < MIN_LINE_SPEED {
                 let v = joint_speeds.map_or(0.0, |v| v[i]);
                 return Err(Error::Unreachable(format!(
@@ -190,7 +195,7 @@ pub fn plan_line(
 
 /// A straight tcp line to `target` at most at `speed`, sent as the pieces of [`plan_line`] from
 /// the measured joints, each at its own speed (slower where a joint would exceed the robot's
-/// [`Robot::line_joint_speeds`]); with `max_step`, no piece moves a joint more than that.
+/// [`Robot::line_limits`]); with `max_step`, no piece moves a joint more than that.
 pub fn timed_line<R: Robot + ?Sized>(
     robot: &mut R,
     model: &RobotModel,
@@ -200,13 +205,13 @@ pub fn timed_line<R: Robot + ?Sized>(
     max_step: Option<f32>,
 ) -> Result<()> {
     let q0 = robot.joint_state()?.positions;
-    let limits = robot.line_joint_speeds();
+    let limits = robot.line_limits();
     let pieces = plan_line(
         model,
         &q0,
         target,
         speed,
-        limits.as_deref(),
+        limits.as_ref(),
         max_step,
         timeout,
     )?;

@@ -66,7 +66,6 @@ struct Frame {
 
 #[derive(Default)]
 struct State {
-    /// The latest position of each arm joint (one per arm joint of the model).
     arm: Vec<Option<f32>>,
     fingers: [Option<f32>; 2],
     /// (stamp, arm joints) of each JointState that carried all arm joints (after merging).

@@ -373,8 +373,11 @@ impl<R: Robot> Robot for Safe<R> {
         self.guarded("stop", self.limits.watchdog_s, |r| r.stop())
     }
 
-    /// The velocity limits [`checks::check_line_waypoint`] holds a line's waypoints to.
-    fn line_joint_speeds(&self) -> Option<ArmQ> {
-        Some(self.limits.velocity)
+    /// The limits [`checks::check_linear_move`] holds a line's waypoints to.
+    fn line_limits(&self) -> Option<super::LineLimits> {
+        Some(super::LineLimits {
+            joint_speeds: self.limits.velocity,
+            tcp_angular_speed: self.limits.max_tcp_angular_speed,
+        })
     }
 }

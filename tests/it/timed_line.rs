@@ -4,7 +4,7 @@
 
 use ssgrasp::hardware::moves::{plan_line, timed_line, MIN_LINE_SPEED};
 use ssgrasp::hardware::safety::SafetyConfig;
-use ssgrasp::hardware::Robot;
+use ssgrasp::hardware::{LineLimits, Robot};
 use ssgrasp::math::Iso3;
 use ssgrasp::robot::RobotModel;
 use ssgrasp::sim::sim_robot::{SimRobot, SimRobotConfig};
@@ -33,7 +33,7 @@ fn a_line_too_fast_for_the_joints_goes_slower_in_pieces() {
     assert!(matches!(e, Error::Limit { .. }), "{e}");
     let refused = robot.stats().refused;
     let q0 = robot.joint_state().unwrap().positions;
-    let limits = robot.line_joint_speeds().unwrap();
+    let limits = robot.line_limits().unwrap();
     let pieces = plan_line(&model, &q0, &goal, 0.2, Some(&limits), None, 15.0).unwrap();
     assert!(
         pieces
@@ -50,13 +50,17 @@ fn a_line_too_fast_for_the_joints_goes_slower_in_pieces() {
     // Without stated limits, or with room to spare, the line is one piece at its speed.
     let q = robot.joint_state().unwrap().positions;
     let back = Iso3::translation(0.0, -0.05, 0.05) * end;
-    for limits in [None, Some(&[10.0f32; 7][..])] {
+    let with = |v: f32| LineLimits {
+        joint_speeds: [v; 7].into(),
+        tcp_angular_speed: 1.0,
+    };
+    for limits in [None, Some(&with(10.0))] {
         let p = plan_line(&model, &q, &back, 0.1, limits, None, 15.0).unwrap();
         assert_eq!(p.len(), 1, "{p:?}");
         assert_eq!((p[0].end, p[0].speed), (back, 0.1));
     }
     // Limits no tcp speed above the slowest meets: refused before anything moves.
-    let e = plan_line(&model, &q, &back, 0.1, Some(&[1e-4f32; 7]), None, 15.0).unwrap_err();
+    let e = plan_line(&model, &q, &back, 0.1, Some(&with(1e-4)), None, 15.0).unwrap_err();
     assert!(
         matches!(&e, Error::Unreachable(m) if m.contains("cannot keep") && m.contains("joint")),
         "{e}"
