@@ -338,8 +338,8 @@ fn bad_urdfs_are_errors_naming_the_file_and_the_element() {
         tcp.contains("tcp_offset") && tcp.contains("0.0600"),
         "{tcp}"
     );
-    // With j7 fixed the chain is a 6-DOF arm; with j6 fixed too, 5 joints are refused (naming
-    // the count; `six_dof` tests a 6-DOF arm of its own).
+    // With j7 fixed the chain is a 6-DOF arm (`six_dof` tests one of its own, and that five
+    // joints are refused).
     let dir = tmp("five");
     let urdf = write_arm(&dir);
     let text = std::fs::read_to_string(&urdf).unwrap();
@@ -354,17 +354,6 @@ fn bad_urdfs_are_errors_naming_the_file_and_the_element() {
     std::fs::write(&urdf, &six).unwrap();
     let m = RobotConfig::load(robot_file(&dir, "")).and_then(|c| c.model());
     assert_eq!(m.map(|m| m.dof()).ok(), Some(6));
-    std::fs::write(&urdf, fixed(&six, "j6")).unwrap();
-    let five = RobotConfig::load(robot_file(&dir, ""))
-        .and_then(|c| c.model())
-        .unwrap_err()
-        .to_string();
-    assert!(
-        five.contains("arm.urdf")
-            && five.contains("5 revolute joints")
-            && five.contains("expected 6 or 7"),
-        "{five}"
-    );
 }
 
 #[test]
