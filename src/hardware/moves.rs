@@ -92,8 +92,8 @@ pub struct LinePiece {
 /// Plans a straight tcp line from joints `q0` to `target` at most at `speed` as pieces the
 /// safety layer accepts: IK along the line as the layer solves it (from `q0`, every 5 mm /
 /// 0.05 rad, no restarts, waypoints as far apart in time as the layer takes them); where a
-/// waypoint would move a joint faster than `limits` allow (when given), the stretch around it goes slower, in levels of [`SPEED_LEVEL`], aiming at
-/// [`SLOWED_MARGIN`] of the limit; with `max_step`, a piece also ends before a joint moves more
+/// waypoint would move a joint faster than `limits` allow (when given), the stretch around it
+/// goes slower, in levels of [`SPEED_LEVEL`], aiming at [`SLOWED_MARGIN`] of the limit; with `max_step`, a piece also ends before a joint moves more
 /// than that from the piece's start; a slowed piece lasts at most half of `timeout`. A line no
 /// joint limits is one piece at `speed` (but for `max_step` cuts). Refuses a line that would
 /// need less than [`MIN_LINE_SPEED`] (`Error::Unreachable`: not within the limits).

@@ -5,7 +5,7 @@
 use crate::error::{Error, Result};
 use crate::grasp::crop::{crop, CropConfig};
 use crate::grasp::views::ViewPoints;
-use crate::grasp::{Candidate, Cloud, Labeller};
+use crate::grasp::{Candidate, Cloud};
 use crate::learn::infer::Classifier;
 use crate::plan::GraspPlanner;
 use crate::plan::{GeometricScorer, PlannerConfig, Scorer, SingleViewPlanner};
@@ -107,12 +107,7 @@ pub fn planner(
             crop,
             name,
             scored: cfg_scored,
-            prefilter: GeometricScorer {
-                labeller: Labeller {
-                    gripper,
-                    ..Labeller::default()
-                },
-            },
+            prefilter: GeometricScorer::for_gripper(gripper),
         },
     )))
 }
@@ -153,7 +148,7 @@ pub fn planner_named(
             cfg,
             approach,
             gripper,
-            GeometricScorer::default(),
+            GeometricScorer::for_gripper(gripper),
         )));
     }
     let path = Path::new(model);

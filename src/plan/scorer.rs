@@ -31,6 +31,18 @@ pub struct GeometricScorer {
     pub labeller: crate::grasp::Labeller,
 }
 
+impl GeometricScorer {
+    /// The baseline closing `gripper`'s fingers (the arm's, not the built-in default).
+    pub fn for_gripper(gripper: GripperGeometry) -> Self {
+        GeometricScorer {
+            labeller: crate::grasp::Labeller {
+                gripper,
+                ..Default::default()
+            },
+        }
+    }
+}
+
 impl Scorer for GeometricScorer {
     fn name(&self) -> String {
         "geometric".into()

@@ -3,12 +3,13 @@
 //! the robot file, and the simulated arm moved through the safety layer. Every file is written
 //! here.
 
+use crate::urdf_arm::dh_chain;
 use ssgrasp::hardware::Robot;
 use ssgrasp::robot::{IkOptions, RobotModel};
 use ssgrasp::robot_file::RobotConfig;
 use ssgrasp::sim::sim_robot::SimRobot;
 use ssgrasp::sim::world::{PhysicsParams, World};
-use std::f64::consts::FRAC_PI_2;
+use std::f64::consts::{FRAC_PI_2, PI, TAU};
 use std::path::{Path, PathBuf};
 
 fn tmp(name: &str) -> PathBuf {
@@ -30,12 +31,12 @@ const DH: [(f64, f64, f64); 6] = [
 
 /// Joint limits `(lower, upper)` in radians: the UR5's ±2π, the elbow ±π.
 const LIMITS: [(f64, f64); 6] = [
-    (-6.2832, 6.2832),
-    (-6.2832, 6.2832),
-    (-3.1416, 3.1416),
-    (-6.2832, 6.2832),
-    (-6.2832, 6.2832),
-    (-6.2832, 6.2832),
+    (-TAU, TAU),
+    (-TAU, TAU),
+    (-PI, PI),
+    (-TAU, TAU),
+    (-TAU, TAU),
+    (-TAU, TAU),
 ];
 
 const INERTIAL: &str = r#"<inertial><mass value="1"/><inertia ixx="0.005" ixy="0" ixz="0" iyy="0.005" iyz="0" izz="0.005"/></inertial>"#;
@@ -51,22 +52,12 @@ fn urdf(joints: usize) -> String {
         )
     };
     u += &link("base");
-    let mut parent = "base".to_string();
-    for (i, (d, a, alpha)) in DH.iter().enumerate().take(joints) {
-        let child = format!("l{}", i + 1);
-        let (lo, hi) = LIMITS[i];
-        u += &link(&child);
-        u += &format!(
-            "<joint name=\"j{}\" type=\"revolute\"><parent link=\"{parent}\"/><child link=\"{child}\"/><origin xyz=\"0 0 0\" rpy=\"0 0 0\"/><axis xyz=\"0 0 1\"/><limit lower=\"{lo}\" upper=\"{hi}\" velocity=\"3.14\" effort=\"150\"/></joint>\n",
-            i + 1
-        );
-        let dh = format!("f{}", i + 1);
-        u += &format!("<link name=\"{dh}\"/>\n");
-        u += &format!(
-            "<joint name=\"{dh}_fixed\" type=\"fixed\"><parent link=\"{child}\"/><child link=\"{dh}\"/><origin xyz=\"{a} 0 {d}\" rpy=\"{alpha} 0 0\"/></joint>\n"
-        );
-        parent = dh;
-    }
+    let parent = dh_chain(
+        &mut u,
+        &DH[..joints.min(DH.len())],
+        |i| (LIMITS[i].0, LIMITS[i].1, PI, 150.0),
+        link,
+    );
     // The palm: its front face 4 cm out along the hand's z; fingers 1.2 cm thick from their
     // inner faces outwards, 5 cm long.
     u += &format!(

@@ -28,6 +28,35 @@ const DH: [(f64, f64, f64); 7] = [
     (0.126, 0.0, 0.0),
 ];
 
+/// Appends the links and joints of a DH chain from `base` to `u`: joint i (named `j{i+1}`,
+/// limits `(lower, upper, velocity, effort)` from `limits(i)`) turns about its parent frame's z,
+/// then DH's fixed part `Tz(d)·Tx(a)·Rx(α)` follows as a fixed joint; `link(name)` writes link
+/// `l{i+1}`. Returns the last frame's name, where the hand attaches.
+pub fn dh_chain(
+    u: &mut String,
+    dh: &[(f64, f64, f64)],
+    limits: impl Fn(usize) -> (f64, f64, f64, f64),
+    link: impl Fn(&str) -> String,
+) -> String {
+    let mut parent = "base".to_string();
+    for (i, (d, a, alpha)) in dh.iter().enumerate() {
+        let child = format!("l{}", i + 1);
+        let (lo, hi, vel, effort) = limits(i);
+        *u += &link(&child);
+        *u += &format!(
+            "<joint name=\"j{}\" type=\"revolute\"><parent link=\"{parent}\"/><child link=\"{child}\"/><origin xyz=\"0 0 0\" rpy=\"0 0 0\"/><axis xyz=\"0 0 1\"/><limit lower=\"{lo}\" upper=\"{hi}\" velocity=\"{vel}\" effort=\"{effort}\"/></joint>\n",
+            i + 1
+        );
+        let f = format!("f{}", i + 1);
+        *u += &format!("<link name=\"{f}\"/>\n");
+        *u += &format!(
+            "<joint name=\"{f}_fixed\" type=\"fixed\"><parent link=\"{child}\"/><child link=\"{f}\"/><origin xyz=\"{a} 0 {d}\" rpy=\"{alpha} 0 0\"/></joint>\n"
+        );
+        parent = f;
+    }
+    parent
+}
+
 /// An OBJ box from `lo` to `hi`.
 fn box_obj(lo: [f64; 3], hi: [f64; 3]) -> String {
     let mut s = String::from("o box\n");
@@ -107,22 +136,12 @@ fn write_arm(dir: &Path) -> PathBuf {
         )
     };
     u += &link("base", "package://my_arm_description/meshes/link.obj");
-    let mut parent = "base".to_string();
-    for (i, (d, a, alpha)) in DH.iter().enumerate() {
-        let child = format!("l{}", i + 1);
-        // Joint i turns about the parent frame's z; DH's fixed part Tz(d)·Tx(a)·Rx(α) follows.
-        u += &link(&child, "../my_arm_description/meshes/link.obj");
-        u += &format!(
-            "<joint name=\"j{}\" type=\"revolute\"><parent link=\"{parent}\"/><child link=\"{child}\"/><origin xyz=\"0 0 0\" rpy=\"0 0 0\"/><axis xyz=\"0 0 1\"/><limit lower=\"-2.9\" upper=\"2.9\" velocity=\"1.5\" effort=\"100\"/></joint>\n",
-            i + 1
-        );
-        let dh = format!("f{}", i + 1);
-        u += &format!("<link name=\"{dh}\"/>\n");
-        u += &format!(
-            "<joint name=\"{dh}_fixed\" type=\"fixed\"><parent link=\"{child}\"/><child link=\"{dh}\"/><origin xyz=\"{a} 0 {d}\" rpy=\"{alpha} 0 0\"/></joint>\n"
-        );
-        parent = dh;
-    }
+    let parent = dh_chain(
+        &mut u,
+        &DH,
+        |_| (-2.9, 2.9, 1.5, 100.0),
+        |name| link(name, "../my_arm_description/meshes/link.obj"),
+    );
     u += &link("hand", "package://my_arm_description/meshes/hand.stl");
     u += &format!(
         "<joint name=\"hand_fixed\" type=\"fixed\"><parent link=\"{parent}\"/><child link=\"hand\"/><origin xyz=\"0 0 0.01\" rpy=\"0 0 0\"/></joint>\n"
