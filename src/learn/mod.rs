@@ -6,6 +6,7 @@
 
 pub mod data;
 pub mod file;
+pub mod gemm;
 pub mod gpd;
 pub mod infer;
 pub mod job;
