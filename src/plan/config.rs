@@ -65,6 +65,15 @@ pub struct PlannerConfig {
     pub clearance_cap: f32,
     /// Re-ranking weight of a downward approach: rank by score + weight · (−approach z).
     pub top_down_weight: f32,
+    /// Re-ranking weight of the grasped object's lever ([`Objects::lever`](super::Objects::lever),
+    /// how far its centre lies across the grip axis): rank lower by weight · lever /
+    /// `lever_cap` (at most the weight); 0 turns it off.
+    pub lever_weight: f32,
+    /// Lever (m) beyond which a grasp ranks no lower.
+    pub lever_cap: f32,
+    /// Largest gap (m) between the points of one object when the view is grouped into objects
+    /// for the lever.
+    pub object_gap: f32,
     /// Points within this margin (m) of the robot's own hand at the capture pose are dropped
     /// (the wrist camera sees its own fingers).
     pub self_filter_margin: f32,
@@ -115,6 +124,9 @@ impl Default for PlannerConfig {
             // than those with 7 mm (docs/experiments.md, finger clearance ranking).
             clearance_weight: 0.3,
             clearance_cap: 0.008,
+            lever_weight: 0.0,
+            lever_cap: 0.06,
+            object_gap: 0.004,
             self_filter_margin: 0.01,
             seed: 0,
         }

@@ -74,11 +74,13 @@ pub mod config;
 mod feasibility;
 pub mod hand;
 pub mod learned;
+pub mod lever;
 mod refine;
 pub mod scorer;
 pub mod single_view;
 pub mod view;
 
 pub use config::PlannerConfig;
+pub use lever::Objects;
 pub use scorer::{GeometricScorer, Scorer};
 pub use single_view::SingleViewPlanner;

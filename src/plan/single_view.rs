@@ -4,6 +4,7 @@
 //! (the best grasp that is kinematically feasible with a collision-free approach).
 
 use super::config::PlannerConfig;
+use super::lever::Objects;
 use super::scorer::*;
 use super::view::*;
 use crate::camera::DepthFrame;
@@ -241,17 +242,24 @@ impl<S: Scorer> SingleViewPlanner<S> {
                 }
             })
             .collect();
+        let ranks_lever = cfg.lever_weight != 0.0 && cfg.lever_cap > 0.0 && cfg.object_gap > 0.0;
+        let objects = ranks_lever.then(|| Objects::group(above, cfg.object_gap));
         let key: Vec<f32> = cands
             .iter()
             .zip(scores)
             .zip(&clearance)
-            .map(|((c, s), clear)| {
-                let down = s - cfg.top_down_weight * (c.pose.rotation * Vec3::x()).z;
+            .zip(&centred)
+            .map(|(((c, s), clear), (pose, width))| {
+                let mut key = s - cfg.top_down_weight * (c.pose.rotation * Vec3::x()).z;
                 if ranks_clearance {
-                    down + cfg.clearance_weight * (clear / cfg.clearance_cap)
-                } else {
-                    down
+                    key += cfg.clearance_weight * (clear / cfg.clearance_cap);
                 }
+                if let Some(objects) = &objects {
+                    let region = self.gripper.closing_region(*width);
+                    let lever = objects.lever(above, pose, &region);
+                    key -= cfg.lever_weight * (lever / cfg.lever_cap).min(1.0);
+                }
+                key
             })
             .collect();
         let mut order: Vec<usize> = (0..cands.len()).collect();
