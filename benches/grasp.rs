@@ -6,13 +6,15 @@
 //!   planner's batch of 150 surface points on all cores;
 //! - `label`: force-closure labelling of one candidate (finger closing on the cloud + μ
 //!   ladder), the goal being ≥ 20,000 grasps/s;
-//! - `crop`: one closing-region crop of a 640×480-like single view, resampled to 1024 points.
+//! - `crop`: one closing-region crop of a 640×480-like single view, resampled to 1024 points;
+//! - `group into objects`: the planner's lever term groups the objects' points, once a plan.
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use ssgrasp::grasp::crop::{crop, CropConfig};
 use ssgrasp::grasp::surface::{sample_box, sample_cylinder, sample_sphere};
 use ssgrasp::grasp::{Candidate, CandidateConfig, CandidateSampler, Cloud, Labeller};
 use ssgrasp::math::{Iso3, Pt3, Vec3};
+use ssgrasp::plan::Objects;
 use ssgrasp::rng::Rng;
 use ssgrasp::robot::GripperGeometry;
 use std::hint::black_box;
@@ -140,6 +142,12 @@ fn bench(c: &mut Criterion) {
             k = (k + 1) % cands.len();
             black_box(crop(&view, &cands[k].pose, &g, &cfg, &mut rng).map(|c| c.found))
         })
+    });
+
+    // The planner's lever term: the objects' points grouped into objects, once a plan.
+    let above = Cloud::new(op, on).unwrap();
+    group.bench_function("group into objects (lever)", |b| {
+        b.iter(|| black_box(Objects::group(&above, 0.004).len()))
     });
     group.finish();
 }
