@@ -57,7 +57,20 @@ impl DenseBn {
 
     /// `relu(bn(x W))`; batch statistics on an autodiff device in training mode.
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
-        relu(batch_norm(&self.norm, self.linear.forward(x)))
+        let x = self.linear.forward(x);
+        match train_norm(&self.norm, &x, true) {
+            Some(y) => y,
+            None => relu(batch_norm(&self.norm, x)),
+        }
+    }
+
+    /// `bn(x W)` without the ReLU (for a caller that applies it after a max pool).
+    pub fn forward_linear(&self, x: Tensor<2>) -> Tensor<2> {
+        let x = self.linear.forward(x);
+        match train_norm(&self.norm, &x, false) {
+            Some(y) => y,
+            None => batch_norm(&self.norm, x),
+        }
     }
 
     /// The inference form with the running statistics folded into the weights.
@@ -81,6 +94,38 @@ impl DenseBn {
     }
 }
 
+/// Training-mode batch norm (+ ReLU) of rows `[M, C]` as one fused op on the autodiff flex
+/// backend, updating the running statistics like [`batch_norm`]; `None` outside training or
+/// off that backend (then [`batch_norm`] runs).
+fn train_norm(bn: &BatchNorm, x: &Tensor<2>, relu: bool) -> Option<Tensor<2>> {
+    if !(x.device().is_autodiff() && bn.training.is_enabled()) {
+        return None;
+    }
+    let (y, mean, var) =
+        super::fused::batch_norm_train(x, bn.gamma.val(), bn.beta.val(), bn.epsilon, relu)?;
+    let [m, c] = x.dims();
+    let dev = x.device();
+    let mean = Tensor::<1>::from_data(TensorData::new(mean, [c]), &dev);
+    let var = Tensor::<1>::from_data(TensorData::new(var, [c]), &dev);
+    update_running(bn, mean, var, m, &dev);
+    Some(y)
+}
+
+/// Running statistics ← (1 − momentum) · running + momentum · batch (unbiased variance), like
+/// burn and PyTorch.
+fn update_running(bn: &BatchNorm, mean: Tensor<1>, var: Tensor<1>, m: usize, dev: &Device) {
+    let mo = bn.momentum;
+    let unbiased = m as f64 / (m.max(2) - 1) as f64;
+    let rm = bn.running_mean.value_sync().to_device(dev);
+    let rv = bn.running_var.value_sync().to_device(dev);
+    let rm = rm.mul_scalar(1.0 - mo).add(mean.detach().mul_scalar(mo));
+    let rv = rv
+        .mul_scalar(1.0 - mo)
+        .add(var.detach().mul_scalar(mo * unbiased));
+    bn.running_mean.update(rm.detach());
+    bn.running_var.update(rv.detach());
+}
+
 /// Batch norm of rows `[M, C]`. In training (autodiff device, training flag on) it normalises
 /// with the batch statistics, written out as plain tensor ops (several times faster on flex
 /// than burn's fused `batch_norm_train`, forward and backward) and updates the running
@@ -101,18 +146,7 @@ pub fn batch_norm(bn: &BatchNorm, x: Tensor<2>) -> Tensor<2> {
         .recip()
         .mul(bn.gamma.val().reshape([1, c]));
     let y = xc.mul(scale).add(bn.beta.val().reshape([1, c]));
-    let mo = bn.momentum;
-    let unbiased = m as f64 / (m.max(2) - 1) as f64;
-    let rm = bn.running_mean.value_sync().to_device(&dev);
-    let rv = bn.running_var.value_sync().to_device(&dev);
-    let rm = rm
-        .mul_scalar(1.0 - mo)
-        .add(mean.detach().reshape([c]).mul_scalar(mo));
-    let rv = rv
-        .mul_scalar(1.0 - mo)
-        .add(var.detach().reshape([c]).mul_scalar(mo * unbiased));
-    bn.running_mean.update(rm.detach());
-    bn.running_var.update(rv.detach());
+    update_running(bn, mean.reshape([c]), var.reshape([c]), m, &dev);
     y
 }
 

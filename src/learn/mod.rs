@@ -6,6 +6,7 @@
 
 pub mod data;
 pub mod file;
+mod fused;
 pub mod gemm;
 pub mod gpd;
 pub mod infer;

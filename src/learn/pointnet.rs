@@ -101,15 +101,22 @@ impl PointFeat {
         PointFeat { layers }
     }
 
-    /// `[B, N, C_in]` → global feature `[B, C]`.
+    /// `[B, N, C_in]` → global feature `[B, C]`. The last layer's ReLU runs after the max pool
+    /// (the same values and gradients: it is monotone), on B rows instead of B·N.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<2> {
         let [b, n, c] = x.dims();
         let mut h = x.reshape([b * n, c]);
-        for l in &self.layers {
+        let (last, first) = self.layers.split_last().expect("at least one point layer");
+        for l in first {
             h = l.forward(h);
         }
+        let h = last.forward_linear(h);
         let [_, c] = h.dims();
-        h.reshape([b, n, c]).max_dim(1).reshape([b, c])
+        let g = match super::fused::max_points(&h, n) {
+            Some(g) => g,
+            None => h.reshape([b, n, c]).max_dim(1).reshape([b, c]),
+        };
+        burn::tensor::activation::relu(g)
     }
 }
 

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use super::file::{self, FileKind, Header};
 use super::infer::Classifier;
 use super::metrics::{evaluate, Metrics};
-use super::model::{featurize, ModelSpec, Net};
+use super::model::{featurize, Input, ModelSpec, Net};
 use super::samples::Samples;
 use crate::rng::Rng;
 use crate::{Error, Result};
@@ -263,50 +263,56 @@ pub fn train(
         rng.shuffle(&mut order);
         let (mut loss_sum, mut weight_sum, mut correct, mut seen) = (0.0f64, 0.0f64, 0usize, 0);
         let mut lr = opts.lr;
-        for (step, idx) in order.chunks(opts.batch_size).enumerate() {
-            if idx.len() < 2 {
-                continue;
-            }
-            lr = opts.lr_at((epoch - 1) * steps_per_epoch + step, total_steps);
-            let mut batch = train.subset(idx);
-            if opts.augment {
-                mirror(&mut batch, &mut rng);
-            }
-            let x = featurize(spec, &batch.points, batch.normals.as_deref(), &dev)?;
-            let logits = net.forward(x);
-            let (loss, wsum) = weighted_ce(logits.clone(), &batch.labels, weights, &dev);
-            let l = loss.clone().into_scalar::<f32>() as f64;
-            if !l.is_finite() {
-                return Err(Error::invalid(
-                    "training",
-                    format!("loss became {l} at epoch {epoch} step {step}; try a lower --lr"),
-                ));
-            }
-            let grads = GradientsParams::from_grads(loss.backward(), &net);
-            net = optim.step(lr, net, grads);
-            let pred = logits
-                .detach()
-                .inner()
-                .argmax(1)
-                .try_into_vec_as::<i64>()
-                .map_err(|e| Error::invalid("logits", format!("{e:?}")))?;
-            correct += pred
-                .iter()
-                .zip(&batch.labels)
-                .filter(|(p, l)| **p == **l as i64)
-                .count();
-            seen += idx.len();
-            loss_sum += l * wsum;
-            weight_sum += wsum;
-            progress(&Progress::Step {
-                epoch,
-                epochs: opts.epochs,
-                step: step + 1,
-                steps: steps_per_epoch,
-                loss: loss_sum / weight_sum,
-                accuracy: correct as f64 / seen as f64,
-            });
-        }
+        // The optimizer takes the network by value; a clone would keep the old weights alive
+        // and make Adam copy instead of updating in place.
+        let mut cur = Some(net);
+        for_each_batch(
+            spec,
+            train,
+            &order,
+            opts,
+            &mut rng,
+            &dev,
+            |step, batch, x| {
+                lr = opts.lr_at((epoch - 1) * steps_per_epoch + step, total_steps);
+                let n = cur.take().expect("the network is put back after each step");
+                let logits = n.forward(x);
+                let (loss, wsum) = weighted_ce(logits.clone(), &batch.labels, weights, &dev);
+                let l = loss.clone().into_scalar::<f32>() as f64;
+                if !l.is_finite() {
+                    return Err(Error::invalid(
+                        "training",
+                        format!("loss became {l} at epoch {epoch} step {step}; try a lower --lr"),
+                    ));
+                }
+                let grads = GradientsParams::from_grads(loss.backward(), &n);
+                cur = Some(optim.step(lr, n, grads));
+                let pred = logits
+                    .detach()
+                    .inner()
+                    .argmax(1)
+                    .try_into_vec_as::<i64>()
+                    .map_err(|e| Error::invalid("logits", format!("{e:?}")))?;
+                correct += pred
+                    .iter()
+                    .zip(&batch.labels)
+                    .filter(|(p, l)| **p == **l as i64)
+                    .count();
+                seen += batch.len();
+                loss_sum += l * wsum;
+                weight_sum += wsum;
+                progress(&Progress::Step {
+                    epoch,
+                    epochs: opts.epochs,
+                    step: step + 1,
+                    steps: steps_per_epoch,
+                    loss: loss_sum / weight_sum,
+                    accuracy: correct as f64 / seen as f64,
+                });
+                Ok(())
+            },
+        )?;
+        net = cur.expect("the network is put back after each step");
         let m = validate(spec, &net, val)?;
         let stats = EpochStats {
             epoch,
@@ -360,6 +366,63 @@ pub fn train(
         best,
         net,
         seconds: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// Batches that train ahead of the step using them: the data pipeline (subset, mirror,
+/// featurize) runs on a second thread while the network computes.
+const AHEAD: usize = 2;
+
+/// One step's crops (the subset `idx` of `train`, mirrored when augmenting, drawing from `rng`)
+/// and the network input made of them.
+fn batch(
+    spec: &ModelSpec,
+    train: &Samples,
+    idx: &[usize],
+    opts: &TrainOptions,
+    rng: &mut Rng,
+    dev: &Device,
+) -> Result<(Samples, Input)> {
+    let mut batch = train.subset(idx);
+    if opts.augment {
+        mirror(&mut batch, rng);
+    }
+    let x = featurize(spec, &batch.points, batch.normals.as_deref(), dev)?;
+    Ok((batch, x))
+}
+
+/// Calls `f(step, crops, input)` for each batch of `order` (chunks of the batch size; a last
+/// chunk of one crop is skipped, batch norm needs two) in order, the batches made by [`batch`]
+/// in that order on a second thread up to [`AHEAD`] steps ahead: the same batches, random draws
+/// and order as making each one before its step. Stops at the first error.
+fn for_each_batch(
+    spec: &ModelSpec,
+    train: &Samples,
+    order: &[usize],
+    opts: &TrainOptions,
+    rng: &mut Rng,
+    dev: &Device,
+    mut f: impl FnMut(usize, Samples, Input) -> Result<()>,
+) -> Result<()> {
+    std::thread::scope(|s| {
+        let (tx, rx) = std::sync::mpsc::sync_channel(AHEAD);
+        s.spawn(move || {
+            for (step, idx) in order.chunks(opts.batch_size).enumerate() {
+                if idx.len() < 2 {
+                    continue;
+                }
+                let b = batch(spec, train, idx, opts, rng, dev);
+                // The receiver is gone when `f` failed: stop.
+                if tx.send((step, b)).is_err() {
+                    return;
+                }
+            }
+        });
+        for (step, b) in rx {
+            let (crops, x) = b?;
+            f(step, crops, x)?;
+        }
+        Ok(())
     })
 }
 
@@ -462,4 +525,73 @@ pub(super) fn read_checkpoint(
     let o = blobs.pop().unwrap();
     let net = file::net_from_bytes(path, spec, blobs.pop().unwrap(), dev)?;
     Ok((net, o, state))
+}
+
+#[cfg(test)]
+mod pipeline_tests {
+    use super::*;
+    use crate::learn::synthetic;
+
+    /// The prefetching pipeline hands the steps the batches, in the order and with the mirror
+    /// draws, of making each batch right before its step; the random stream ends in the same
+    /// state (a seeded run is the same run).
+    #[test]
+    fn prefetched_batches_are_the_sequential_ones() {
+        let spec = ModelSpec::preset(super::super::Arch::PointNet, "tiny", false).unwrap();
+        let train = synthetic::grasp_crops(45, 16, 3, 7);
+        let spec = ModelSpec {
+            num_points: 16,
+            ..spec
+        };
+        let opts = TrainOptions {
+            batch_size: 4,
+            ..TrainOptions::default()
+        };
+        let dev = super::super::cpu().autodiff();
+        let mut order: Vec<usize> = (0..train.len()).collect();
+        Rng::new(5).shuffle(&mut order);
+        // 45 = 11 × 4 + 1: the last single crop is skipped.
+        let mut rng = Rng::new(9);
+        let mut want = Vec::new();
+        for (step, idx) in order.chunks(opts.batch_size).enumerate() {
+            if idx.len() >= 2 {
+                let (b, x) = batch(&spec, &train, idx, &opts, &mut rng, &dev).unwrap();
+                want.push((step, b, input_values(x)));
+            }
+        }
+        let mut rng2 = Rng::new(9);
+        let mut got = Vec::new();
+        for_each_batch(
+            &spec,
+            &train,
+            &order,
+            &opts,
+            &mut rng2,
+            &dev,
+            |step, b, x| {
+                got.push((step, b, input_values(x)));
+                Ok(())
+            },
+        )
+        .unwrap();
+        assert_eq!(got.len(), 11);
+        assert_eq!(got, want);
+        assert_eq!(rng.next_u64(), rng2.next_u64());
+        // A failing step stops the pipeline and is the result.
+        let mut rng3 = Rng::new(9);
+        let mut steps = 0;
+        let r = for_each_batch(&spec, &train, &order, &opts, &mut rng3, &dev, |_, _, _| {
+            steps += 1;
+            Err(Error::invalid("step", "stop"))
+        });
+        assert!(r.is_err());
+        assert_eq!(steps, 1);
+    }
+
+    fn input_values(x: Input) -> Vec<f32> {
+        match x {
+            Input::Points(t) => t.to_data().try_to_vec::<f32>().unwrap(),
+            _ => unreachable!("PointNet input"),
+        }
+    }
 }
