@@ -124,6 +124,8 @@ impl Default for PlannerConfig {
             // than those with 7 mm (docs/experiments.md, finger clearance ranking).
             clearance_weight: 0.3,
             clearance_cap: 0.008,
+            // Off: 0.3 gained 2.7 points on VGN's training objects (20 rounds × 4 seeds) and
+            // nothing on the held-out ones (docs/experiments.md, the grasped object's lever).
             lever_weight: 0.0,
             lever_cap: 0.06,
             object_gap: 0.004,
