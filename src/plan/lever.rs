@@ -5,6 +5,7 @@
 
 use crate::grasp::Cloud;
 use crate::math::{Iso3, Pt3, Vec3};
+use crate::recon::segment::euclidean_clusters;
 use crate::robot::gripper::GraspBox;
 
 /// The view's points above the table grouped into objects (chains of points with gaps of at
@@ -15,32 +16,27 @@ pub struct Objects {
 }
 
 impl Objects {
-    /// Groups the points of `above` whose gaps are at most `gap` (m).
+    /// Groups the points of `above` whose gaps are at most `gap` (m)
+    /// ([`euclidean_clusters`]); objects are numbered by their first point.
     pub fn group(above: &Cloud, gap: f32) -> Objects {
         let points = above.points();
+        // The cloud's points are finite, so the index builds; were it not to, no object means
+        // no lever.
+        let mut clusters = euclidean_clusters(points, gap, 1).unwrap_or_default();
+        clusters.sort_by_key(|c| c[0]);
         let mut label = vec![u32::MAX; points.len()];
-        let mut centroid = Vec::new();
-        let mut stack = Vec::new();
-        for seed in 0..points.len() {
-            if label[seed] != u32::MAX {
-                continue;
-            }
-            let id = centroid.len() as u32;
-            label[seed] = id;
-            stack.push(seed);
-            let (mut sum, mut n) = (Vec3::zeros(), 0usize);
-            while let Some(i) = stack.pop() {
-                sum += points[i].coords;
-                n += 1;
-                above.visit_radius(&points[i], gap, |j, _| {
-                    if label[j] == u32::MAX {
-                        label[j] = id;
-                        stack.push(j);
-                    }
-                });
-            }
-            centroid.push(Pt3::from(sum / n as f32));
-        }
+        let centroid = clusters
+            .iter()
+            .enumerate()
+            .map(|(id, members)| {
+                let mut sum = Vec3::zeros();
+                for &i in members {
+                    label[i] = id as u32;
+                    sum += points[i].coords;
+                }
+                Pt3::from(sum / members.len() as f32)
+            })
+            .collect();
         Objects { label, centroid }
     }
 
@@ -66,7 +62,11 @@ impl Objects {
                 None => votes.push((l, 1)),
             }
         });
-        let Some(&(id, _)) = votes.iter().max_by_key(|(id, n)| (*n, u32::MAX - *id)) else {
+        let Some(&(id, _)) = votes
+            .iter()
+            .filter(|(id, _)| *id != u32::MAX)
+            .max_by_key(|(id, n)| (*n, u32::MAX - *id))
+        else {
             return 0.0;
         };
         let axis = pose.rotation * Vec3::y();

@@ -3,7 +3,7 @@
 //! the robot file, and the simulated arm moved through the safety layer. Every file is written
 //! here.
 
-use crate::urdf_arm::dh_chain;
+use crate::urdf_arm::{dh_chain, hand_joints};
 use ssgrasp::hardware::Robot;
 use ssgrasp::robot::{IkOptions, RobotModel};
 use ssgrasp::robot_file::RobotConfig;
@@ -63,18 +63,12 @@ fn urdf(joints: usize) -> String {
     u += &format!(
         "<link name=\"hand\">{INERTIAL}<collision><origin xyz=\"0 0 0.02\"/><geometry><box size=\"0.06 0.12 0.04\"/></geometry></collision></link>\n"
     );
-    u += &format!(
-        "<joint name=\"hand_fixed\" type=\"fixed\"><parent link=\"{parent}\"/><child link=\"hand\"/><origin xyz=\"0 0 0.01\" rpy=\"0 0 0\"/></joint>\n"
-    );
     for (name, y) in [("left", 0.006), ("right", -0.006)] {
         u += &format!(
             "<link name=\"{name}\">{INERTIAL}<collision><origin xyz=\"0 {y} 0.025\"/><geometry><box size=\"0.02 0.012 0.05\"/></geometry></collision></link>\n"
         );
     }
-    u += r#"<joint name="left_joint" type="prismatic"><parent link="hand"/><child link="left"/><origin xyz="0 0 0.03"/><axis xyz="0 1 0"/><limit lower="0" upper="0.03" velocity="0.1" effort="30"/></joint>
-<joint name="right_joint" type="prismatic"><parent link="hand"/><child link="right"/><origin xyz="0 0 0.03"/><axis xyz="0 -1 0"/><limit lower="0" upper="0.03" velocity="0.1" effort="30"/><mimic joint="left_joint"/></joint>
-</robot>
-"#;
+    u += &hand_joints(&parent);
     u
 }
 

@@ -57,6 +57,18 @@ pub fn dh_chain(
     parent
 }
 
+/// The joints of the hand (fixed to `parent`, 1 cm out) and of its two fingers (prismatic along
+/// the hand's ±y, the right one mimicking the left), and the URDF's closing tag: the part both
+/// test arms share after their hand and finger links.
+pub fn hand_joints(parent: &str) -> String {
+    format!(
+        "<joint name=\"hand_fixed\" type=\"fixed\"><parent link=\"{parent}\"/><child link=\"hand\"/><origin xyz=\"0 0 0.01\" rpy=\"0 0 0\"/></joint>\n"
+    ) + r#"<joint name="left_joint" type="prismatic"><parent link="hand"/><child link="left"/><origin xyz="0 0 0.03"/><axis xyz="0 1 0"/><limit lower="0" upper="0.03" velocity="0.1" effort="30"/></joint>
+<joint name="right_joint" type="prismatic"><parent link="hand"/><child link="right"/><origin xyz="0 0 0.03"/><axis xyz="0 -1 0"/><limit lower="0" upper="0.03" velocity="0.1" effort="30"/><mimic joint="left_joint"/></joint>
+</robot>
+"#
+}
+
 /// An OBJ box from `lo` to `hi`.
 fn box_obj(lo: [f64; 3], hi: [f64; 3]) -> String {
     let mut s = String::from("o box\n");
@@ -143,9 +155,6 @@ fn write_arm(dir: &Path) -> PathBuf {
         |name| link(name, "../my_arm_description/meshes/link.obj"),
     );
     u += &link("hand", "package://my_arm_description/meshes/hand.stl");
-    u += &format!(
-        "<joint name=\"hand_fixed\" type=\"fixed\"><parent link=\"{parent}\"/><child link=\"hand\"/><origin xyz=\"0 0 0.01\" rpy=\"0 0 0\"/></joint>\n"
-    );
     let finger = "package://my_arm_description/meshes/finger.obj";
     u += &format!(
         "<link name=\"left\">{INERTIAL}<collision><geometry><mesh filename=\"{finger}\"/></geometry></collision></link>\n"
@@ -153,10 +162,7 @@ fn write_arm(dir: &Path) -> PathBuf {
     u += &format!(
         "<link name=\"right\">{INERTIAL}<collision><origin xyz=\"0 0 0\" rpy=\"0 0 3.14159265359\"/><geometry><mesh filename=\"{finger}\"/></geometry></collision></link>\n"
     );
-    u += r#"<joint name="left_joint" type="prismatic"><parent link="hand"/><child link="left"/><origin xyz="0 0 0.03"/><axis xyz="0 1 0"/><limit lower="0" upper="0.03" velocity="0.1" effort="30"/></joint>
-<joint name="right_joint" type="prismatic"><parent link="hand"/><child link="right"/><origin xyz="0 0 0.03"/><axis xyz="0 -1 0"/><limit lower="0" upper="0.03" velocity="0.1" effort="30"/><mimic joint="left_joint"/></joint>
-</robot>
-"#;
+    u += &hand_joints(&parent);
     let path = dir.join("urdf/arm.urdf");
     std::fs::write(&path, u).unwrap();
     path
