@@ -14,7 +14,7 @@
 
 use crate::error::{Error, Result};
 use crate::grasp::cloud::Cloud;
-use crate::grasp::scan::{blocking, count_in, Rel};
+use crate::grasp::scan::{blocking, count_in, Rel, Turned};
 use crate::math::{any_orthogonal, Iso3, Pt3, Vec3};
 use crate::rng::Rng;
 use crate::robot::gripper::{GraspBox, GripperGeometry};
@@ -316,7 +316,10 @@ impl<'a> CandidateSampler<'a> {
             .map_or(f32::NEG_INFINITY, |z| z + cfg.table_clearance);
         // Neighbourhood in (u, v, w) = (d·n, d·b, d·a), d = q − p.
         let mut nb = Rel::default();
-        self.cloud.visit_aabb(&(p - ext), &(p + ext), |_, q| {
+        // Nothing below the floor counts, so its grid cells (the table's) are not visited.
+        let mut lo = p - ext;
+        lo.z = lo.z.max(floor);
+        self.cloud.visit_aabb(&lo, &(p + ext), |_, q| {
             if q.z < floor {
                 return;
             }
@@ -330,7 +333,7 @@ impl<'a> CandidateSampler<'a> {
                 nb.push([u, v, wz]);
             }
         });
-        let mut rel = Rel::default();
+        let mut rel = Turned::default();
         let mut feasible: Vec<Option<(f32, u32)>> = vec![None; lat];
         let nrot = cfg.rotations;
         for k in 0..nrot {
@@ -396,7 +399,7 @@ impl<'a> CandidateSampler<'a> {
     #[allow(clippy::too_many_arguments)]
     fn deepest(
         &self,
-        rel: &Rel,
+        rel: &Turned,
         boxes: &[GraspBox; 3],
         region: &GraspBox,
         p: &Pt3,

@@ -3,10 +3,12 @@
 //! pre-filter (the baseline's force-closure score) has picked the candidates worth scoring.
 
 use crate::error::{Error, Result};
-use crate::grasp::crop::{crop, CropConfig};
+use crate::grasp::cloud::world_aabb;
+use crate::grasp::crop::{crop, crop_region, CropConfig};
 use crate::grasp::views::ViewPoints;
 use crate::grasp::{Candidate, Cloud};
 use crate::learn::infer::Classifier;
+use crate::math::{Pt3, Vec3};
 use crate::plan::GraspPlanner;
 use crate::plan::{GeometricScorer, PlannerConfig, Scorer, SingleViewPlanner};
 use crate::rng::Rng;
@@ -58,8 +60,9 @@ impl Scorer for ClassifierScorer {
                 .score(cloud, view, candidates, gripper, rng)?;
             best(&key, self.scored)
         };
-        // Every point of the view, as the labeller crops training samples.
-        let crops = Cloud::new(&view.points, &[])?;
+        // The view's points as the labeller crops training samples; only those near a chosen
+        // candidate can fall in a crop, and their order (which the resampling follows) is kept.
+        let crops = Cloud::new(&near(&view.points, &chosen, candidates, gripper), &[])?;
         let mut points = vec![];
         let mut which = vec![];
         for i in chosen {
@@ -78,6 +81,33 @@ impl Scorer for ClassifierScorer {
         }
         Ok(scores)
     }
+}
+
+/// The points of `points` (in their order) inside the box around the crop regions of the
+/// `chosen` candidates, grown by a millimetre.
+fn near(
+    points: &[Pt3],
+    chosen: &[usize],
+    candidates: &[Candidate],
+    gripper: &GripperGeometry,
+) -> Vec<Pt3> {
+    let region = crop_region(gripper);
+    let (mut lo, mut hi) = (Vec3::repeat(f32::INFINITY), Vec3::repeat(f32::NEG_INFINITY));
+    for &i in chosen {
+        let (a, b) = world_aabb(&candidates[i].pose, &region);
+        lo = lo.inf(&a);
+        hi = hi.sup(&b);
+    }
+    let grow = Vec3::repeat(1e-3);
+    let (lo, hi) = (lo - grow, hi + grow);
+    points
+        .iter()
+        .filter(|p| {
+            let c = &p.coords;
+            c.x >= lo.x && c.y >= lo.y && c.z >= lo.z && c.x <= hi.x && c.y <= hi.y && c.z <= hi.z
+        })
+        .copied()
+        .collect()
 }
 
 /// A single-view planner scoring candidates with the classifier in `model`.
