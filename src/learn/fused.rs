@@ -12,20 +12,21 @@
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
-use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::autodiff::ops::{Backward, NodeGuard, Ops, OpsKind};
 use burn::backend::flex::{FlexTensor, Layout};
 use burn::backend::{Autodiff, Flex};
 use burn::prelude::*;
 use burn::tensor::{Bytes, DType, Shape};
 use rayon::prelude::*;
 
-type Ad = Autodiff<Flex>;
+/// The autodiff flex backend the fused ops are written for.
+pub(super) type Ad = Autodiff<Flex>;
 
 /// Rows per parallel block (a few hundred KiB of activations).
-const BLOCK: usize = 256;
+pub(super) const BLOCK: usize = 256;
 
 /// The f32 values of a flex tensor, contiguous from offset 0 (copied only when they are not).
-fn values(t: &FlexTensor) -> FlexTensor {
+pub(super) fn values(t: &FlexTensor) -> FlexTensor {
     if t.is_contiguous() && t.layout().start_offset() == 0 {
         t.clone()
     } else {
@@ -33,7 +34,8 @@ fn values(t: &FlexTensor) -> FlexTensor {
     }
 }
 
-fn flex(v: Vec<f32>, shape: &[usize]) -> FlexTensor {
+/// A contiguous f32 flex tensor of `shape` over `v` (no copy).
+pub(super) fn flex(v: Vec<f32>, shape: &[usize]) -> FlexTensor {
     FlexTensor::new(
         Bytes::from_elems(v),
         Layout::contiguous(Shape::from(shape.to_vec())),
@@ -41,9 +43,33 @@ fn flex(v: Vec<f32>, shape: &[usize]) -> FlexTensor {
     )
 }
 
+/// `y` as the output of `op` over `parents` in the autodiff graph, keeping `state()` for the
+/// backward (built only when some parent is tracked).
+pub(super) fn record<O: Backward<Flex, N>, const N: usize>(
+    op: O,
+    parents: [NodeGuard; N],
+    state: impl FnOnce() -> O::State,
+    y: FlexTensor,
+) -> Tensor<2> {
+    let out = match op
+        .prepare::<NoCheckpointing>(parents)
+        .compute_bound()
+        .stateful()
+    {
+        OpsKind::Tracked(prep) => prep.finish(state(), y),
+        OpsKind::UnTracked(prep) => prep.finish(y),
+    };
+    Tensor::from_primitive::<Ad>(out)
+}
+
+/// The gradient of an op's output, its values contiguous.
+pub(super) fn output_grad<S, const N: usize>(ops: &Ops<S, N>, grads: &mut Gradients) -> FlexTensor {
+    values(&grads.consume::<Flex>(&ops.node))
+}
+
 /// Per-channel sums of `f(row, channel block)` over rows `[M, C]`, blocks of rows summed in f32
 /// and the blocks in f64 in order.
-fn channel_sums<const K: usize>(
+pub(super) fn channel_sums<const K: usize>(
     rows: usize,
     c: usize,
     block: impl Fn(std::ops::Range<usize>, &mut [Vec<f32>; K]) + Sync,
@@ -67,6 +93,27 @@ fn channel_sums<const K: usize>(
     out
 }
 
+/// The column means of rows `x` `[M, C]` (summed as [`channel_sums`] does).
+pub(super) fn column_means(x: &[f32], m: usize, c: usize) -> Vec<f32> {
+    channel_sums::<1>(m, c, |r, [a]| {
+        for row in x[r.start * c..r.end * c].chunks_exact(c) {
+            for (a, v) in a.iter_mut().zip(row) {
+                *a += v;
+            }
+        }
+    })[0]
+        .iter()
+        .map(|s| (s / m as f64) as f32)
+        .collect()
+}
+
+/// Batch norm's scale and shift gradients (dγ = Σ g·(x − mean)·rstd, dβ = Σ g per channel)
+/// from the sums `sg` = Σ g and `sgx` = Σ g·(x − mean).
+pub(super) fn scale_shift_grads(sg: &[f64], sgx: &[f64], rstd: &[f32]) -> (Vec<f32>, Vec<f32>) {
+    let dgamma = sgx.iter().zip(rstd).map(|(&v, &r)| v as f32 * r).collect();
+    (dgamma, sg.iter().map(|&v| v as f32).collect())
+}
+
 /// What the batch-norm backward keeps.
 #[derive(Clone, Debug)]
 struct BnState {
@@ -85,8 +132,8 @@ impl Backward<Flex, 3> for BnOp {
     type State = BnState;
 
     fn backward(self, ops: Ops<BnState, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let dy = output_grad(&ops, grads);
         let s = ops.state;
-        let dy = values(&grads.consume::<Flex>(&ops.node));
         let (dy, x, y) = (
             dy.storage::<f32>(),
             s.x.storage::<f32>(),
@@ -100,12 +147,7 @@ impl Backward<Flex, 3> for BnOp {
             true => grad_sums::<true>(dy, x, y, mean, m),
             false => grad_sums::<false>(dy, x, y, mean, m),
         };
-        let dbeta: Vec<f32> = sg.iter().map(|&v| v as f32).collect();
-        let dgamma: Vec<f32> = sgx
-            .iter()
-            .zip(&s.rstd)
-            .map(|(&v, &r)| v as f32 * r)
-            .collect();
+        let (dgamma, dbeta) = scale_shift_grads(&sg, &sgx, &s.rstd);
         let [px, pg, pb] = ops.parents;
         if let Some(node) = px {
             // dx = γ·rstd · (g − Σg/M − x̂ · Σ(g·x̂)/M), x̂ = (x − mean)·rstd.
@@ -231,16 +273,7 @@ pub fn batch_norm_train(
     let xv = values(xa.primitive());
     let xs = xv.storage::<f32>();
     let [m, c] = x.dims();
-    let mean: Vec<f32> = channel_sums::<1>(m, c, |r, [a]| {
-        for row in xs[r.start * c..r.end * c].chunks_exact(c) {
-            for (a, v) in a.iter_mut().zip(row) {
-                *a += v;
-            }
-        }
-    })[0]
-        .iter()
-        .map(|s| (s / m as f64) as f32)
-        .collect();
+    let mean = column_means(xs, m, c);
     let var: Vec<f32> = channel_sums::<1>(m, c, |r, [a]| {
         for row in xs[r.start * c..r.end * c].chunks_exact(c) {
             for ((a, v), mu) in a.iter_mut().zip(row).zip(&mean) {
@@ -260,25 +293,16 @@ pub fn batch_norm_train(
         false => apply::<false>(xs, &mean, &a, &bv),
     };
     let y = flex(y, &[m, c]);
-    let out = match BnOp
-        .prepare::<NoCheckpointing>([xa.node(), ga.node(), ba.node()])
-        .compute_bound()
-        .stateful()
-    {
-        OpsKind::Tracked(prep) => {
-            let state = BnState {
-                x: xv.clone(),
-                y: y.clone(),
-                mean: mean.clone(),
-                rstd,
-                gamma: gv,
-                relu,
-            };
-            prep.finish(state, y)
-        }
-        OpsKind::UnTracked(prep) => prep.finish(y),
+    let state = || BnState {
+        x: xv.clone(),
+        y: y.clone(),
+        mean: mean.clone(),
+        rstd,
+        gamma: gv,
+        relu,
     };
-    Some((Tensor::from_primitive::<Ad>(out), mean, var))
+    let out = record(BnOp, [xa.node(), ga.node(), ba.node()], state, y.clone());
+    Some((out, mean, var))
 }
 
 /// What the max-pool backward keeps: the winning point per crop and channel.
@@ -296,8 +320,8 @@ impl Backward<Flex, 1> for PoolOp {
     type State = PoolState;
 
     fn backward(self, ops: Ops<PoolState, 1>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let dy = output_grad(&ops, grads);
         let s = ops.state;
-        let dy = values(&grads.consume::<Flex>(&ops.node));
         let dy = dy.storage::<f32>();
         let [parent] = ops.parents;
         let Some(node) = parent else { return };
@@ -339,27 +363,24 @@ pub fn max_points(h: &Tensor<2>, n: usize) -> Option<Tensor<2>> {
                 }
             }
         });
-    let y = flex(out, &[b, c]);
-    let out = match PoolOp
-        .prepare::<NoCheckpointing>([ha.node()])
-        .compute_bound()
-        .stateful()
-    {
-        OpsKind::Tracked(prep) => prep.finish(PoolState { argmax, n, c }, y),
-        OpsKind::UnTracked(prep) => prep.finish(y),
-    };
-    Some(Tensor::from_primitive::<Ad>(out))
+    let state = || PoolState { argmax, n, c };
+    Some(record(PoolOp, [ha.node()], state, flex(out, &[b, c])))
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use burn::tensor::activation::relu;
     use burn::tensor::Tensor;
 
     use super::*;
     use crate::rng::Rng;
 
-    fn random<const D: usize>(rng: &mut Rng, shape: [usize; D], dev: &Device) -> Tensor<D> {
+    /// A tensor of `shape`, uniform in ±2.
+    pub(in crate::learn) fn random<const D: usize>(
+        rng: &mut Rng,
+        shape: [usize; D],
+        dev: &Device,
+    ) -> Tensor<D> {
         let v: Vec<f32> = (0..shape.iter().product())
             .map(|_| rng.range(-2.0, 2.0))
             .collect();

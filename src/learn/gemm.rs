@@ -116,7 +116,43 @@ impl Dense {
         }
     }
 
-    /// The micro-kernel path of [`Dense::affine`] and [`Dense::max_into`] (bounds checked there).
+    /// `g[j] = max(g[j], (x W)[r][j])` over the `rows` rows of `x` without the bias, and
+    /// `arg[j]` = the first row `r` that raised it (left as it was where none did): the
+    /// training pool's forward, which keeps only the winners.
+    pub fn argmax_into(
+        &self,
+        x: &[f32],
+        rows: usize,
+        g: &mut [f32],
+        arg: &mut [u32],
+        scratch: &mut Vec<f32>,
+    ) {
+        assert!(x.len() >= rows * self.d_in && g.len() >= self.d_out && arg.len() >= self.d_out);
+        assert!(u32::try_from(rows).is_ok(), "row index beyond u32");
+        if rows == 0 {
+            return;
+        }
+        if self.simd {
+            let epi = Epilogue::ArgMax {
+                arg: arg.as_mut_ptr(),
+            };
+            self.run_simd(x, rows, g, epi);
+            return;
+        }
+        scratch.resize(rows * self.d_out, 0.0);
+        self.matmul(x, rows, scratch);
+        for (r, row) in scratch.chunks_exact(self.d_out).enumerate() {
+            for ((m, a), v) in g.iter_mut().zip(arg.iter_mut()).zip(row) {
+                if *v > *m {
+                    *m = *v;
+                    *a = r as u32;
+                }
+            }
+        }
+    }
+
+    /// The micro-kernel path of [`Dense::affine`], [`Dense::max_into`] and
+    /// [`Dense::argmax_into`] (bounds checked there).
     fn run_simd(&self, x: &[f32], rows: usize, out: &mut [f32], epi: Epilogue) {
         #[cfg(target_arch = "x86_64")]
         {
@@ -124,7 +160,8 @@ impl Dense {
             assert!(self.simd && rows > 0 && off <= SLACK);
             let panels = &self.panels[off..];
             // SAFETY: `simd` is set only when the CPU reports AVX2 and FMA; `x` holds
-            // `rows × d_in` floats and `out` `rows × d_out` (Store) or `d_out` (Max), as the
+            // `rows × d_in` floats and `out` `rows × d_out` (Store) or `d_out` (Max, ArgMax, whose
+            // `arg` holds `d_out` too), as the
             // callers assert; `panels` starts 64-byte aligned and holds `⌈d_out / NR⌉ × d_in × NR`
             // floats, `bias` `⌈d_out / NR⌉ × NR` (both built so in `new`).
             unsafe {
@@ -192,6 +229,9 @@ enum Epilogue {
     Store { relu: bool },
     /// Fold the rows into the running max of each column.
     Max,
+    /// Fold the rows into the running max of each column and note the first row reaching it
+    /// (`arg`, one per column).
+    ArgMax { arg: *mut u32 },
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -207,7 +247,7 @@ mod x86 {
     /// # Safety
     /// The CPU supports AVX2 and FMA; `rows ≥ 1`; `x` holds `rows × k` floats, `panels`
     /// (64-byte aligned) `⌈n / NR⌉ × k × NR`, `bias` `⌈n / NR⌉ × NR`, and `out` `rows × n`
-    /// (`Store`) or `n` (`Max`).
+    /// (`Store`) or `n` (`Max`; `ArgMax`, whose `arg` holds `n` too).
     #[target_feature(enable = "avx2,fma")]
     #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn gemm(
@@ -230,6 +270,8 @@ mod x86 {
                 _mm256_loadu_ps(bias.add(j * NR + 8)),
             ];
             let mut m = [_mm256_set1_ps(f32::NEG_INFINITY); 2];
+            // The row each lane of `m` last rose at (as i32 bits; -1 = not yet).
+            let mut at = [_mm256_castsi256_ps(_mm256_set1_epi32(-1)); 2];
             for i in (0..rows).step_by(MR) {
                 let a: [*const f32; MR] = std::array::from_fn(|r| x.add((i + r).min(rows - 1) * k));
                 let c = tile(a, p, k);
@@ -238,6 +280,18 @@ mod x86 {
                         for cr in &c {
                             m[0] = _mm256_max_ps(m[0], cr[0]);
                             m[1] = _mm256_max_ps(m[1], cr[1]);
+                        }
+                    }
+                    Epilogue::ArgMax { .. } => {
+                        // Strictly greater, rows in order: the first of equal values wins (the
+                        // repeated last row of a short block never does).
+                        for (r, cr) in c.iter().enumerate() {
+                            let row = _mm256_castsi256_ps(_mm256_set1_epi32((i + r) as i32));
+                            for h in 0..2 {
+                                let up = _mm256_cmp_ps(cr[h], m[h], _CMP_GT_OQ);
+                                m[h] = _mm256_blendv_ps(m[h], cr[h], up);
+                                at[h] = _mm256_blendv_ps(at[h], row, up);
+                            }
                         }
                     }
                     Epilogue::Store { relu } => {
@@ -256,6 +310,23 @@ mod x86 {
                                 std::ptr::copy_nonoverlapping(tmp.as_ptr(), dst, cols);
                             }
                         }
+                    }
+                }
+            }
+            if let Epilogue::ArgMax { arg } = epi {
+                let mut rows_at = [0i32; NR];
+                _mm256_storeu_ps(tmp.as_mut_ptr(), m[0]);
+                _mm256_storeu_ps(tmp.as_mut_ptr().add(8), m[1]);
+                _mm256_storeu_si256(rows_at.as_mut_ptr().cast(), _mm256_castps_si256(at[0]));
+                _mm256_storeu_si256(
+                    rows_at.as_mut_ptr().add(8).cast(),
+                    _mm256_castps_si256(at[1]),
+                );
+                for (c, (t, r)) in tmp.iter().zip(&rows_at).enumerate().take(cols) {
+                    let o = out.add(j * NR + c);
+                    if *r >= 0 && *t > o.read() {
+                        *o = *t;
+                        *arg.add(j * NR + c) = *r as u32;
                     }
                 }
             }
@@ -368,6 +439,49 @@ mod tests {
                     .map(|r| want[r * n + c] - b[c])
                     .fold(start[c], f32::max);
                 assert!((gs[c] - m).abs() <= 1e-5 * (1.0 + m.abs()), "{what} [{c}]");
+            }
+        }
+    }
+    /// The arg-max pool gives each column's max over the rows and the first row reaching it
+    /// (rows repeated so that ties occur), on both paths, and leaves columns no row beat as
+    /// they were.
+    #[test]
+    fn argmax_finds_the_first_winning_row() {
+        let mut rng = Rng::new(11);
+        for (rows, k, n) in [(1, 2, 3), (7, 5, 17), (13, 17, 33), (64, 32, 40)] {
+            let w: Vec<f32> = (0..k * n).map(|_| rng.range(-1.0, 1.0)).collect();
+            let mut x: Vec<f32> = (0..rows * k).map(|_| rng.range(-1.0, 1.0)).collect();
+            for r in (2..rows).step_by(3) {
+                let from = r / 2;
+                x.copy_within(from * k..(from + 1) * k, r * k);
+            }
+            let fast = Dense::new(k, n, w.clone(), vec![0.5; n]);
+            let slow = fast.portable();
+            // Column 0 starts above every row: nothing may move it.
+            let mut start = vec![f32::NEG_INFINITY; n + 1];
+            start[0] = 1e9;
+            let mut want_g = start.clone();
+            let mut want_a = vec![u32::MAX; n + 1];
+            for r in 0..rows {
+                for c in 0..n {
+                    let dot: f32 = (0..k).map(|i| x[r * k + i] * w[i * n + c]).sum();
+                    if dot > want_g[c] {
+                        want_g[c] = dot;
+                        want_a[c] = r as u32;
+                    }
+                }
+            }
+            for d in [&fast, &slow] {
+                let (mut g, mut a) = (start.clone(), vec![u32::MAX; n + 1]);
+                d.argmax_into(&x, rows, &mut g, &mut a, &mut Vec::new());
+                let what = format!("argmax {rows}x{k}x{n} simd {}", d.simd());
+                assert_eq!(
+                    (g[n], a[n]),
+                    (start[n], u32::MAX),
+                    "{what}: past the columns"
+                );
+                close(&g[..n], &want_g[..n], &what);
+                assert_eq!(a, want_a, "{what}");
             }
         }
     }

@@ -73,6 +73,47 @@ impl DenseBn {
         }
     }
 
+    /// `bn(x W)` max-pooled over each crop's `n` consecutive rows, `[B·N, d_in]` → `[B, d_out]`,
+    /// without the ReLU (monotone, so the caller applies it after the pool). In training on
+    /// the autodiff flex backend it is one fused op that never forms the `[B·N, d_out]` rows.
+    pub fn forward_max(&self, x: Tensor<2>, n: usize) -> Tensor<2> {
+        if let Some(y) = self.train_max(&x, n) {
+            return y;
+        }
+        let h = self.forward_linear(x);
+        let [rows, c] = h.dims();
+        match super::fused::max_points(&h, n) {
+            Some(g) => g,
+            None => h
+                .reshape([rows / n, n, c])
+                .max_dim(1)
+                .reshape([rows / n, c]),
+        }
+    }
+
+    /// [`DenseBn::forward_max`] as the fused op, updating the running statistics; `None`
+    /// outside training, off the autodiff flex backend or with a bias (which the op omits).
+    fn train_max(&self, x: &Tensor<2>, n: usize) -> Option<Tensor<2>> {
+        let bn = &self.norm;
+        if !(x.device().is_autodiff() && bn.training.is_enabled()) || self.linear.bias.is_some() {
+            return None;
+        }
+        let (y, mean, var) = super::fused_pool::dense_bn_max(
+            x,
+            self.linear.weight.val(),
+            bn.gamma.val(),
+            bn.beta.val(),
+            bn.epsilon,
+            n,
+        )?;
+        let ([m, _], [_, c]) = (x.dims(), y.dims());
+        let dev = x.device();
+        let mean = Tensor::<1>::from_data(TensorData::new(mean, [c]), &dev);
+        let var = Tensor::<1>::from_data(TensorData::new(var, [c]), &dev);
+        update_running(bn, mean, var, m, &dev);
+        Some(y)
+    }
+
     /// The inference form with the running statistics folded into the weights.
     pub fn folded(&self) -> Folded {
         let n = &self.norm;

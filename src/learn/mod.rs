@@ -7,6 +7,7 @@
 pub mod data;
 pub mod file;
 mod fused;
+mod fused_pool;
 pub mod gemm;
 pub mod gpd;
 pub mod infer;

@@ -110,13 +110,7 @@ impl PointFeat {
         for l in first {
             h = l.forward(h);
         }
-        let h = last.forward_linear(h);
-        let [_, c] = h.dims();
-        let g = match super::fused::max_points(&h, n) {
-            Some(g) => g,
-            None => h.reshape([b, n, c]).max_dim(1).reshape([b, c]),
-        };
-        burn::tensor::activation::relu(g)
+        burn::tensor::activation::relu(last.forward_max(h, n))
     }
 }
 
