@@ -14,6 +14,7 @@ pub mod learn;
 pub mod math;
 pub mod object;
 pub mod outputs;
+pub mod par;
 pub mod plan;
 pub mod recon;
 pub mod rng;

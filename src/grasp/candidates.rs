@@ -20,7 +20,6 @@ use crate::rng::Rng;
 use crate::robot::gripper::{GraspBox, GripperGeometry};
 use nalgebra::{Matrix3, Rotation3, SymmetricEigen, UnitQuaternion};
 use serde::{Deserialize, Serialize};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Settings of the candidate sampler (GPD's defaults where it has one).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -210,7 +209,7 @@ impl<'a> CandidateSampler<'a> {
             gripper,
             cfg,
             table_z,
-            threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+            threads: crate::par::cores(),
         })
     }
 
@@ -452,35 +451,12 @@ impl<'a> CandidateSampler<'a> {
         }
         let picks: Vec<usize> = (0..count).map(|_| rng.below(points.len())).collect();
         // Samples claimed a few at a time, so a slow (or descheduled) thread holds up little.
-        const CLAIM: usize = 4;
-        let next = AtomicUsize::new(0);
-        let work = || {
-            let mut done: Vec<(usize, Vec<Candidate>, CandidateStats)> = Vec::new();
-            loop {
-                let k = next.fetch_add(CLAIM, Ordering::Relaxed);
-                if k >= picks.len() {
-                    return done;
-                }
-                for (j, &i) in picks.iter().enumerate().skip(k).take(CLAIM) {
-                    let (mut c, mut st) = (Vec::new(), CandidateStats::default());
-                    self.candidates_at(&points[i], &normals[i], &mut c, &mut st);
-                    done.push((j, c, st));
-                }
-            }
-        };
-        let threads = self.threads.min(picks.len().div_ceil(CLAIM));
-        let mut parts: Vec<(usize, Vec<Candidate>, CandidateStats)> = if threads <= 1 {
-            work()
-        } else {
-            std::thread::scope(|s| {
-                let hs: Vec<_> = (0..threads).map(|_| s.spawn(work)).collect();
-                hs.into_iter()
-                    .flat_map(|h| h.join().expect("candidate thread panicked"))
-                    .collect()
-            })
-        };
-        parts.sort_unstable_by_key(|p| p.0);
-        for (_, c, st) in parts {
+        let parts = crate::par::map(&picks, self.threads, 4, |&i| {
+            let (mut c, mut st) = (Vec::new(), CandidateStats::default());
+            self.candidates_at(&points[i], &normals[i], &mut c, &mut st);
+            (c, st)
+        });
+        for (c, st) in parts {
             out.extend(c);
             stats.add(&st);
         }

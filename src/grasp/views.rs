@@ -71,7 +71,10 @@ impl ViewPoints {
                 _ => None,
             };
         let smooth = full && n.is_some();
-        (self.rotation * n.unwrap_or(-p.coords.normalize()), smooth)
+        (
+            self.rotation * n.unwrap_or_else(|| -p.coords.normalize()),
+            smooth,
+        )
     }
 
     /// Every point's normal, as [`ViewPoints::normal`] gives it.

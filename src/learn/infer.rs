@@ -135,11 +135,20 @@ impl Classifier {
         // At least a few jobs per thread, so that a thread the OS sets aside (another process
         // busy on the cores) holds up little at the end.
         let batch = self.batch.min(crops.div_ceil(4 * self.threads)).max(1);
+        // Each crop's distinct points, found once and on the threads.
+        let uniq: Vec<Vec<[f32; 3]>> = match (&self.engine, self.dedup) {
+            (Engine::Folded(..), true) => {
+                let ids: Vec<usize> = (0..crops).collect();
+                crate::par::map(&ids, self.threads, 4, |&i| {
+                    distinct(&points[i * n..(i + 1) * n])
+                })
+            }
+            _ => Vec::new(),
+        };
         let jobs: Vec<Vec<usize>> = match (&self.engine, self.dedup) {
             (Engine::Folded(..), true) => {
-                let mut order: Vec<(usize, usize)> = (0..crops)
-                    .map(|i| (distinct(&points[i * n..(i + 1) * n]).len(), i))
-                    .collect();
+                let mut order: Vec<(usize, usize)> =
+                    uniq.iter().enumerate().map(|(i, u)| (u.len(), i)).collect();
                 order.sort_unstable_by(|a, b| b.cmp(a));
                 order
                     .chunks(batch)
@@ -161,7 +170,7 @@ impl Classifier {
                 let Some(ids) = jobs.get(k) else {
                     return Ok(out);
                 };
-                let l = self.forward(points, normals, ids, &dev)?;
+                let l = self.forward(points, normals, &uniq, ids, &dev)?;
                 out.extend(ids.iter().copied().zip(l));
             }
         };
@@ -185,42 +194,36 @@ impl Classifier {
         Ok(out)
     }
 
-    /// Logits of the crops `ids`.
+    /// Logits of the crops `ids`; `uniq` holds each crop's distinct points where the folded
+    /// engine scores only those (empty otherwise).
     fn forward(
         &self,
         points: &[[f32; 3]],
         normals: Option<&[[f32; 3]]>,
+        uniq: &[Vec<[f32; 3]>],
         ids: &[usize],
         dev: &Device,
     ) -> Result<Vec<[f32; 2]>> {
         let n = self.spec.num_points;
+        let crop = |i: usize| -> &[[f32; 3]] {
+            match uniq.get(i) {
+                Some(u) => u,
+                None => &points[i * n..(i + 1) * n],
+            }
+        };
         let logits = match &self.engine {
             Engine::Folded(_, k) if self.kernel => {
                 let s = self.spec.input_scale;
                 let crops: Vec<Vec<[f32; 3]>> = ids
                     .iter()
-                    .map(|&i| {
-                        let c = &points[i * n..(i + 1) * n];
-                        let c = if self.dedup { distinct(c) } else { c.to_vec() };
-                        c.iter().map(|p| p.map(|v| v * s)).collect()
-                    })
+                    .map(|&i| crop(i).iter().map(|p| p.map(|v| v * s)).collect())
                     .collect();
                 let refs: Vec<&[[f32; 3]]> = crops.iter().map(Vec::as_slice).collect();
                 return Ok(k.logits(&refs));
             }
             Engine::Folded(f, _) => {
-                let crops: Vec<Vec<[f32; 3]>> = ids
-                    .iter()
-                    .map(|&i| {
-                        let c = &points[i * n..(i + 1) * n];
-                        if self.dedup {
-                            distinct(c)
-                        } else {
-                            c.to_vec()
-                        }
-                    })
-                    .collect();
-                let m = crops.iter().map(Vec::len).max().unwrap_or(1);
+                let crops: Vec<&[[f32; 3]]> = ids.iter().map(|&i| crop(i)).collect();
+                let m = crops.iter().map(|c| c.len()).max().unwrap_or(1);
                 let s = self.spec.input_scale;
                 let mut flat = Vec::with_capacity(ids.len() * m * 3);
                 for c in &crops {

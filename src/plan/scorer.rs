@@ -6,8 +6,8 @@ use crate::grasp::{Candidate, Cloud};
 use crate::rng::Rng;
 use crate::robot::GripperGeometry;
 
-/// Scores candidates; higher is better.
-pub trait Scorer {
+/// Scores candidates; higher is better (shared by the planner's threads).
+pub trait Scorer: Sync {
     /// Name for tables.
     fn name(&self) -> String;
     /// One score per candidate, from the single view only: `cloud` holds the points with
@@ -55,14 +55,11 @@ impl Scorer for GeometricScorer {
         _g: &GripperGeometry,
         _rng: &mut Rng,
     ) -> Result<Vec<f32>> {
-        Ok(candidates
-            .iter()
-            .map(|c| {
-                self.labeller
-                    .evaluate(cloud, &c.pose)
-                    .score
-                    .map_or(0.0, |mu| 1.0 - mu / 3.0)
-            })
-            .collect())
+        Ok(crate::par::map(candidates, crate::par::cores(), 8, |c| {
+            self.labeller
+                .evaluate(cloud, &c.pose)
+                .score
+                .map_or(0.0, |mu| 1.0 - mu / 3.0)
+        }))
     }
 }

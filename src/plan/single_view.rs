@@ -12,6 +12,7 @@ use crate::error::Result;
 use crate::grasp::views::{view_points, ViewPoints};
 use crate::grasp::{Candidate, CandidateSampler, Cloud};
 use crate::math::{iso_to_rows, Iso3, Pt3, Vec3};
+use crate::par;
 use crate::plan::{GraspPlanner, Plan, RankedGrasp};
 use crate::recon::segment::fit_plane;
 use crate::rng::Rng;
@@ -230,18 +231,17 @@ impl<S: Scorer> SingleViewPlanner<S> {
     /// downward-approach and clearance terms.
     fn rank_stage(&self, above: &Cloud, cands: &[Candidate], scores: &[f32]) -> Ranking {
         let cfg = &self.config;
-        let centred: Vec<(Iso3, f32)> = cands.iter().map(|c| self.centre(above, &c.pose)).collect();
         let ranks_clearance = cfg.clearance_weight != 0.0 && cfg.clearance_cap > 0.0;
-        let clearance: Vec<f32> = centred
-            .iter()
-            .map(|(pose, width)| {
-                if ranks_clearance {
-                    self.finger_clearance(above, pose, *width)
-                } else {
-                    0.0
-                }
-            })
-            .collect();
+        let measured = par::map(cands, par::cores(), 8, |c| {
+            let (pose, width) = self.centre(above, &c.pose);
+            let clear = if ranks_clearance {
+                self.finger_clearance(above, &pose, width)
+            } else {
+                0.0
+            };
+            ((pose, width), clear)
+        });
+        let (centred, clearance): (Vec<(Iso3, f32)>, Vec<f32>) = measured.into_iter().unzip();
         let ranks_lever = cfg.lever_weight != 0.0 && cfg.lever_cap > 0.0 && cfg.object_gap > 0.0;
         let objects = ranks_lever.then(|| Objects::group(above, cfg.object_gap));
         let key: Vec<f32> = cands
