@@ -12,6 +12,7 @@ pub mod jobs;
 pub mod json;
 pub mod learn;
 pub mod math;
+pub mod memory;
 pub mod object;
 pub mod outputs;
 pub mod par;

@@ -79,6 +79,7 @@ pub enum Command {
 
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
+    crate::memory::keep_freed_memory();
     match cli.command {
         Command::Demo(a) => demo::run(&a),
         Command::Scene(a) => scene::run(&a),
