@@ -3,8 +3,8 @@
 /// Keeps memory the process frees for its next allocations instead of handing it back to the
 /// OS at once (glibc's malloc; elsewhere nothing to do). Each plan allocates and frees tens of
 /// MB of clouds, and memory handed back is faulted in again, page by page, by the next plan:
-/// ~7,000 page faults a plan, 10 % of its time. Returns whether the allocator took the
-/// settings (true where there is nothing to set).
+/// thousands of page faults a plan, a fifth of its time. Returns whether the allocator took
+/// the settings (true where there is nothing to set).
 pub fn keep_freed_memory() -> bool {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     {

@@ -118,10 +118,15 @@ pub fn self_filter(
             boxes.iter().any(|b| b.contains(&q))
         }
     };
+    let (mut pts, mut nrm, mut inside) = (pts, nrm, inside);
+    // One entry per point, as the zip of the three always gave.
+    let len = pts.len().min(nrm.len()).min(inside.len());
+    pts.truncate(len);
+    nrm.truncate(len);
+    inside.truncate(len);
     let Some(first) = pts.iter().position(near_hand) else {
         return (pts, nrm, inside);
     };
-    let (mut pts, mut nrm, mut inside) = (pts, nrm, inside);
     let mut kept = first;
     for i in first + 1..pts.len() {
         if !near_hand(&pts[i]) {
