@@ -11,7 +11,7 @@ const NR: usize = 16;
 const SLACK: usize = 16;
 
 /// A dense layer `x W + b` over rows of `x`.
-#[derive(Clone, Debug)]
+#[derive(Debug)]
 pub struct Dense {
     /// Inputs per row.
     pub d_in: usize,
@@ -26,6 +26,21 @@ pub struct Dense {
     bias: Vec<f32>,
     /// Whether the micro-kernel runs (the CPU has AVX2 and FMA).
     simd: bool,
+    /// Whether it runs on 512-bit vectors (the CPU has AVX-512F as well): the same products,
+    /// summed in the same order, so the same bits.
+    wide: bool,
+}
+
+/// A copy packs its panels anew: a copied buffer may start at another offset from a 64-byte
+/// boundary than the slack it holds was chosen for.
+impl Clone for Dense {
+    fn clone(&self) -> Self {
+        Dense {
+            simd: self.simd,
+            wide: self.wide,
+            ..Dense::new(self.d_in, self.d_out, self.w.clone(), self.bias().to_vec())
+        }
+    }
 }
 
 impl Dense {
@@ -53,6 +68,7 @@ impl Dense {
             panels,
             bias,
             simd: simd_available(),
+            wide: simd_available() && wide_available(),
         }
     }
 
@@ -60,8 +76,22 @@ impl Dense {
     pub fn portable(&self) -> Self {
         Dense {
             simd: false,
+            wide: false,
             ..self.clone()
         }
+    }
+
+    /// The same layer on 256-bit vectors only, for comparison.
+    pub fn narrow(&self) -> Self {
+        Dense {
+            wide: false,
+            ..self.clone()
+        }
+    }
+
+    /// Whether this layer runs on 512-bit vectors.
+    pub fn wide(&self) -> bool {
+        self.wide
     }
 
     /// Whether this layer runs on the AVX2+FMA micro-kernel.
@@ -164,7 +194,22 @@ impl Dense {
             // `arg` holds `d_out` too), as the
             // callers assert; `panels` starts 64-byte aligned and holds `⌈d_out / NR⌉ × d_in × NR`
             // floats, `bias` `⌈d_out / NR⌉ × NR` (both built so in `new`).
+            // With `wide`, the CPU reports AVX-512F too, and `panels` holds its rows of `NR`
+            // floats 64-byte aligned (`NR` × 4 = 64).
             unsafe {
+                if self.wide {
+                    x86_wide::gemm(
+                        x.as_ptr(),
+                        rows,
+                        self.d_in,
+                        self.d_out,
+                        panels.as_ptr(),
+                        self.bias.as_ptr(),
+                        out.as_mut_ptr(),
+                        epi,
+                    );
+                    return;
+                }
                 x86::gemm(
                     x.as_ptr(),
                     rows,
@@ -215,6 +260,18 @@ pub fn simd_available() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
         is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// Whether this CPU runs the micro-kernel on 512-bit vectors (AVX-512F besides AVX2 and FMA).
+pub fn wide_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        simd_available() && is_x86_feature_detected!("avx512f")
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
@@ -364,6 +421,117 @@ mod x86 {
     }
 }
 
+/// The micro-kernel on 512-bit vectors: one vector per row of an `NR`-column tile, `WR` rows.
+#[cfg(target_arch = "x86_64")]
+mod x86_wide {
+    use std::arch::x86_64::*;
+
+    use super::{Epilogue, NR};
+
+    /// Rows of one tile (12 accumulators, one per row).
+    const WR: usize = 12;
+
+    /// As `x86::gemm`, on 512-bit vectors: each output is the same chain of FMAs over `k` in
+    /// order, so the results are bitwise those of the 256-bit kernel.
+    ///
+    /// # Safety
+    /// As `x86::gemm`, and the CPU supports AVX-512F.
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn gemm(
+        x: *const f32,
+        rows: usize,
+        k: usize,
+        n: usize,
+        panels: *const f32,
+        bias: *const f32,
+        out: *mut f32,
+        epi: Epilogue,
+    ) {
+        let zero = _mm512_setzero_ps();
+        let mut tmp = [0.0f32; NR];
+        let mut rows_at = [0i32; NR];
+        for j in 0..n.div_ceil(NR) {
+            let p = panels.add(j * k * NR);
+            let cols = (n - j * NR).min(NR);
+            let keep: __mmask16 = if cols == NR {
+                0xffff
+            } else {
+                (1u16 << cols) - 1
+            };
+            let b = _mm512_loadu_ps(bias.add(j * NR));
+            let mut m = _mm512_set1_ps(f32::NEG_INFINITY);
+            // The row each lane of `m` last rose at (-1 = not yet).
+            let mut at = _mm512_set1_epi32(-1);
+            for i in (0..rows).step_by(WR) {
+                let a: [*const f32; WR] = std::array::from_fn(|r| x.add((i + r).min(rows - 1) * k));
+                let c = tile(a, p, k);
+                match epi {
+                    Epilogue::Max => {
+                        for cr in &c {
+                            m = _mm512_max_ps(m, *cr);
+                        }
+                    }
+                    Epilogue::ArgMax { .. } => {
+                        // Strictly greater, rows in order: the first of equal values wins.
+                        for (r, cr) in c.iter().enumerate() {
+                            let up = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(*cr, m);
+                            m = _mm512_mask_mov_ps(m, up, *cr);
+                            at = _mm512_mask_mov_epi32(at, up, _mm512_set1_epi32((i + r) as i32));
+                        }
+                    }
+                    Epilogue::Store { relu } => {
+                        for (r, cr) in c.iter().enumerate().take(rows - i) {
+                            let mut v = _mm512_add_ps(*cr, b);
+                            if relu {
+                                v = _mm512_max_ps(v, zero);
+                            }
+                            _mm512_mask_storeu_ps(out.add((i + r) * n + j * NR), keep, v);
+                        }
+                    }
+                }
+            }
+            if let Epilogue::ArgMax { arg } = epi {
+                _mm512_storeu_ps(tmp.as_mut_ptr(), m);
+                _mm512_storeu_epi32(rows_at.as_mut_ptr(), at);
+                for (c, (t, r)) in tmp.iter().zip(&rows_at).enumerate().take(cols) {
+                    let o = out.add(j * NR + c);
+                    if *r >= 0 && *t > o.read() {
+                        *o = *t;
+                        *arg.add(j * NR + c) = *r as u32;
+                    }
+                }
+            }
+            if let Epilogue::Max = epi {
+                _mm512_storeu_ps(tmp.as_mut_ptr(), m);
+                for (c, t) in tmp.iter().enumerate().take(cols) {
+                    let o = out.add(j * NR + c);
+                    *o = o.read().max(*t);
+                }
+            }
+        }
+    }
+
+    /// The `WR × NR` tile `A P` of `WR` rows of `x` (`a`, `k` floats each) and one panel `p`
+    /// (`k × NR`), in 12 vector accumulators.
+    ///
+    /// # Safety
+    /// The CPU supports AVX-512F; each `a[r]` points at `k` readable floats; `p` is 64-byte
+    /// aligned and points at `k × NR` readable floats.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    unsafe fn tile(a: [*const f32; WR], p: *const f32, k: usize) -> [__m512; WR] {
+        let mut c = [_mm512_setzero_ps(); WR];
+        for kk in 0..k {
+            let bv = _mm512_load_ps(p.add(kk * NR));
+            for (cr, ar) in c.iter_mut().zip(&a) {
+                *cr = _mm512_fmadd_ps(_mm512_set1_ps(*ar.add(kk)), bv, *cr);
+            }
+        }
+        c
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -442,6 +610,56 @@ mod tests {
             }
         }
     }
+    /// The 512-bit kernel gives bitwise the 256-bit kernel's outputs: stores with and without
+    /// ReLU, the max pool and the arg-max pool, on sizes that leave partial tiles both ways.
+    #[test]
+    fn wide_kernel_gives_the_narrow_kernels_bits() {
+        if !wide_available() {
+            eprintln!("no AVX-512F: the 256-bit kernel runs on both sides here");
+        }
+        let mut rng = Rng::new(13);
+        for (rows, k, n) in [
+            (1, 1, 1),
+            (11, 3, 17),
+            (12, 5, 16),
+            (13, 17, 33),
+            (131, 64, 70),
+        ] {
+            let w: Vec<f32> = (0..k * n).map(|_| rng.range(-1.0, 1.0)).collect();
+            let b: Vec<f32> = (0..n).map(|_| rng.range(-1.0, 1.0)).collect();
+            let x: Vec<f32> = (0..rows * k).map(|_| rng.range(-1.0, 1.0)).collect();
+            let wide = Dense::new(k, n, w, b);
+            let narrow = wide.narrow();
+            // A copy computes what the original does (its panels packed anew).
+            let copy = wide.clone();
+            assert_eq!(wide.wide(), wide_available());
+            assert!(!narrow.wide());
+            let what = format!("{rows}x{k}x{n}");
+            for relu in [false, true] {
+                let (mut f, mut s) = (vec![9.0f32; rows * n + 1], vec![9.0f32; rows * n + 1]);
+                let mut c = f.clone();
+                wide.affine(&x, rows, &mut f, relu);
+                narrow.affine(&x, rows, &mut s, relu);
+                copy.affine(&x, rows, &mut c, relu);
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&f), bits(&s), "affine {what} relu {relu}");
+                assert_eq!(bits(&f), bits(&c), "affine {what} relu {relu}, a copy");
+            }
+            let start: Vec<f32> = (0..n + 1)
+                .map(|c| if c % 3 == 0 { 0.5 } else { -9.0 })
+                .collect();
+            let (mut gf, mut gs) = (start.clone(), start.clone());
+            wide.max_into(&x, rows, &mut gf, &mut Vec::new());
+            narrow.max_into(&x, rows, &mut gs, &mut Vec::new());
+            assert_eq!(gf, gs, "max {what}");
+            let (mut gf, mut af) = (start.clone(), vec![u32::MAX; n + 1]);
+            let (mut gs, mut as_) = (start.clone(), vec![u32::MAX; n + 1]);
+            wide.argmax_into(&x, rows, &mut gf, &mut af, &mut Vec::new());
+            narrow.argmax_into(&x, rows, &mut gs, &mut as_, &mut Vec::new());
+            assert_eq!((gf, af), (gs, as_), "argmax {what}");
+        }
+    }
+
     /// The arg-max pool gives each column's max over the rows and the first row reaching it
     /// (rows repeated so that ties occur), on both paths, and leaves columns no row beat as
     /// they were.
