@@ -1,7 +1,8 @@
 //! Dense layers for the array kernel: the weights packed once, at load, into column panels for a
-//! hand-written AVX2+FMA micro-kernel (6 rows × 16 columns of accumulators, chosen at run time)
-//! that adds the bias and applies ReLU in its epilogue, or folds its tile into a running max
-//! pool; `matrixmultiply` on CPUs without AVX2/FMA and on other targets.
+//! hand-written micro-kernel (chosen at run time: 12 rows × 16 columns on AVX-512F, 6 × 16 on
+//! AVX2+FMA, the same sums in the same order) that adds the bias and applies ReLU in its
+//! epilogue, or folds its tile into a running max pool; `matrixmultiply` on CPUs without
+//! AVX2/FMA and on other targets.
 
 /// Rows of one micro-kernel tile.
 pub const MR: usize = 6;
