@@ -292,6 +292,29 @@ enum Epilogue {
     ArgMax { arg: *mut u32 },
 }
 
+impl Epilogue {
+    /// Folds one panel's pooled maxima `m` (and, for `ArgMax`, the rows `at` they rose at, −1
+    /// where none did) into columns `j·NR ..` (`cols` of them) of `out` (and `arg`); nothing
+    /// for `Store`.
+    ///
+    /// # Safety
+    /// `out` (and `arg`) hold at least `j·NR + cols` values.
+    #[cfg(target_arch = "x86_64")]
+    unsafe fn fold(self, m: &[f32; NR], at: &[i32; NR], out: *mut f32, j: usize, cols: usize) {
+        for c in 0..cols {
+            let o = out.add(j * NR + c);
+            match self {
+                Epilogue::ArgMax { arg } if at[c] >= 0 && m[c] > o.read() => {
+                    *o = m[c];
+                    *arg.add(j * NR + c) = at[c] as u32;
+                }
+                Epilogue::Max => *o = o.read().max(m[c]),
+                _ => {}
+            }
+        }
+    }
+}
+
 #[cfg(target_arch = "x86_64")]
 mod x86 {
     use std::arch::x86_64::*;
@@ -371,7 +394,7 @@ mod x86 {
                     }
                 }
             }
-            if let Epilogue::ArgMax { arg } = epi {
+            if !matches!(epi, Epilogue::Store { .. }) {
                 let mut rows_at = [0i32; NR];
                 _mm256_storeu_ps(tmp.as_mut_ptr(), m[0]);
                 _mm256_storeu_ps(tmp.as_mut_ptr().add(8), m[1]);
@@ -380,21 +403,7 @@ mod x86 {
                     rows_at.as_mut_ptr().add(8).cast(),
                     _mm256_castps_si256(at[1]),
                 );
-                for (c, (t, r)) in tmp.iter().zip(&rows_at).enumerate().take(cols) {
-                    let o = out.add(j * NR + c);
-                    if *r >= 0 && *t > o.read() {
-                        *o = *t;
-                        *arg.add(j * NR + c) = *r as u32;
-                    }
-                }
-            }
-            if let Epilogue::Max = epi {
-                _mm256_storeu_ps(tmp.as_mut_ptr(), m[0]);
-                _mm256_storeu_ps(tmp.as_mut_ptr().add(8), m[1]);
-                for (c, t) in tmp.iter().enumerate().take(cols) {
-                    let o = out.add(j * NR + c);
-                    *o = o.read().max(*t);
-                }
+                epi.fold(&tmp, &rows_at, out, j, cols);
             }
         }
     }
@@ -440,6 +449,11 @@ mod tests {
         }
     }
 
+    /// `len` values drawn uniformly from [-1, 1).
+    fn uniform(rng: &mut Rng, len: usize) -> Vec<f32> {
+        (0..len).map(|_| rng.range(-1.0, 1.0)).collect()
+    }
+
     #[test]
     fn micro_kernel_matches_the_fallback_on_odd_sizes() {
         if !simd_available() {
@@ -456,9 +470,9 @@ mod tests {
             (128, 32, 64),
             (20, 256, 2),
         ] {
-            let w: Vec<f32> = (0..k * n).map(|_| rng.range(-1.0, 1.0)).collect();
-            let b: Vec<f32> = (0..n).map(|_| rng.range(-1.0, 1.0)).collect();
-            let x: Vec<f32> = (0..rows * k).map(|_| rng.range(-1.0, 1.0)).collect();
+            let w = uniform(&mut rng, k * n);
+            let b = uniform(&mut rng, n);
+            let x = uniform(&mut rng, rows * k);
             let fast = Dense::new(k, n, w.clone(), b.clone());
             let slow = fast.portable();
             assert_eq!(fast.simd(), simd_available());
@@ -518,9 +532,9 @@ mod tests {
             (13, 17, 33),
             (131, 64, 70),
         ] {
-            let w: Vec<f32> = (0..k * n).map(|_| rng.range(-1.0, 1.0)).collect();
-            let b: Vec<f32> = (0..n).map(|_| rng.range(-1.0, 1.0)).collect();
-            let x: Vec<f32> = (0..rows * k).map(|_| rng.range(-1.0, 1.0)).collect();
+            let w = uniform(&mut rng, k * n);
+            let b = uniform(&mut rng, n);
+            let x = uniform(&mut rng, rows * k);
             let wide = Dense::new(k, n, w, b);
             let narrow = wide.narrow();
             // A copy computes what the original does (its panels packed anew).

@@ -67,23 +67,10 @@ pub(super) unsafe fn gemm(
                 }
             }
         }
-        if let Epilogue::ArgMax { arg } = epi {
+        if !matches!(epi, Epilogue::Store { .. }) {
             _mm512_storeu_ps(tmp.as_mut_ptr(), m);
             _mm512_storeu_epi32(rows_at.as_mut_ptr(), at);
-            for (c, (t, r)) in tmp.iter().zip(&rows_at).enumerate().take(cols) {
-                let o = out.add(j * NR + c);
-                if *r >= 0 && *t > o.read() {
-                    *o = *t;
-                    *arg.add(j * NR + c) = *r as u32;
-                }
-            }
-        }
-        if let Epilogue::Max = epi {
-            _mm512_storeu_ps(tmp.as_mut_ptr(), m);
-            for (c, t) in tmp.iter().enumerate().take(cols) {
-                let o = out.add(j * NR + c);
-                *o = o.read().max(*t);
-            }
+            epi.fold(&tmp, &rows_at, out, j, cols);
         }
     }
 }
