@@ -20,9 +20,6 @@ enum Engine {
     Net(Box<Net>),
 }
 
-/// Logits of crops by crop index.
-type Scored = Vec<(usize, [f32; 2])>;
-
 /// A trained classifier ready to score closing-region crops (P(good grasp) per crop).
 #[derive(Clone, Debug)]
 pub struct Classifier {
@@ -161,33 +158,13 @@ impl Classifier {
                 .map(<[usize]>::to_vec)
                 .collect(),
         };
-        let next = std::sync::atomic::AtomicUsize::new(0);
-        let work = || -> Result<Scored> {
-            let dev = super::cpu();
-            let mut out = Vec::new();
-            loop {
-                let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                let Some(ids) = jobs.get(k) else {
-                    return Ok(out);
-                };
-                let l = self.forward(points, normals, &uniq, ids, &dev)?;
-                out.extend(ids.iter().copied().zip(l));
-            }
-        };
-        let threads = self.threads.min(jobs.len());
-        let parts: Vec<Result<Scored>> = if threads <= 1 {
-            vec![work()]
-        } else {
-            std::thread::scope(|s| {
-                let hs: Vec<_> = (0..threads).map(|_| s.spawn(work)).collect();
-                hs.into_iter()
-                    .map(|h| h.join().expect("scoring thread panicked"))
-                    .collect()
-            })
-        };
+        let dev = super::cpu();
+        let parts = crate::par::map(&jobs, self.threads, 1, |ids| {
+            self.forward(points, normals, &uniq, ids, &dev)
+        });
         let mut out = vec![[0.0f32; 2]; crops];
-        for part in parts {
-            for (i, l) in part? {
+        for (ids, logits) in jobs.iter().zip(parts) {
+            for (&i, l) in ids.iter().zip(logits?) {
                 out[i] = l;
             }
         }
