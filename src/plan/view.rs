@@ -4,6 +4,7 @@
 use super::config::PlannerConfig;
 use super::hand::*;
 use crate::camera::DepthFrame;
+use crate::grasp::cloud::world_aabb;
 use crate::grasp::views::{view_points, ViewPoints};
 use crate::math::{Iso3, Pt3, Vec3};
 use crate::recon::segment::{PlaneFit, Tilt};
@@ -99,16 +100,9 @@ pub fn self_filter(
     // the few points near the hand are transformed and tested.
     let (mut lo, mut hi) = (Vec3::repeat(f32::MAX), Vec3::repeat(f32::MIN));
     for b in &boxes {
-        for k in 0..8 {
-            let c = Pt3::new(
-                if k & 1 == 0 { b.min.x } else { b.max.x },
-                if k & 2 == 0 { b.min.y } else { b.max.y },
-                if k & 4 == 0 { b.min.z } else { b.max.z },
-            );
-            let w = tcp * c;
-            lo = lo.inf(&w.coords);
-            hi = hi.sup(&w.coords);
-        }
+        let (a, z) = world_aabb(tcp, b);
+        lo = lo.inf(&a);
+        hi = hi.sup(&z);
     }
     let (lo, hi) = (lo.add_scalar(-1e-3), hi.add_scalar(1e-3));
     let inv = tcp.inverse();
